@@ -43,6 +43,7 @@ from crashviz.motion import (
     VehicleMotion,
 )
 from crashviz.units import deg, wrap_angle
+from crashviz.vehicle import Vehicle
 
 __all__ = [
     "Case",
@@ -92,20 +93,6 @@ MIN_PRECRASH = (
 # --------------------------------------------------------------------------------------------
 # Schema
 # --------------------------------------------------------------------------------------------
-
-
-class Vehicle(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """Vehicle parameters: mass [kg], yaw inertia about the CoG [kg m^2], outline length and width
-    [m], wheelbase [m], and ``cog_to_front`` [m], the distance from the CoG to the front of the
-    outline (paper Fig. 2: ``d``)."""
-
-    name: str
-    mass: float
-    yaw_inertia: float
-    length: float
-    width: float
-    wheelbase: float
-    cog_to_front: float
 
 
 class CollisionVehicle(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

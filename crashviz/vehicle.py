@@ -7,6 +7,7 @@ to each side. Corners are returned counter-clockwise starting at the front-right
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 
 
@@ -41,3 +42,22 @@ def outline_world(length, width, cog_to_front, x, y, heading) -> np.ndarray:
     wx = x[..., None] + c * lx - s * ly
     wy = y[..., None] + s * lx + c * ly
     return np.stack([wx, wy], axis=-1)
+
+
+class Vehicle(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """One vehicle's physical parameters, the one vehicle type of the case, the simulation and the
+    app: mass [kg], yaw inertia about the CoG [kg m^2], outline length and width [m], wheelbase
+    [m], and ``cog_to_front`` [m], the distance from the CoG to the front of the outline (paper
+    Fig. 2: ``d``)."""
+
+    name: str
+    mass: float
+    yaw_inertia: float
+    length: float
+    width: float
+    wheelbase: float
+    cog_to_front: float
+
+    def outline(self, x, y, heading) -> np.ndarray:
+        """Outline corners [m] at CoG ``x, y`` and ``heading`` (broadcast), (..., 4, 2)."""
+        return outline_world(self.length, self.width, self.cog_to_front, x, y, heading)
