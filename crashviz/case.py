@@ -42,6 +42,7 @@ from crashviz.motion import (
     SpeedSpec,
     VehicleMotion,
 )
+from crashviz.resources import library_dir
 from crashviz.units import deg, wrap_angle
 from crashviz.vehicle import Vehicle
 
@@ -212,11 +213,6 @@ class CaseError(ValueError):
 # --------------------------------------------------------------------------------------------
 # Library locations
 # --------------------------------------------------------------------------------------------
-
-
-def library_dir() -> FsPath:
-    """The shipped case library (``cases/`` in the repository)."""
-    return FsPath(__file__).resolve().parent.parent / "cases"
 
 
 def default_case_path() -> FsPath:

@@ -66,6 +66,7 @@ from crashviz.motion import (
     SpeedSpec,
     VehicleMotion,
 )
+from crashviz.resources import require_source_tree
 from crashviz.units import G, deg, kmh_to_ms, ms_to_kmh, rad, wrap_angle
 from crashviz.vehicle import outline_world
 
@@ -92,7 +93,7 @@ TAP_R1 = 1500.0
 NCAP_TARGET = (4.023, 1.712)  # m, Euro NCAP target vehicle length x width
 OBSTRUCTION_VEHICLES = ((4.418, 1.82), (4.316, 1.79))  # m, Euro NCAP CCCscp parked vehicles
 
-VEHICLE_CSV = FsPath(__file__).resolve().parent.parent / "cases" / "sources" / "vehicles.csv"
+VEHICLE_CSV = library_dir() / "sources" / "vehicles.csv"
 CARS = ("honda_accord_1997", "ford_fusion_2008", "bmw_320i", "ford_taurus_2007")
 """Passenger cars (the others are SUVs) used for the mass-per-footprint estimate."""
 
@@ -1117,7 +1118,10 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m crashviz.casegen", description=__doc__.split("\n")[0]
     )
     p.add_argument(
-        "--out", type=FsPath, default=None, help="output folder (default: the shipped cases/)"
+        "--out",
+        type=FsPath,
+        default=None,
+        help="output folder (default: cases/ of the source tree)",
     )
     p.add_argument(
         "--check",
@@ -1125,7 +1129,9 @@ def main(argv: list[str] | None = None) -> int:
         help="compare with the folder instead of writing (exit 1 if different)",
     )
     args = p.parse_args(argv)
-    out = args.out or library_dir()
+    # the library is written into (or checked against) the source tree's cases/, never into an
+    # installed package
+    out = args.out or require_source_tree("python -m crashviz.casegen") / "cases"
     files = generate()
     if args.check:
         diff = [

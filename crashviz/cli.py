@@ -10,14 +10,103 @@ Exit status: 0 success, 2 bad input (one line on stderr naming the file and fiel
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import sys
+from pathlib import Path
+
+from crashviz.resources import library_dir
 
 COMMANDS = ("impact", "bench", "validate", "cases", "simulate", "study", "view")
 
 
 class UsageError(Exception):
     """Bad input from the user: reported as one line on stderr with exit status 2."""
+
+
+# --------------------------------------------------------------------------------------------
+# Arguments every command checks the same way (one line, exit 2, naming the flag or file)
+# --------------------------------------------------------------------------------------------
+
+CASE_SUFFIXES = (".toml", ".json")
+
+
+def library_ids() -> list[str]:
+    """Ids (file stems) of the shipped library's cases, sorted."""
+    return sorted(p.stem for p in library_dir().iterdir() if p.suffix in CASE_SUFFIXES)
+
+
+def library_case(case_id: str) -> Path | None:
+    """The library file of ``case_id`` or None."""
+    for ext in CASE_SUFFIXES:
+        cand = library_dir() / f"{case_id}{ext}"
+        if cand.is_file():
+            return cand
+    return None
+
+
+def _suggest(word: str, choices: list[str]) -> str:
+    """' (did you mean a, b?)' with the closest choices, or a pointer to the full list."""
+    close = difflib.get_close_matches(word, choices, n=3, cutoff=0.5)
+    if not close:  # ids start with a number: a bare prefix like "15" should find its case
+        close = [c for c in choices if c.startswith(word)][:3]
+    if close:
+        return f" (did you mean {', '.join(close)}?)"
+    return " ('crashviz cases' lists the library)"
+
+
+def case_argument(arg: str, flag: str = "CASE") -> Path:
+    """A case given on the command line: a case file, or the id of a library case.
+
+    Raises :class:`UsageError` for a folder, a missing file, or an unknown id (with the closest
+    library ids suggested).
+    """
+    p = Path(arg)
+    if p.is_dir():
+        raise UsageError(f"{arg}: is a folder ({flag} takes one case file or a library case id)")
+    if p.is_file():
+        return p
+    found = library_case(arg) if p.suffix == "" and p.name == arg else None
+    if found is not None:
+        return found
+    if p.suffix in CASE_SUFFIXES or p.name != arg:
+        raise UsageError(f"{arg}: no such case file")
+    raise UsageError(f"{arg}: no such case file or library case id{_suggest(arg, library_ids())}")
+
+
+def input_file(arg: str, flag: str) -> Path:
+    """An existing file given with ``flag``; a folder or a missing path is a usage error."""
+    p = Path(arg)
+    if p.is_dir():
+        raise UsageError(f"{flag} {arg}: is a folder, not a file")
+    if not p.is_file():
+        raise UsageError(f"{flag} {arg}: no such file")
+    return p
+
+
+def output_file(arg: str, flag: str) -> Path:
+    """A file to write with ``flag``: not a folder, and its folder must exist."""
+    p = Path(arg)
+    if p.is_dir():
+        raise UsageError(f"{flag} {arg}: is a folder, not a file")
+    if not p.parent.is_dir():
+        raise UsageError(f"{flag} {arg}: folder {p.parent} does not exist")
+    return p
+
+
+def one_line(problems: list[str]) -> str:
+    """The first problem of a list, with how many more there are (a user error is one line)."""
+    if len(problems) <= 1:
+        return problems[0] if problems else "invalid"
+    return f"{problems[0]} (and {len(problems) - 1} more: 'crashviz validate' lists them all)"
+
+
+def output_dir(arg: str, flag: str = "--out") -> Path:
+    """A folder to write into with ``flag`` (created later): it must not be an existing file."""
+    p = Path(arg)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{flag} {arg}: is a file, not a folder")
+    return p
 
 
 def build_parser() -> argparse.ArgumentParser:

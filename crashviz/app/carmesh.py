@@ -7,14 +7,18 @@ and from the side: a short low hood and a raked windscreen at the front, a talle
 rear, white headlights at the front and red tail lights at the rear.
 
 ``assets/make_car.py`` writes the committed ``assets/car.glb`` from :func:`build_car_parts`;
-:func:`load_car_parts` reads that file and falls back to building the mesh in memory.
+:func:`load_car_parts` reads that file (shipped as package data); a file that lacks a part is
+rebuilt in memory with a warning, a missing file is an incomplete install and raises.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
+
+from crashviz import resources
 
 PART_NAMES = ("body", "wheels", "headlights", "taillights")
 """Geometry names inside ``car.glb``; the app draws each part with its own colour."""
@@ -24,8 +28,8 @@ CAR_HEIGHT = 1.45
 
 
 def asset_path() -> Path:
-    """Path of the committed ``assets/car.glb`` (repository layout)."""
-    return Path(__file__).resolve().parents[2] / "assets" / "car.glb"
+    """Path of the shipped ``car.glb`` (``assets/`` in the repository, package data installed)."""
+    return resources.asset_path("car.glb")
 
 
 def _side_profile() -> np.ndarray:
@@ -107,27 +111,33 @@ def build_car_parts():
 
 
 def load_car_parts(path: Path | None = None):
-    """Read the car parts from ``car.glb`` (or build them when the file is missing)."""
+    """Read the car parts from ``car.glb`` (:func:`asset_path` unless ``path`` is given).
+
+    Raises :class:`crashviz.resources.MissingResource` when the file is absent; a file without
+    every part in :data:`PART_NAMES` warns and builds the mesh in memory instead.
+    """
     import trimesh
 
     path = asset_path() if path is None else path
-    if path.is_file():
-        scene = trimesh.load(path, force="scene")
-        # force="scene" always gives a Scene; trimesh annotates load() as any Geometry.
-        assert isinstance(scene, trimesh.Scene)
-        parts = {}
-        for name in PART_NAMES:
-            geom = scene.geometry.get(name)
-            if geom is None:
-                break
-            # glTF is y-up; trimesh applies the node transforms in dump(), so read the
-            # geometry through the scene graph to get back our z-up frame.
-            transform, geom_name = scene.graph.get(name)
-            mesh = scene.geometry[geom_name].copy()
-            mesh.apply_transform(transform)
-            parts[name] = mesh
-        else:
-            return parts
+    if not path.is_file():
+        raise resources.MissingResource(f"{path}: car mesh missing")
+    scene = trimesh.load(path, force="scene")
+    # force="scene" always gives a Scene; trimesh annotates load() as any Geometry.
+    assert isinstance(scene, trimesh.Scene)
+    parts = {}
+    for name in PART_NAMES:
+        geom = scene.geometry.get(name)
+        if geom is None:
+            break
+        # glTF is y-up; trimesh applies the node transforms in dump(), so read the
+        # geometry through the scene graph to get back our z-up frame.
+        transform, geom_name = scene.graph.get(name)
+        mesh = scene.geometry[geom_name].copy()
+        mesh.apply_transform(transform)
+        parts[name] = mesh
+    else:
+        return parts
+    warnings.warn(f"{path}: lacks car part {name!r}; building the mesh in memory", stacklevel=2)
     return build_car_parts()
 
 

@@ -2,7 +2,9 @@
 
 Each module here defines ``run(quick: bool = False) -> dict[str, float]``; ``crashviz bench``
 merges their dictionaries into one JSON object. Benchmarks report; they never fail CI.
-Figures are medians over repeats, measured in one process so ratios are comparable.
+Figures are medians over repeats, measured in one process so ratios are comparable. A figure
+that cannot be measured (no case library, a case that does not load) raises :class:`BenchError`
+instead of reporting a zero for work that never ran; ``crashviz bench`` then exits 1 saying why.
 """
 
 from __future__ import annotations
@@ -12,6 +14,10 @@ import time
 from collections.abc import Callable
 
 MODULES = ("impact", "contact", "simulate", "app", "study")
+
+
+class BenchError(RuntimeError):
+    """A benchmark could not measure what it reports (the message says why)."""
 
 
 def median_time(fn: Callable[[], object], *, repeats: int = 7, number: int = 1) -> float:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import itertools
 
-from crashviz.benchmarks import median_time
+from crashviz.benchmarks import BenchError, median_time
 
 
 def run(quick: bool = False) -> dict[str, float]:
@@ -28,6 +28,8 @@ def run(quick: bool = False) -> dict[str, float]:
     try:
         session = Session(server.gui, server.scene, AppConfig())
         state = session.state
+        if not state.loaded:
+            raise BenchError(f"app: the default case did not load: {state.case_error}")
         x0, y0 = state.poi
         offsets = itertools.cycle([(dx * 0.05, dy * 0.05) for dx in range(-5, 6) for dy in (-1, 1)])
 
@@ -53,17 +55,18 @@ def run(quick: bool = False) -> dict[str, float]:
             "sensitivity_batch_ms": 1000.0 * median_time(batch_only, repeats=repeats),
         }
         session.set_mode("Replay")
-        if state.replay_runs:
-            times = itertools.cycle(
-                list(state.replay_runs[state.replay.system].trajectory.t[:: max(1, 10)])
-            )
+        if not state.replay_runs:
+            raise BenchError("app: the replay has no simulated runs to play")
+        times = itertools.cycle(
+            list(state.replay_runs[state.replay.system].trajectory.t[:: max(1, 10)])
+        )
 
-            def replay_frame() -> None:
-                with session.lock:
-                    state.set_time(float(next(times)))
-                    session.refresh()
+        def replay_frame() -> None:
+            with session.lock:
+                state.set_time(float(next(times)))
+                session.refresh()
 
-            out["replay_frame_ms"] = 1000.0 * median_time(replay_frame, repeats=repeats)
+        out["replay_frame_ms"] = 1000.0 * median_time(replay_frame, repeats=repeats)
         session.close()
         return out
     finally:

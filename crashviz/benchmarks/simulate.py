@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from crashviz.benchmarks import median_time
+from crashviz.benchmarks import BenchError, median_time
 
 
 def _scenario():
@@ -72,18 +72,19 @@ def run(quick: bool = False) -> dict[str, float]:
         lambda: cast_rays(np.zeros((n, 2)), z, [car, occ]), repeats=repeats
     )
 
-    try:
-        from crashviz.case import load_cases
-        from crashviz.simulate import scenario
+    from crashviz.case import load_cases
+    from crashviz.simulate import scenario
 
+    try:
         cases = load_cases()
-    except Exception:  # noqa: BLE001 - no library: nothing more to measure
-        cases = []
-    if cases:
-        scs = [scenario(c) for c in cases]
-        fast = SimParams(record=False)
-        jobs = [(s, system, fast) for s in scs for system in SYSTEMS]
-        t = median_time(lambda: simulate_many(jobs), repeats=3 if quick else 5)
-        out["simulate_library_serial_s"] = t
-        out["simulate_library_ms_per_run"] = 1e3 * t / len(jobs)
+    except Exception as exc:  # noqa: BLE001 - any failure means nothing can be measured
+        raise BenchError(f"simulate: the case library does not load: {exc}") from exc
+    if not cases:
+        raise BenchError("simulate: the case library is empty")
+    scs = [scenario(c) for c in cases]
+    fast = SimParams(record=False)
+    jobs = [(s, system, fast) for s in scs for system in SYSTEMS]
+    t = median_time(lambda: simulate_many(jobs), repeats=3 if quick else 5)
+    out["simulate_library_serial_s"] = t
+    out["simulate_library_ms_per_run"] = 1e3 * t / len(jobs)
     return out

@@ -20,7 +20,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from crashviz.benchmarks import median_time
+from crashviz.benchmarks import BenchError, median_time
 
 
 def _noop(x: int) -> int:
@@ -37,8 +37,8 @@ def run(quick: bool = False) -> dict[str, float]:
     lib = library_dir()
     try:
         cases = load_study_cases([lib])
-    except Exception:  # noqa: BLE001 - no library yet: nothing to measure
-        return {"study_library_cases": 0.0}
+    except Exception as exc:  # noqa: BLE001 - any failure means nothing can be measured
+        raise BenchError(f"study: the case library in {lib} does not load: {exc}") from exc
     by = {c.id: c for c in cases}
     workers = os.cpu_count() or 1
     specs = make_specs(cases)

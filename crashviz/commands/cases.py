@@ -90,17 +90,19 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from crashviz.case import CaseError, library_dir, load_cases
-    from crashviz.cli import UsageError
+    from crashviz.cli import UsageError, one_line
 
     if args.complete:
         return _complete(args)
     folder = Path(args.dir) if args.dir else library_dir()
+    if folder.is_file():
+        raise UsageError(f"{folder}: is a file, not a folder (crashviz validate checks one file)")
     if not folder.is_dir():
-        raise UsageError(f"{folder}: not a folder")
+        raise UsageError(f"{folder}: no such folder")
     try:
         cases = load_cases(folder)
     except CaseError as exc:
-        raise UsageError("invalid case files:\n" + "\n".join(exc.problems)) from exc
+        raise UsageError(one_line(exc.problems)) from exc
     if not args.summary:
         if args.json:
             print(
@@ -155,9 +157,11 @@ def _complete(args: argparse.Namespace) -> int:
     import msgspec
 
     from crashviz.case import CaseError, complete_case, dumps_case, save_case
-    from crashviz.cli import UsageError
+    from crashviz.cli import UsageError, input_file, one_line, output_file
 
-    src = Path(args.complete)
+    src = input_file(args.complete, "--complete")
+    if args.out:
+        output_file(args.out, "--out")
     try:
         data = src.read_bytes()
     except OSError as exc:
@@ -177,7 +181,7 @@ def _complete(args: argparse.Namespace) -> int:
     try:
         case = complete_case(raw, name=str(src))
     except CaseError as exc:
-        raise UsageError("\n".join(exc.problems)) from exc
+        raise UsageError(one_line(exc.problems)) from exc
     if args.out:
         if Path(args.out).suffix.lower() not in (".toml", ".json"):
             raise UsageError(f"--out {args.out}: use a .toml or .json file name")

@@ -25,7 +25,7 @@ import math
 import sys
 from typing import Any
 
-from crashviz.cli import UsageError
+from crashviz.cli import UsageError, input_file
 
 NAME = "impact"
 HELP = "run the momentum impact model on JSON input and print JSON results"
@@ -226,6 +226,8 @@ def evaluate(req: dict) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     name = "<stdin>" if args.file == "-" else args.file
+    if args.file != "-":
+        input_file(args.file, "FILE")
     try:
         text = sys.stdin.read() if args.file == "-" else open(args.file, encoding="utf-8").read()
     except OSError as exc:

@@ -23,7 +23,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from crashviz.cli import UsageError
+from crashviz.cli import UsageError, case_argument, input_file, output_file
+from crashviz.cli import one_line as _one_line
 
 NAME = "simulate"
 HELP = "forward-simulate a case: baseline or with a CMS in vehicle 1 or 2"
@@ -60,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _load_settings(path: str) -> dict[str, Any]:
-    p = Path(path)
+    p = input_file(path, "--settings")
     try:
         data = p.read_bytes()
     except OSError as exc:
@@ -85,21 +86,13 @@ def _load_settings(path: str) -> dict[str, Any]:
 
 
 def _resolve_case(arg: str):
-    from crashviz.case import CaseError, library_dir, load_case
+    from crashviz.case import CaseError, load_case
 
-    p = Path(arg)
-    if not p.exists() and p.suffix == "":
-        for ext in (".toml", ".json"):
-            cand = library_dir() / f"{arg}{ext}"
-            if cand.exists():
-                p = cand
-                break
-    if not p.exists():
-        raise UsageError(f"{arg}: no such case file or library case id")
+    p = case_argument(arg)
     try:
         return load_case(p), str(p)
     except CaseError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(_one_line(exc.problems)) from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -109,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
     from crashviz.units import rad
 
     case, where = _resolve_case(args.case)
+    if args.trajectory:
+        output_file(args.trajectory, "--trajectory")
     try:
         params = params_from_mapping(case.simulation, where=f"{where}: simulation")
         if args.settings:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 NAME = "study"
 HELP = "effectivity + sensitivity study (and parameter sweeps) -> summary.json, runs.csv, figures, report.html"
@@ -24,14 +25,22 @@ already in runs.jsonl are not redone.
 case variations; each variant is a full effectivity study (format: docs/study.md).
 --scheduler tcp://host:8786 runs on a Dask distributed cluster instead of local processes.
 
-Example:  crashviz study cases/ --out results/
+CASES are case files, folders of them, or ids of library cases; --library adds the whole shipped
+library (32 synthetic junction cases).
+
+Examples:  crashviz study --library --out results/
+           crashviz study my_case.toml other/ 15_scp_farside_obstructed_slide_manual --out r/
 """
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "cases", nargs="+", metavar="CASES", help="case files or folders of *.toml / *.json"
+        "cases",
+        nargs="*",
+        metavar="CASES",
+        help="case files, folders of *.toml / *.json, or library case ids",
     )
+    p.add_argument("--library", action="store_true", help="study the shipped case library")
     p.add_argument(
         "--out", required=True, metavar="DIR", help="output folder (created; reused to resume)"
     )
@@ -51,14 +60,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from crashviz.cli import UsageError
+    from crashviz.cli import UsageError, case_argument, input_file, output_dir
+    from crashviz.resources import library_dir
     from crashviz.study import StudyError, run_study
 
     if args.workers is not None and args.workers < 1:
         raise UsageError("--workers: must be >= 1")
+    if not args.cases and not args.library:
+        raise UsageError(
+            "no cases: give case files, folders or library case ids, or --library for the "
+            "shipped library (e.g. crashviz study --library --out results/)"
+        )
+    # a folder stays a folder (all its cases); anything else is one case file or a library id
+    paths = [a if Path(a).is_dir() else str(case_argument(a, "CASES")) for a in args.cases]
+    if args.library:
+        paths.append(str(library_dir()))
+    output_dir(args.out, "--out")
+    if args.sweep:
+        input_file(args.sweep, "--sweep")
     try:
         summary = run_study(
-            args.cases,
+            paths,
             args.out,
             sweep=args.sweep,
             scheduler=args.scheduler,

@@ -21,7 +21,10 @@ The server binds 127.0.0.1 unless --host says otherwise. Stop it with Ctrl-C.
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "case", nargs="?", default=None, help="case file (TOML or JSON); default: the default case"
+        "case",
+        nargs="?",
+        default=None,
+        help="case file (TOML or JSON) or library case id; default: the default case",
     )
     p.add_argument(
         "--host",
@@ -36,12 +39,21 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from crashviz.app.server import serve
-    from crashviz.cli import UsageError
+    from crashviz.case import validate_file
+    from crashviz.cli import UsageError, case_argument, one_line
 
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port: must be between 0 and 65535 (got {args.port})")
+    case = None
+    if args.case is not None:
+        # a case named on the command line must exist and be valid: say so here, before serving
+        # (a case opened later in the page shows its error in the page instead)
+        case = case_argument(args.case)
+        problems = validate_file(case)
+        if problems:
+            raise UsageError(one_line(problems))
     try:
-        app = serve(args.case, host=args.host, port=args.port)
+        app = serve(case, host=args.host, port=args.port)
     except OSError as exc:
         raise UsageError(f"--port {args.port}: cannot listen on {args.host}: {exc}") from exc
     print(f"crashviz view: serving at {app.url}", flush=True)

@@ -66,16 +66,19 @@ def pytest_runtest_setup(item):
 
 
 class ViewServer:
-    """A running ``crashviz view`` subprocess and its URL."""
+    """A running ``crashviz view`` subprocess and its URL (``python``: the interpreter to run it
+    with, e.g. a fresh virtual environment's; ``env``: its environment, default ours)."""
 
-    def __init__(self, args: list[str]) -> None:
+    def __init__(
+        self, args: list[str], *, python: str = sys.executable, env: dict | None = None
+    ) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "crashviz", "view", *args, "--port", "0"],
+            [python, "-m", "crashviz", "view", *args, "--port", "0"],
             cwd=tempfile.mkdtemp(prefix="crashviz-view-"),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            env={**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"},
         )
         self.url = self._read_url()
 
