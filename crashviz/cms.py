@@ -16,55 +16,19 @@ so the TTC is the closed-form intersection of those intervals (a swept separatin
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from crashviz.units import G
+from crashviz.brake import ramp
+from crashviz.params import CMSParams
 
-DEFAULT_TTC_THRESHOLD = 1.8
-"""Trigger threshold [s] (paper, "ADAS simulation")."""
-
-DEFAULT_DECELERATION = 8.0
-"""Full CMS deceleration [m/s^2] (paper, "ADAS simulation"); limited by road friction."""
-
-DEFAULT_LATENCY = 0.1
-"""System latency [s] from trigger to the first brake force.
-
-Source: the application (initial response) time of hydraulic brake systems is usually below
-0.1 s (Limpert, Motor Vehicle Accident Reconstruction and Cause Analysis, 3rd ed., sec. 20-3);
-sensing and decision time is already contained in the 10 ms sensor/CMS frame of the simulation.
-"""
-
-DEFAULT_LAG = 0.26
-"""Lag (build-up) time [s] from the first brake force to full deceleration.
-
-Source: EEC Directive 71/320 allows 0.36 s of brake response plus build-up time for M1 passenger
-cars (Bosch, Automotive Brake Systems, 1995, p. 18); with the 0.1 s latency above, the full
-deceleration is reached 0.36 s after the trigger, the regulatory bound.
-"""
-
-
-@dataclass(frozen=True)
-class CMSParams:
-    """CMS settings (SI). ``deceleration`` is the requested full deceleration; the actuator never
-    exceeds ``mu_road * G`` of the road (see :func:`brake_deceleration`)."""
-
-    ttc_threshold: float = DEFAULT_TTC_THRESHOLD
-    deceleration: float = DEFAULT_DECELERATION
-    latency: float = DEFAULT_LATENCY
-    lag: float = DEFAULT_LAG
-
-    def __post_init__(self) -> None:
-        for name in ("ttc_threshold", "deceleration", "latency", "lag"):
-            value = getattr(self, name)
-            if not (value >= 0.0) or not np.isfinite(value):
-                raise ValueError(f"cms.{name}: must be a finite number >= 0")
-
-    def full_deceleration(self, road_friction: float) -> float:
-        """Reachable full deceleration [m/s^2]: the request limited by the road, ``mu_road * G``."""
-        return min(self.deceleration, road_friction * G)
+# The CMS parameters, their defaults and their sources are declared once, in crashviz.params.
+_DEFAULTS = CMSParams()
+DEFAULT_TTC_THRESHOLD = _DEFAULTS.ttc_threshold
+DEFAULT_DECELERATION = _DEFAULTS.deceleration
+DEFAULT_LATENCY = _DEFAULTS.latency
+DEFAULT_LAG = _DEFAULTS.lag
 
 
 def contact_interval(
@@ -161,15 +125,7 @@ def first_trigger(ttc: np.ndarray, detected: np.ndarray, threshold: float) -> in
 
 
 def brake_deceleration(t, t_trigger: float, params: CMSParams, full: float) -> np.ndarray:
-    """CMS brake deceleration [m/s^2] (>= 0) at times ``t`` [s] after a trigger at ``t_trigger``.
-
-    Zero until ``t_trigger + latency``, then a linear ramp over ``lag`` to ``full``, then held
-    (the CMS keeps braking to standstill). ``full`` is :meth:`CMSParams.full_deceleration`.
-    """
-    t = np.asarray(t, dtype=float)
-    start = t_trigger + params.latency
-    if params.lag > 0.0:
-        frac = np.clip((t - start) / params.lag, 0.0, 1.0)
-    else:
-        frac = (t >= start).astype(float)
-    return full * frac
+    """CMS brake deceleration [m/s^2] (>= 0) at times ``t`` [s] after a trigger at ``t_trigger``:
+    the one brake model (:func:`crashviz.brake.ramp`) started ``latency`` after the trigger.
+    ``full`` is :meth:`CMSParams.full_deceleration`."""
+    return ramp(t, t_trigger + params.latency, params.lag, full)

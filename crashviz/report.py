@@ -21,7 +21,9 @@ import numpy as np
 from matplotlib import rc_context
 from matplotlib.figure import Figure
 
+from crashviz import params as params_schema
 from crashviz.injury import CURVES
+from crashviz.params import PENETRATION_TIME
 from crashviz.study.executor import write_atomic
 from crashviz.study.metrics import SensitivityPoint, Situation, delta_v_cdfs
 from crashviz.units import ms_to_kmh
@@ -509,14 +511,19 @@ def assumptions(parameters: Mapping[str, Any]) -> list[tuple[str, str]]:
             "Sensitivity study: the reconstruction's manual POI/CP (reference) vs the geometric rule "
             "(test) at the same collision configuration. Effectivity study: always the geometric rule "
             f"(the manual placement does not exist for a changed collision), applied after "
-            f"{_fmt(1000 * p.get('penetration_time', 0.03), 0)} ms of penetration past first contact: POI = "
+            f"{_fmt(1000 * p.get('collision', {}).get('penetration_time', PENETRATION_TIME), 0)} ms of penetration past first contact: POI = "
             "centroid of the outline overlap (eqs 26-28), contact plane through the outline crossings.",
         ),
         (
             "Sensor",
-            f"{sen.get('rays', '?')} rays over {_fmt(sen.get('opening_angle_deg'), 0)}&deg;, range "
+            f"{sen.get('rays', '?')} rays over {_fmt(sen.get('opening_deg'), 0)}&deg;, range "
             f"{_fmt(sen.get('range'), 0)} m (Ibeo ScaLa as in the paper); closest hit only, so buildings and "
             "parked vehicles occlude.",
+        ),
+        (
+            "Every system parameter",
+            "; ".join(f"{comp}.{name} = {text}" for comp, name, text in params_schema.describe())
+            + " (defaults; a case's [simulation] table, a sweep or a flag can change them).",
         ),
         (
             "Impact model",

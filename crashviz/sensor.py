@@ -21,46 +21,13 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from crashviz.units import rad
+from crashviz.params import SensorParams
 
-DEFAULT_RANGE = 150.0
-"""Sensor range [m]: Ibeo ScaLa as used in the paper (its ref. [21])."""
-
-DEFAULT_OPENING = rad(145.0)
-"""Horizontal opening angle [rad]: Ibeo ScaLa as used in the paper (its ref. [21])."""
-
-DEFAULT_RAYS = 145
-"""Number of rays: one per degree of the opening angle (the paper does not give a count)."""
-
-
-@dataclass(frozen=True)
-class SensorParams:
-    """Ray sensor settings.
-
-    ``mount`` is the mount point in the vehicle frame (ISO 8855, metres from the CoG, x forward,
-    y left); ``None`` means the front centre ``(cog_to_front, 0)``. ``yaw`` is the boresight
-    relative to the vehicle heading [rad].
-    """
-
-    rays: int = DEFAULT_RAYS
-    opening: float = DEFAULT_OPENING
-    range: float = DEFAULT_RANGE
-    mount: tuple[float, float] | None = None
-    yaw: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.rays < 1:
-            raise ValueError("sensor.rays: must be >= 1")
-        if not (0.0 <= self.opening <= 2.0 * math.pi):
-            raise ValueError("sensor.opening: must be in [0, 360] deg")
-        if not (self.range > 0.0):
-            raise ValueError("sensor.range: must be > 0")
-
-    def ray_offsets(self) -> np.ndarray:
-        """Ray angles relative to the vehicle heading [rad], shape (rays,), ascending (CCW)."""
-        if self.rays == 1:
-            return np.array([self.yaw])
-        return self.yaw + np.linspace(-0.5 * self.opening, 0.5 * self.opening, self.rays)
+# The sensor's parameters and their defaults are declared once, in crashviz.params.
+DEFAULT_RANGE = SensorParams().range
+DEFAULT_OPENING = SensorParams().opening
+DEFAULT_RAYS = SensorParams().rays
+_DEFAULT = SensorParams()
 
 
 @dataclass(frozen=True)
@@ -139,7 +106,7 @@ def cast_rays(
     origin: np.ndarray,
     boresight: np.ndarray,
     polygons: list[np.ndarray],
-    params: SensorParams = SensorParams(),
+    params: SensorParams = _DEFAULT,
 ) -> Scan:
     """Cast the ray fan of ``params`` from ``origin`` (N, 2) with boresight angles ``boresight``
     (N,) [rad, ground frame] against ``polygons``.
@@ -268,7 +235,7 @@ def _cast_kernel(origin, a0, step, n_rays, table_m, table_s, kind, first, count,
 
 
 def scan_vehicle(
-    x, y, heading, cog_to_front, polygons: list[np.ndarray], params: SensorParams = SensorParams()
+    x, y, heading, cog_to_front, polygons: list[np.ndarray], params: SensorParams = _DEFAULT
 ) -> Scan:
     """Scan from a vehicle with CoG poses ``x, y, heading`` (N,) [m, rad]; see :func:`cast_rays`."""
     origin = mount_point_world(x, y, heading, cog_to_front, params.mount)

@@ -35,81 +35,73 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from dataclasses import dataclass
+from typing import Any
 
+import msgspec
 import numpy as np
 
-from crashviz.cms import CMSParams, brake_deceleration, first_trigger, time_to_collision
+from crashviz import params as _params
+from crashviz import systems
+from crashviz.brake import BrakedProfile
+from crashviz.cms import time_to_collision
+from crashviz.contact import advance_pose, geometric_contact, outlines_overlap_batch
+from crashviz.impact import VehicleState, impact
+from crashviz.params import CMSParams, FCWParams, SensorParams, SimParams
 from crashviz.runout import RunOut
-from crashviz.sensor import SensorParams, scan_vehicle
-from crashviz.units import G
-from crashviz.vehicle import outline_world
+from crashviz.sensor import Scan
+from crashviz.systems import SenseInput, SystemSpec
+from crashviz.vehicle import Vehicle
 
-System = Literal["baseline", "cms-1", "cms-2"]
-SYSTEMS: tuple[str, ...] = ("baseline", "cms-1", "cms-2")
-EVENT_KINDS = ("detected", "triggered", "brake_start", "brake_full", "collision", "rest")
-_CHUNK = 128  # frames scanned per sensor batch while the CMS is armed
+__all__ = [
+    "EVENT_KINDS",
+    "SYSTEMS",
+    "BrakedProfile",
+    "CMSParams",
+    "Event",
+    "FCWParams",
+    "Scenario",
+    "SensorParams",
+    "SimParams",
+    "SimResult",
+    "Trajectory",
+    "params_from_mapping",
+    "scenario",
+    "simulate",
+    "simulate_many",
+    "simulate_scenario",
+    "trajectory_arrays",
+]
+
+SYSTEMS: tuple[str, ...] = systems.names()
+"""Every registered system (:mod:`crashviz.systems`), baseline first."""
+EVENT_KINDS = (
+    "detected",
+    "warning",
+    "triggered",
+    "brake_start",
+    "brake_full",
+    "collision",
+    "rest",
+)
+_CHUNK = 128  # frames scanned per sensor batch while a system is armed
 
 
 # --------------------------------------------------------------------------------------------
-# Parameters and scenario
+# Scenario
 # --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class SimParams:
-    """Forward-simulation settings (SI).
-
-    ``dt`` [s]: sensor/CMS frame period and collision-check step. ``horizon`` [s]: end of the
-    simulation on the case time axis; ``None`` means the case's collision time plus
-    ``extra_time`` (a braked vehicle reaches the conflict zone later, so we look past the
-    original crash). ``runout_limit`` [s]: longest post-crash run-out. ``record``: build the
-    replay time series (off for studies, where only the result matters).
-    """
-
-    dt: float = 0.01
-    horizon: float | None = None
-    extra_time: float = 3.0
-    runout_limit: float = 10.0
-    sensor: SensorParams = field(default_factory=SensorParams)
-    cms: CMSParams = field(default_factory=CMSParams)
-    record: bool = True
-
-    def __post_init__(self) -> None:
-        if not (self.dt > 0.0 and math.isfinite(self.dt)):
-            raise ValueError("simulation.dt: must be > 0")
-        if self.horizon is not None and not (self.horizon > 0.0):
-            raise ValueError("simulation.horizon: must be > 0")
-        if not (self.extra_time >= 0.0):
-            raise ValueError("simulation.extra_time: must be >= 0")
-        if not (self.runout_limit >= 0.0):
-            raise ValueError("simulation.runout_limit: must be >= 0")
-
-
-@dataclass(frozen=True, eq=False)
-class SimVehicle:
-    """One vehicle of a scenario: parameters (kg, kg m^2, m) and its analytic pre-crash motion."""
-
-    name: str
-    mass: float
-    yaw_inertia: float
-    length: float
-    width: float
-    wheelbase: float
-    cog_to_front: float
-    motion: Any  # crashviz.motion.VehicleMotion (or anything with state_at / path / profile)
-
-    def outline(self, x, y, heading) -> np.ndarray:
-        return outline_world(self.length, self.width, self.cog_to_front, x, y, heading)
 
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """Everything the simulation needs from a case, in plain form (built by :func:`scenario`)."""
+    """Everything the simulation needs from a case, in plain form (built by :func:`scenario`):
+    the two vehicles (:class:`crashviz.vehicle.Vehicle`) with their analytic pre-crash motions
+    (:class:`crashviz.motion.VehicleMotion` or anything with ``state_at`` / ``path`` /
+    ``profile``)."""
 
     id: str
-    vehicles: tuple[SimVehicle, SimVehicle]
+    vehicles: tuple[Vehicle, Vehicle]
+    motions: tuple[Any, Any]
     occluders: tuple[np.ndarray, ...]
     restitution: float
     friction: float
@@ -121,22 +113,10 @@ class Scenario:
 def scenario(case) -> Scenario:
     """A :class:`Scenario` from a :class:`crashviz.case.Case` (motions built once)."""
     c = case.collision
-    vehicles = tuple(
-        SimVehicle(
-            name=v.name,
-            mass=float(v.mass),
-            yaw_inertia=float(v.yaw_inertia),
-            length=float(v.length),
-            width=float(v.width),
-            wheelbase=float(v.wheelbase),
-            cog_to_front=float(v.cog_to_front),
-            motion=case.motion(i),
-        )
-        for i, v in enumerate(case.vehicles)
-    )
     return Scenario(
         id=case.id,
-        vehicles=vehicles,  # type: ignore[arg-type]
+        vehicles=(case.vehicles[0], case.vehicles[1]),
+        motions=(case.motion(0), case.motion(1)),
         occluders=tuple(np.asarray(o.polygon, dtype=float) for o in case.occluders),
         restitution=float(c.restitution),
         friction=float(c.friction),
@@ -144,121 +124,6 @@ def scenario(case) -> Scenario:
         penetration_time=float(c.penetration_time),
         collision_time=float(c.time),
     )
-
-
-# --------------------------------------------------------------------------------------------
-# Braked speed profile (closed form)
-# --------------------------------------------------------------------------------------------
-
-
-class BrakedProfile:
-    """The case's speed profile plus the CMS brake, in closed form.
-
-    Longitudinal acceleration after the brake starts at ``t_start`` [s]::
-
-        a(t) = min(a_case(t), max(a_case(t) - a_brake(t), -a_limit))
-
-    with ``a_brake`` rising linearly from 0 to ``full`` over ``lag`` [s] and held, and ``a_limit =
-    mu_road * G``: the CMS deceleration adds to what the driver does, the total never exceeds the
-    road's grip (unless the case itself already brakes harder), and speed never goes below zero
-    (a stopped vehicle stays at rest while the total acceleration is <= 0). Between knots (case
-    phase starts, brake start and full, the instants the friction limit starts to bind) the
-    acceleration is linear in t, so speed and distance are exact quadratics and cubics.
-    Before ``t_start`` every value is the case profile's own (bit for bit).
-    """
-
-    def __init__(self, nominal, t_start: float, lag: float, full: float, limit: float):
-        self.nominal = nominal
-        self.t_start = float(t_start)
-        self.lag = float(lag)
-        self.full = float(full)
-        self.limit = float(limit)
-        table = nominal.phase_table()
-        phase_t = table["t_start"]
-        phase_a = table["acceleration"]
-        t_full = self.t_start + self.lag
-        knots = {self.t_start}
-        if self.lag > 0.0:
-            knots.add(t_full)
-        knots.update(float(t) for t in phase_t if t > self.t_start)
-        if self.lag > 0.0 and self.full > 0.0:
-            # where a_case - a_brake(t) reaches -limit inside the ramp
-            for a_n in set(float(a) for a in phase_a):
-                tc = self.t_start + self.lag * (a_n + self.limit) / self.full
-                if self.t_start < tc < t_full:
-                    knots.add(tc)
-        ks = sorted(knots)
-        self._k = np.array(ks)
-        n = len(ks)
-        self._v = np.zeros(n)
-        self._d = np.zeros(n)
-        self._alpha = np.zeros(n)
-        self._beta = np.zeros(n)
-        self._stop = np.full(n, np.inf)  # duration into the piece after which speed is 0
-        v = float(nominal.speed_at(self.t_start))
-        d = float(nominal.distance_at(self.t_start))
-        last_stop: float | None = self.t_start if v <= 0.0 else None
-        for i, k0 in enumerate(ks):
-            k1 = ks[i + 1] if i + 1 < n else math.inf
-            mid = k0 + (0.5 * (k1 - k0) if math.isfinite(k1) else 1.0)
-            j = int(np.clip(np.searchsorted(phase_t, mid, side="right") - 1, 0, len(phase_a) - 1))
-            alpha, beta = self._regime(float(phase_a[j]), k0, mid, t_full)
-            self._v[i], self._d[i], self._alpha[i], self._beta[i] = v, d, alpha, beta
-            tau_stop = self._stop_duration(v, alpha, beta)
-            self._stop[i] = tau_stop
-            length = k1 - k0
-            tau = min(length, tau_stop)
-            if math.isinf(tau):
-                last_stop = None  # the last piece never stops (only with full = 0)
-                break
-            if tau_stop > 0.0 or v > 0.0:  # moving in this piece
-                last_stop = k0 + tau_stop if tau_stop <= length else None
-            d = d + v * tau + 0.5 * alpha * tau * tau + beta * tau**3 / 6.0
-            v = 0.0 if tau_stop <= length else max(v + alpha * tau + 0.5 * beta * tau * tau, 0.0)
-        self.rest_time = math.inf if last_stop is None else float(last_stop)
-        """Time [s] from which the vehicle stays at rest (inf if it never stops)."""
-
-    def _regime(self, a_n: float, k0: float, mid: float, t_full: float) -> tuple[float, float]:
-        """Acceleration a(k0 + tau) = alpha + beta * tau on the piece starting at k0."""
-        if a_n <= -self.limit:
-            return a_n, 0.0
-        if self.lag > 0.0 and mid < t_full:
-            brk_mid = self.full * (mid - self.t_start) / self.lag
-            if a_n - brk_mid < -self.limit:
-                return -self.limit, 0.0
-            slope = self.full / self.lag
-            return a_n - slope * (k0 - self.t_start), -slope
-        return max(a_n - self.full, -self.limit), 0.0
-
-    @staticmethod
-    def _stop_duration(v: float, alpha: float, beta: float) -> float:
-        """First tau > 0 with v + alpha tau + beta tau^2 / 2 = 0 (inf if none); 0 when at rest
-        and not accelerating."""
-        if v <= 0.0 and alpha <= 0.0:
-            return 0.0
-        if beta == 0.0:
-            return -v / alpha if alpha < 0.0 else math.inf
-        disc = alpha * alpha - 2.0 * beta * v  # beta < 0, v >= 0 -> disc >= alpha^2
-        return (-alpha - math.sqrt(disc)) / beta
-
-    def _eval(self, t):
-        t = np.asarray(t, dtype=float)
-        i = np.clip(np.searchsorted(self._k, t, side="right") - 1, 0, len(self._k) - 1)
-        tau = np.clip(t - self._k[i], 0.0, self._stop[i])
-        v0, a, b = self._v[i], self._alpha[i], self._beta[i]
-        v = np.maximum(v0 + a * tau + 0.5 * b * tau * tau, 0.0)
-        d = self._d[i] + v0 * tau + 0.5 * a * tau * tau + b * tau**3 / 6.0
-        return t, v, d
-
-    def speed_at(self, t) -> np.ndarray:
-        """Speed [m/s] at time ``t`` [s] (any shape)."""
-        t, v, _ = self._eval(t)
-        return np.where(t <= self.t_start, self.nominal.speed_at(t), v)
-
-    def distance_at(self, t) -> np.ndarray:
-        """Distance [m] along the path since t = 0 at time ``t`` [s] (any shape)."""
-        t, _, d = self._eval(t)
-        return np.where(t <= self.t_start, self.nominal.distance_at(t), d)
 
 
 class _Motion:
@@ -397,8 +262,6 @@ def _outlines(sc: Scenario, st: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _overlap(o1, o2) -> np.ndarray:
     """(N,) bool: outlines overlap or touch (the contact module's test, as the case library)."""
-    from crashviz.contact import outlines_overlap_batch
-
     return outlines_overlap_batch(o1.reshape(-1, 4, 2), o2.reshape(-1, 4, 2))
 
 
@@ -484,124 +347,143 @@ def _refine_contact(sc, motions, t_lo: float, t_hi: float, tol: float = 1e-10) -
     return float(first_contact_time(overlaps, lo, hi, tol=tol))
 
 
-def _sense(sc: Scenario, eq: int, fr: _Frames, k0: int, k1: int, params: SimParams):
-    """Stages 2-3 on frames [k0, k1): the equipped vehicle's scan and whether it detects the
-    other vehicle (object 0; occluder k is object k + 1)."""
+def _sense_input(sc: Scenario, eq: int, fr: _Frames, k0: int, k1: int) -> SenseInput:
     st = fr.st[:, :, k0:k1]
     other = fr.o2[k0:k1] if eq == 0 else fr.o1[k0:k1]
-    veh = sc.vehicles[eq]
-    scan = scan_vehicle(
-        st[eq, 0], st[eq, 1], st[eq, 2], veh.cog_to_front, [other, *sc.occluders], params.sensor
+    return SenseInput(
+        st[eq, 0], st[eq, 1], st[eq, 2], sc.vehicles[eq].cog_to_front, other, sc.occluders
     )
-    return scan, np.any(scan.hit == 0, axis=1)
 
 
-def simulate_scenario(sc: Scenario, system: str, params: SimParams = SimParams()) -> SimResult:
-    """Run one forward simulation of ``sc`` with ``system`` in :data:`SYSTEMS`."""
-    from crashviz.contact import advance_pose, geometric_contact
-    from crashviz.impact import VehicleState, impact
+def _sense(sc: Scenario, spec: SystemSpec, fr: _Frames, k0: int, k1: int, params: SimParams):
+    """Stage 2 (sense) on frames [k0, k1): the equipped vehicle's scan and its detections."""
+    assert spec.sense is not None and spec.vehicle is not None
+    return spec.sense(_sense_input(sc, spec.vehicle, fr, k0, k1), params)
 
-    if system not in SYSTEMS:
-        raise ValueError(f"system: must be one of {', '.join(SYSTEMS)}, got {system!r}")
-    eq = None if system == "baseline" else int(system[-1]) - 1
-    dt = params.dt
-    horizon = (
-        params.horizon if params.horizon is not None else sc.collision_time + params.extra_time
+
+@dataclass(eq=False)
+class _Run:
+    """The state of one run as the stages fill it in (internal to :func:`simulate_scenario`)."""
+
+    motions: list[Any]
+    fr: _Frames
+    bracket: tuple[float, float] | None
+    t_act: float | None = None
+    braked: BrakedProfile | None = None
+    scan: list[Scan] | None = None
+    det: np.ndarray | None = None
+
+
+def _decision_end(t: np.ndarray, bracket: tuple[float, float] | None) -> int:
+    """Frames [0, k) are before the first contact: the ones a system can decide on."""
+    n = len(t)
+    return n if bracket is None else max(int(np.searchsorted(t, bracket[1], side="left")), 1)
+
+
+def _sense_and_decide(sc: Scenario, spec: SystemSpec, run: _Run, params: SimParams) -> int:
+    """Stages 2-3 (sense, decide) on the decision frames, in chunks so that no frame after the
+    act is scanned for the decision; returns the frame of the act or -1."""
+    assert spec.decide is not None
+    k_dec = _decision_end(run.fr.t, run.bracket)
+    k_t = -1
+    parts: list[Scan] = []
+    dets: list[np.ndarray] = []
+    k0 = 0
+    while k0 < k_dec and k_t < 0:
+        k1 = min(k0 + _CHUNK, k_dec)
+        d = _sense(sc, spec, run.fr, k0, k1, params)
+        parts.append(d.scan)
+        dets.append(d.detected)
+        k = spec.decide(run.fr.ttc[k0:k1], d, params)
+        k_t = k0 + k if k >= 0 else -1
+        k0 = k1
+    run.scan = parts
+    run.det = np.concatenate(dets)
+    return k_t
+
+
+def _intervene(sc: Scenario, spec: SystemSpec, run: _Run, k_t: int, params: SimParams) -> None:
+    """Stage 4 (intervene): the latch fires at frame ``k_t``; the equipped vehicle's motion is
+    closed-form from there on, so the later frames are evaluated again in one batch."""
+    assert spec.intervene is not None and spec.vehicle is not None and run.det is not None
+    eq = spec.vehicle
+    t = run.fr.t
+    run.t_act = float(t[k_t])
+    run.braked = spec.intervene(run.motions[eq].profile, run.t_act, params, sc.road_friction)
+    run.motions = list(run.motions)
+    run.motions[eq] = _Motion(run.motions[eq].path, run.braked)
+    j = k_t + 1
+    run.fr = run.fr.splice(j, _Frames.evaluate(sc, run.motions, t[j:]))
+    run.bracket = _contact_bracket(sc, run.motions, run.fr, params.dt)
+    run.det = run.det[:j]  # the latched system no longer decides: the log ends at the act
+    if params.record and run.scan is not None:
+        # the replay shows the sensor up to the contact; the log does not depend on it
+        k_end = _decision_end(t, run.bracket)
+        run.scan = _first_frames(run.scan, j)
+        if k_end > j:
+            run.scan.append(_sense(sc, spec, run.fr, j, k_end, params).scan)
+
+
+@dataclass(frozen=True, eq=False)
+class _Collision:
+    """Stage 5 (collision): exact first contact, the configuration after the penetration time
+    (x, y, heading, vx, vy, yaw rate per vehicle), the geometric rule and the impact."""
+
+    t_fc: float
+    t_imp: float
+    cfg: list[tuple[float, ...]]
+    contact: Any
+    result: Any
+    speeds: tuple[float, float]
+
+
+def _collide(sc: Scenario, run: _Run) -> _Collision | None:
+    if run.bracket is None:
+        return None
+    t_lo, t_hi = run.bracket
+    t_fc = _refine_contact(sc, run.motions, t_lo, t_hi) if t_hi > t_lo else t_hi
+    s_fc = _states(run.motions, np.array([t_fc]))[:, :, 0]
+    cfg = []
+    for i in range(2):
+        x, y, h, vx, vy, w = (float(a) for a in s_fc[i])
+        cfg.append((*advance_pose(x, y, h, vx, vy, w, sc.penetration_time), vx, vy, w))
+    contact = geometric_contact(
+        sc.vehicles[0].outline(*cfg[0][:3]), sc.vehicles[1].outline(*cfg[1][:3])
     )
-    n = int(math.floor(horizon / dt + 1e-9)) + 1
-    t = np.arange(n) * dt
-    motions = [v.motion for v in sc.vehicles]
-
-    # stage 1 (motion) and 5 (collision check) on the case's own motion, every frame
-    fr = _Frames.evaluate(sc, motions, t)
-    br = _contact_bracket(sc, motions, fr, dt)
-    t_trigger = None
-    braked = None
-    scan = det = None
-    if eq is not None:
-        # stages 2-3 (sensor, CMS) on the decision frames, those before the first contact, in
-        # chunks so that no frame after the trigger is scanned for the decision
-        k_dec = n if br is None else max(int(np.searchsorted(t, br[1], side="left")), 1)
-        k_t = -1
-        parts, dets = [], []
-        k0 = 0
-        while k0 < k_dec and k_t < 0:
-            k1 = min(k0 + _CHUNK, k_dec)
-            part, d = _sense(sc, eq, fr, k0, k1, params)
-            parts.append(part)
-            dets.append(d)
-            k = first_trigger(fr.ttc[k0:k1], d, params.cms.ttc_threshold)
-            k_t = k0 + k if k >= 0 else -1
-            k0 = k1
-        scan = parts
-        det = np.concatenate(dets)
-        if k_t >= 0:
-            # stage 4 (brake): the latch fires; the braked motion is closed-form from here on
-            t_trigger = float(t[k_t])
-            braked = BrakedProfile(
-                motions[eq].profile,
-                t_trigger + params.cms.latency,
-                params.cms.lag,
-                params.cms.full_deceleration(sc.road_friction),
-                sc.road_friction * G,
-            )
-            motions = list(motions)
-            motions[eq] = _Motion(motions[eq].path, braked)
-            j = k_t + 1
-            fr = fr.splice(j, _Frames.evaluate(sc, motions, t[j:]))
-            br = _contact_bracket(sc, motions, fr, dt)
-            det = det[:j]  # the latched CMS no longer decides: the log ends at the trigger
-            if params.record:
-                # the replay shows the sensor up to the contact; the log does not depend on it
-                k_end = n if br is None else max(int(np.searchsorted(t, br[1], side="left")), 1)
-                scan = _first_frames(scan, j)
-                if k_end > j:
-                    scan.append(_sense(sc, eq, fr, j, k_end, params)[0])
-
-    # collision: exact first contact, penetration, geometric rule, impact model
-    collided = br is not None
-    t_fc = t_imp = None
-    res = contact = cfg = None
-    speeds = None
-    if br is not None:
-        t_lo, t_hi = br
-        t_fc = _refine_contact(sc, motions, t_lo, t_hi) if t_hi > t_lo else t_hi
-        s_fc = _states(motions, np.array([t_fc]))[:, :, 0]
-        cfg = []
-        for i in range(2):
-            x, y, h, vx, vy, w = (float(a) for a in s_fc[i])
-            cfg.append((*advance_pose(x, y, h, vx, vy, w, sc.penetration_time), vx, vy, w))
-        t_imp = t_fc + sc.penetration_time
-        contact = geometric_contact(
-            sc.vehicles[0].outline(*cfg[0][:3]), sc.vehicles[1].outline(*cfg[1][:3])
-        )
-        if contact.contact and contact.poi is not None and contact.contact_plane_angle is not None:
-            v1, v2 = (
-                VehicleState(
-                    mass=v.mass,
-                    yaw_inertia=v.yaw_inertia,
-                    position=(c[0], c[1]),
-                    heading=c[2],
-                    velocity=(c[3], c[4]),
-                    yaw_rate=c[5],
-                )  # fmt: skip
-                for v, c in zip(sc.vehicles, cfg, strict=True)
-            )
-            res = impact(
-                v1, v2, poi=contact.poi, contact_plane_angle=contact.contact_plane_angle,
-                restitution=sc.restitution, friction=sc.friction,
+    res = None
+    if contact.contact and contact.poi is not None and contact.contact_plane_angle is not None:
+        v1, v2 = (
+            VehicleState(
+                mass=v.mass,
+                yaw_inertia=v.yaw_inertia,
+                position=(c[0], c[1]),
+                heading=c[2],
+                velocity=(c[3], c[4]),
+                yaw_rate=c[5],
             )  # fmt: skip
-        speeds = (math.hypot(cfg[0][3], cfg[0][4]), math.hypot(cfg[1][3], cfg[1][4]))
+            for v, c in zip(sc.vehicles, cfg, strict=True)
+        )
+        res = impact(
+            v1, v2, poi=contact.poi, contact_plane_angle=contact.contact_plane_angle,
+            restitution=sc.restitution, friction=sc.friction,
+        )  # fmt: skip
+    speeds = (math.hypot(cfg[0][3], cfg[0][4]), math.hypot(cfg[1][3], cfg[1][4]))
+    return _Collision(t_fc, t_fc + sc.penetration_time, cfg, contact, res, speeds)
 
-    # event log
+
+def _system_events(spec: SystemSpec, run: _Run, t_end_pre: float) -> list[Event]:
+    """Detections of the equipped vehicle (rising edges, ``detected``), its act
+    (``spec.trigger_event``), and the brake's start, full deceleration and rest."""
     events: list[Event] = []
-    t_end_pre = t_fc if t_fc is not None else horizon
-    who = None if eq is None else eq + 1
+    who = None if spec.vehicle is None else spec.vehicle + 1
+    t = run.fr.t
+    det = run.det
     if det is not None and len(det):
         rising = np.flatnonzero(det & ~np.concatenate([[False], det[:-1]]))
         events.extend(Event(float(t[k]), "detected", who) for k in rising)
-    if braked is not None and t_trigger is not None:
-        events.append(Event(t_trigger, "triggered", who))
+    braked = run.braked
+    if braked is not None and run.t_act is not None:
+        events.append(Event(run.t_act, spec.trigger_event, who))
         if braked.t_start <= t_end_pre:
             events.append(Event(braked.t_start, "brake_start", who))
         t_full = braked.t_start + braked.lag
@@ -609,51 +491,86 @@ def simulate_scenario(sc: Scenario, system: str, params: SimParams = SimParams()
             events.append(Event(t_full, "brake_full", who))
         if braked.rest_time <= t_end_pre:
             events.append(Event(float(braked.rest_time), "rest", who))
+    return events
+
+
+def _run_out(sc: Scenario, col: _Collision, params: SimParams) -> tuple[RunOut, list[Event]]:
+    """Stage 6 (run-out): both vehicles from the impact to rest; their ``rest`` events."""
+    res, cfg = col.result, col.cfg
+    if res is not None:
+        vpost, wpost = res.velocity_post, res.yaw_rate_post
+    else:  # touching without overlap after the penetration time: no impulse exchanged
+        vpost = ((cfg[0][3], cfg[0][4]), (cfg[1][3], cfg[1][4]))
+        wpost = (cfg[0][5], cfg[1][5])
+    v = sc.vehicles
+    runout = RunOut.start(
+        col.t_imp,
+        [cfg[0][:2], cfg[1][:2]],
+        [cfg[0][2], cfg[1][2]],
+        vpost,
+        wpost,
+        [v[0].mass, v[1].mass],
+        [v[0].yaw_inertia, v[1].yaw_inertia],
+        [v[0].wheelbase, v[1].wheelbase],
+        sc.road_friction,
+    )
+    t_limit = col.t_imp + params.runout_limit
+    rest_t = runout.rest_time()
+    events = [Event(float(rest_t[i]), "rest", i + 1) for i in range(2) if rest_t[i] <= t_limit]
+    return runout, events
+
+
+def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None) -> SimResult:
+    """Run one forward simulation of ``sc`` with ``system`` (a name in :mod:`crashviz.systems`).
+
+    Stages: 1 motion and 5 collision check on the case's own motion at every frame; with a
+    system, 2 sense and 3 decide on the frames before the first contact, 4 intervene once it
+    acts (and 1 and 5 again on the frames after); then 5 collision (first contact, penetration,
+    geometric rule, impact) and 6 run-out.
+    """
+    params = SimParams() if params is None else params
+    spec = systems.get(system)
+    dt = params.dt
+    horizon = (
+        params.horizon if params.horizon is not None else sc.collision_time + params.extra_time
+    )
+    n = int(math.floor(horizon / dt + 1e-9)) + 1
+    t = np.arange(n) * dt
+    motions = list(sc.motions)
+    fr = _Frames.evaluate(sc, motions, t)
+    run = _Run(motions, fr, _contact_bracket(sc, motions, fr, dt))
+    if spec.active:
+        k_t = _sense_and_decide(sc, spec, run, params)
+        if k_t >= 0:
+            _intervene(sc, spec, run, k_t, params)
+
+    col = _collide(sc, run)
+    events = _system_events(spec, run, col.t_fc if col is not None else horizon)
     runout = None
-    if cfg is not None and t_imp is not None:
-        events.append(Event(float(t_imp), "collision", None))
-        if res is not None:
-            vpost, wpost = res.velocity_post, res.yaw_rate_post
-        else:  # touching without overlap after the penetration time: no impulse exchanged
-            vpost = ((cfg[0][3], cfg[0][4]), (cfg[1][3], cfg[1][4]))
-            wpost = (cfg[0][5], cfg[1][5])
-        v = sc.vehicles
-        runout = RunOut.start(
-            t_imp,
-            [cfg[0][:2], cfg[1][:2]],
-            [cfg[0][2], cfg[1][2]],
-            vpost,
-            wpost,
-            [v[0].mass, v[1].mass],
-            [v[0].yaw_inertia, v[1].yaw_inertia],
-            [v[0].wheelbase, v[1].wheelbase],
-            sc.road_friction,
-        )
-        t_limit = t_imp + params.runout_limit
-        rest_t = runout.rest_time()
-        for i in range(2):
-            if rest_t[i] <= t_limit:
-                events.append(Event(float(rest_t[i]), "rest", i + 1))
-        rest = runout.rest_pose(t_limit)
+    if col is not None:
+        events.append(Event(float(col.t_imp), "collision", None))
+        runout, rest_events = _run_out(sc, col, params)
+        events.extend(rest_events)
+        rest = runout.rest_pose(col.t_imp + params.runout_limit)
     else:
-        rest = fr.st[:, :3, -1].copy()
+        rest = run.fr.st[:, :3, -1].copy()
     events.sort(key=lambda e: (e.t, EVENT_KINDS.index(e.kind), e.vehicle or 0))
 
     traj = None
     if params.record:
-        traj = _trajectory(motions, fr, braked, params, scan, det, t_fc, t_imp, cfg, runout)
+        traj = _trajectory(run, params, col, runout)
     return SimResult(
         case=sc.id,
         system=system,
-        collision=collided,
-        time=None if t_imp is None else float(t_imp),
-        first_contact_time=t_fc,
-        impact=res,
-        contact=contact,
-        impact_speeds=speeds,
+        collision=col is not None,
+        time=None if col is None else float(col.t_imp),
+        first_contact_time=None if col is None else col.t_fc,
+        impact=None if col is None else col.result,
+        contact=None if col is None else col.contact,
+        impact_speeds=None if col is None else col.speeds,
         events=tuple(events),
         rest=rest,
-        trigger_time=t_trigger,
+        trigger_time=run.t_act,
         horizon=float(horizon),
         trajectory=traj,
     )
@@ -671,10 +588,16 @@ def _first_frames(parts, k):
     return out
 
 
-def _trajectory(motions, fr, braked, params, scan, det, t_fc, t_imp, cfg, runout) -> Trajectory:
+def _trajectory(
+    run: _Run, params: SimParams, col: _Collision | None, runout: RunOut | None
+) -> Trajectory:
     """Assemble the replay series: pre-crash frames (t < first contact), first contact, the
     collision configuration, then the run-out at dt until both vehicles rest (or the limit)."""
     dt = params.dt
+    fr, motions, braked, scan = run.fr, run.motions, run.braked, run.scan
+    t_fc = None if col is None else col.t_fc
+    t_imp = None if col is None else col.t_imp
+    cfg = None if col is None else col.cfg
     t, st = fr.t, fr.st
     if t_fc is not None:
         k_pre = int(np.searchsorted(t, t_fc, side="left"))
@@ -688,7 +611,7 @@ def _trajectory(motions, fr, braked, params, scan, det, t_fc, t_imp, cfg, runout
     speed = [np.hypot(st_pre[:, 3], st_pre[:, 4]).T]
     phase = [np.zeros(len(t_pre), np.int8)]
     times = [t_pre]
-    if cfg is not None and runout is not None:
+    if cfg is not None and runout is not None and t_imp is not None:
         pose.append(np.array([[c[0], c[1], c[2]] for c in cfg])[None])
         speed.append(np.array([[math.hypot(c[3], c[4]) for c in cfg]]))
         phase.append(np.ones(1, np.int8))
@@ -705,19 +628,15 @@ def _trajectory(motions, fr, braked, params, scan, det, t_fc, t_imp, cfg, runout
     tt = np.concatenate(times)
     brake = np.zeros(len(tt))
     if braked is not None:
-        brake[: len(t_pre)] = brake_deceleration(
-            t_pre, braked.t_start - params.cms.latency, params.cms, braked.full
-        )
-        brake[len(t_pre) :] = np.nan  # no CMS state after the impact
+        brake[: len(t_pre)] = braked.commanded(t_pre)
+        brake[len(t_pre) :] = np.nan  # no system state after the impact
     sensor_frame = np.full(len(tt), -1, dtype=np.int64)
     r = params.sensor.rays
     if scan is not None:
-        from crashviz.sensor import Scan
-
-        scan = Scan.concatenate(scan)
-        m = min(len(scan.hit), k_pre)
+        joined = Scan.concatenate(scan)
+        m = min(len(joined.hit), k_pre)
         sensor_frame[:m] = np.arange(m)
-        ray_origin, ray_end, ray_hit = scan.origin[:m], scan.end_points()[:m], scan.hit[:m]
+        ray_origin, ray_end, ray_hit = joined.origin[:m], joined.end_points()[:m], joined.hit[:m]
         det_s = np.any(ray_hit == 0, axis=1)
     else:
         m = 0
@@ -746,84 +665,11 @@ def _trajectory(motions, fr, braked, params, scan, det, t_fc, t_imp, cfg, runout
 
 
 def params_from_mapping(
-    table: Mapping[str, Any] | None, base: SimParams = SimParams(), where: str = "simulation"
+    table: Mapping[str, Any] | None, base: SimParams | None = None, where: str = "simulation"
 ) -> SimParams:
-    """Overlay a ``[simulation]`` table onto ``base``. Keys: ``dt``, ``horizon``, ``extra_time``,
-    ``runout_limit``, ``[simulation.cms]`` (``ttc_threshold``, ``deceleration``, ``latency``,
-    ``lag``) and ``[simulation.sensor]`` (``rays``, ``opening_deg``, ``range``, ``mount``,
-    ``yaw_deg``). Raises ValueError naming ``where.key`` for unknown keys or bad values."""
-    from crashviz.units import rad
-
-    if not table:
-        return base
-    top = {"dt", "horizon", "extra_time", "runout_limit", "cms", "sensor"}
-    for k in table:
-        if k not in top:
-            raise ValueError(f"{where}.{k}: unknown key (known: {', '.join(sorted(top))})")
-    kw: dict[str, Any] = {}
-    for k in ("dt", "horizon", "extra_time", "runout_limit"):
-        if k in table:
-            kw[k] = _num(table[k], f"{where}.{k}")
-    cms = base.cms
-    if "cms" in table:
-        sub = _table(table["cms"], f"{where}.cms")
-        known = {"ttc_threshold", "deceleration", "latency", "lag"}
-        for k in sub:
-            if k not in known:
-                raise ValueError(
-                    f"{where}.cms.{k}: unknown key (known: {', '.join(sorted(known))})"
-                )
-        try:
-            cms = replace(cms, **{k: _num(v, f"{where}.cms.{k}") for k, v in sub.items()})
-        except ValueError as exc:
-            raise ValueError(f"{where}.{exc}") from None
-    sensor = base.sensor
-    if "sensor" in table:
-        sub = _table(table["sensor"], f"{where}.sensor")
-        known = {"rays", "opening_deg", "range", "mount", "yaw_deg"}
-        skw: dict[str, Any] = {}
-        for k, v in sub.items():
-            if k not in known:
-                raise ValueError(
-                    f"{where}.sensor.{k}: unknown key (known: {', '.join(sorted(known))})"
-                )
-            if k == "rays":
-                if not isinstance(v, int) or isinstance(v, bool):
-                    raise ValueError(f"{where}.sensor.rays: must be an integer")
-                skw["rays"] = v
-            elif k == "opening_deg":
-                skw["opening"] = rad(_num(v, f"{where}.sensor.opening_deg"))
-            elif k == "yaw_deg":
-                skw["yaw"] = rad(_num(v, f"{where}.sensor.yaw_deg"))
-            elif k == "range":
-                skw["range"] = _num(v, f"{where}.sensor.range")
-            else:
-                if not (isinstance(v, list | tuple) and len(v) == 2):
-                    raise ValueError(f"{where}.sensor.mount: must be [x, y] in the vehicle frame")
-                skw["mount"] = (
-                    _num(v[0], f"{where}.sensor.mount[0]"),
-                    _num(v[1], f"{where}.sensor.mount[1]"),
-                )
-        try:
-            sensor = replace(sensor, **skw)
-        except ValueError as exc:
-            raise ValueError(f"{where}.{exc}") from None
-    try:
-        return replace(base, cms=cms, sensor=sensor, **kw)
-    except ValueError as exc:
-        raise ValueError(str(exc).replace("simulation.", f"{where}.", 1)) from None
-
-
-def _num(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ValueError(f"{where}: must be a finite number")
-    return float(v)
-
-
-def _table(v: Any, where: str) -> Mapping[str, Any]:
-    if not isinstance(v, Mapping):
-        raise ValueError(f"{where}: must be a table")
-    return v
+    """Overlay a ``[simulation]`` table onto ``base`` (:func:`crashviz.params.from_mapping`: the
+    keys and their rules are the ones :mod:`crashviz.params` declares)."""
+    return _params.from_mapping(table, base, where)
 
 
 def simulate(case, system: str = "baseline", params: SimParams | None = None) -> SimResult:
@@ -857,7 +703,9 @@ def simulate_many(
             cache[id(case)] = sc
         if params is None:
             table = None if isinstance(case, Scenario) else case.simulation
-            params = replace(params_from_mapping(table, where=f"{sc.id}: simulation"), record=False)
+            params = msgspec.structs.replace(
+                params_from_mapping(table, where=f"{sc.id}: simulation"), record=False
+            )
         prepared.append((sc, system, params))
     if workers <= 1 or len(prepared) < 2:
         return [simulate_scenario(*p) for p in prepared]

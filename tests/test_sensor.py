@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from crashviz.sensor import SensorParams, cast_rays, mount_point_world, scan_vehicle
-from crashviz.units import rad
+from crashviz.units import deg, rad
 from crashviz.vehicle import outline_world
 
 
@@ -52,7 +52,7 @@ def test_closest_hit_matches_shapely(rects, boresight, n_rays, opening):
     # the sensor must not sit inside a polygon for the reference to be unambiguous
     if any(shapely.Polygon(p).buffer(1e-6).contains(shapely.Point(0, 0)) for p in polys):
         return
-    params = SensorParams(rays=n_rays, opening=opening, range=70.0)
+    params = SensorParams(rays=n_rays, opening_deg=deg(opening), range=70.0)
     scan = cast_rays(origin, np.array([boresight]), polys, params)
     for i, a in enumerate(scan.angle[0]):
         d_ref, p_ref = _shapely_closest((0, 0), a, polys, 70.0)
@@ -69,7 +69,7 @@ def test_closest_hit_matches_shapely(rects, boresight, n_rays, opening):
 def test_wall_distance_closed_form():
     # a wall x = 10 across the whole fan: ray at angle a hits at 10 / cos(a)
     wall = np.array([[10.0, -100.0], [11.0, -100.0], [11.0, 100.0], [10.0, 100.0]])
-    params = SensorParams(rays=145, opening=rad(145.0), range=150.0)
+    params = SensorParams(rays=145, opening_deg=145.0, range=150.0)
     scan = cast_rays(np.zeros((1, 2)), np.zeros(1), [wall], params)
     a = scan.angle[0]
     expect = 10.0 / np.cos(a)
@@ -81,7 +81,7 @@ def test_wall_distance_closed_form():
 
 
 def test_rays_cover_the_opening_in_equal_steps():
-    p = SensorParams(rays=145, opening=rad(145.0))
+    p = SensorParams(rays=145, opening_deg=145.0)
     off = p.ray_offsets()
     assert off[0] == -rad(72.5) and abs(off[-1] - rad(72.5)) < 1e-12
     np.testing.assert_allclose(np.diff(off), rad(145.0) / 144, atol=1e-12)
@@ -103,7 +103,7 @@ def test_object_behind_building_hidden_until_it_emerges():
     ys = np.linspace(-20.0, 60.0, 161)
     n = ys.size
     car = outline_world(4.0, 1.8, 2.0, np.full(n, 30.0), ys, np.full(n, math.pi / 2))
-    params = SensorParams(rays=361, opening=rad(145.0), range=150.0)
+    params = SensorParams(rays=361, opening_deg=145.0, range=150.0)
     scan = cast_rays(np.zeros((n, 2)), np.zeros(n), [car, building], params)
     det = scan.detected(2)[:, 0]
     # the shadow lies between the rays through the building corners (10, -10) and (10, 10),

@@ -23,13 +23,13 @@ from crashviz.simulate import (
     BrakedProfile,
     Scenario,
     SimParams,
-    SimVehicle,
     params_from_mapping,
     simulate,
     simulate_many,
     trajectory_arrays,
 )
 from crashviz.units import G
+from crashviz.vehicle import Vehicle
 
 LIBRARY = sorted(library_dir().glob("*.toml"))
 FAST = SimParams(record=False)
@@ -46,15 +46,21 @@ def _events(r, kind):
 
 def straight(name, start, heading, speed, length=4.5, width=1.8, cog_to_front=2.0):
     path = PathSpec(start, heading, [LineSegment(300.0)])
-    return SimVehicle(name, 1500.0, 2500.0, length, width, 2.7, cog_to_front,
-                      VehicleMotion.from_specs(path, SpeedSpec(speed)))  # fmt: skip
+    vehicle = Vehicle(name=name, mass=1500.0, yaw_inertia=2500.0, length=length, width=width,
+                      wheelbase=2.7, cog_to_front=cog_to_front)  # fmt: skip
+    return vehicle, VehicleMotion.from_specs(path, SpeedSpec(speed))
 
 
 def crossing(v1=14.0, v2=12.5, y2=-70.0, occluders=(), mu=0.8, collision_time=6.0):
     """Vehicle 1 drives +x along y = 0 from x = -80, vehicle 2 drives +y along x = 0."""
+    (a, ma), (b, mb) = (
+        straight("a", (-80.0, 0.0), 0.0, v1),
+        straight("b", (0.0, y2), math.pi / 2, v2),
+    )
     return Scenario(
         "crossing",
-        (straight("a", (-80.0, 0.0), 0.0, v1), straight("b", (0.0, y2), math.pi / 2, v2)),
+        (a, b),
+        (ma, mb),
         tuple(np.asarray(o, dtype=float) for o in occluders),
         0.1, 0.4, mu, 0.03, collision_time,
     )  # fmt: skip
@@ -220,7 +226,7 @@ def test_occluded_vehicle_is_detected_only_when_it_emerges():
 
 def test_only_detected_objects_trigger_the_cms():
     # a sensor pointing backwards never sees vehicle 2: no trigger, same crash as the baseline
-    p = SimParams(record=False, sensor=SensorParams(yaw=math.pi))
+    p = SimParams(record=False, sensor=SensorParams(yaw_deg=180.0))
     r = simulate(crossing(), "cms-1", p)
     base = simulate(crossing(), "baseline", FAST)
     assert r.trigger_time is None and not _events(r, "detected")
@@ -446,7 +452,9 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
 def _swap(sc: Scenario) -> Scenario:
     from dataclasses import replace
 
-    return replace(sc, vehicles=(sc.vehicles[1], sc.vehicles[0]))
+    return replace(
+        sc, vehicles=(sc.vehicles[1], sc.vehicles[0]), motions=(sc.motions[1], sc.motions[0])
+    )
 
 
 def _moved(sc: Scenario, phi: float, dx: float, dy: float) -> Scenario:
@@ -460,15 +468,15 @@ def _moved(sc: Scenario, phi: float, dx: float, dy: float) -> Scenario:
     def pt(p):
         return (c * p[0] - s * p[1] + dx, s * p[0] + c * p[1] + dy)
 
-    vehicles = []
-    for v in sc.vehicles:
-        spec = v.motion.path.spec
+    motions = []
+    for m in sc.motions:
+        spec = m.path.spec
         path = msgspec.structs.replace(spec, start=pt(spec.start), heading=spec.heading + phi)
         from crashviz.motion import Path
 
-        vehicles.append(replace(v, motion=VehicleMotion(Path(path), v.motion.profile)))
+        motions.append(VehicleMotion(Path(path), m.profile))
     occ = tuple(np.array([pt(p) for p in o]) for o in sc.occluders)
-    return replace(sc, vehicles=tuple(vehicles), occluders=occ)
+    return replace(sc, motions=tuple(motions), occluders=occ)
 
 
 SAMPLE = LIBRARY[1::6]

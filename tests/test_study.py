@@ -164,7 +164,7 @@ def test_random_sweep_is_seeded_and_in_range(tmp_path):
         "seed": 7,
         "parameters": {
             "latency": {"min": 0.0, "max": 0.3},
-            "ray_count": {"min": 10, "max": 20},
+            "rays": {"min": 10, "max": 20},
             "deceleration": {"mean": 8.0, "std": 3.0},
             "range": [50.0, 150.0],
         },
@@ -174,11 +174,34 @@ def test_random_sweep_is_seeded_and_in_range(tmp_path):
     assert a != parse_sweep({**doc, "seed": 8})
     for v in a:
         assert 0.0 <= v.get("latency") <= 0.3
-        assert isinstance(v.get("ray_count"), int) and 10 <= v.get("ray_count") <= 20
+        assert isinstance(v.get("rays"), int) and 10 <= v.get("rays") <= 20
         assert v.get("deceleration") > 0 and v.get("range") in (50.0, 150.0)
     p = tmp_path / "s.json"
     p.write_text(json.dumps(doc))
     assert load_sweep(p) == a
+
+
+def test_old_sweep_spellings_are_accepted_with_a_warning_and_stored_as_the_one_name():
+    new = parse_sweep({"parameters": {"rays": [10, 20], "opening_deg": 90.0}})
+    with pytest.warns(FutureWarning, match="ray_count: deprecated spelling, use rays"):
+        old = parse_sweep({"parameters": {"ray_count": [10, 20], "opening_angle_deg": 90.0}})
+    assert old == new
+    assert [v.get("rays") for v in old] == [10, 20] and old[0].get("ray_count") is None
+
+
+def test_sweep_axes_are_the_case_keys_and_the_flags():
+    # one spelling per parameter: every sweep axis is a [simulation] key and a simulate flag
+    from crashviz import params
+    from crashviz.cli import build_parser
+
+    sim = build_parser()._subparsers._group_actions[0].choices["simulate"]  # type: ignore[union-attr]
+    flags = {o for a in sim._actions for o in a.option_strings}
+    for name, (cls, f) in params.sweep_axes().items():
+        assert "--" + name.replace("_", "-") in flags, name
+        table = {
+            cls.component: {f.name: getattr(getattr(params.SimParams(), cls.component), f.name)}
+        }
+        assert params.from_mapping(table) == params.SimParams()
 
 
 def test_position_jitter_gets_a_distinct_seed_per_repeat():

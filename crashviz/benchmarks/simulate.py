@@ -22,19 +22,24 @@ from crashviz.benchmarks import BenchError, median_time
 
 def _scenario():
     from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
-    from crashviz.simulate import Scenario, SimVehicle
+    from crashviz.simulate import Scenario
+    from crashviz.vehicle import Vehicle
 
     def veh(name, start, heading, speed):
         path = PathSpec(start, heading, [LineSegment(300.0)])
         motion = VehicleMotion.from_specs(path, SpeedSpec(speed))
-        return SimVehicle(name, 1500.0, 2500.0, 4.5, 1.8, 2.7, 2.0, motion)
+        vehicle = Vehicle(name=name, mass=1500.0, yaw_inertia=2500.0, length=4.5, width=1.8,
+                          wheelbase=2.7, cog_to_front=2.0)  # fmt: skip
+        return vehicle, motion
 
     # vehicle 1 at 14 m/s meets vehicle 2 at 12.5 m/s at t ~ 4.5 s; a building hides them from
     # each other until 3.84 s, when the CMS triggers at once; braking mitigates the crash
     building = np.array([[-30.0, -40.0], [-4.0, -40.0], [-4.0, -4.0], [-30.0, -4.0]])
+    (a, ma), (b, mb) = veh("a", (-66.0, 0.0), 0.0, 14.0), veh("b", (0.0, -57.0), math.pi / 2, 12.5)
     return Scenario(
         "bench_crossing",
-        (veh("a", (-66.0, 0.0), 0.0, 14.0), veh("b", (0.0, -57.0), math.pi / 2, 12.5)),
+        (a, b),
+        (ma, mb),
         (building,),
         0.1,
         0.4,
@@ -46,7 +51,8 @@ def _scenario():
 
 def run(quick: bool = False) -> dict[str, float]:
     from crashviz.sensor import SensorParams, cast_rays
-    from crashviz.simulate import SYSTEMS, SimParams, simulate_many, simulate_scenario
+    from crashviz.simulate import SimParams, simulate_many, simulate_scenario
+    from crashviz.systems import DEFAULT_STUDY as SYSTEMS
     from crashviz.vehicle import outline_world
 
     repeats = 5 if quick else 15

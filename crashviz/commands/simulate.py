@@ -23,8 +23,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
+from crashviz import params as params_schema
 from crashviz.cli import UsageError, case_argument, input_file, output_file
 from crashviz.cli import one_line as _one_line
+from crashviz.systems import names as system_names
 
 NAME = "simulate"
 HELP = "forward-simulate a case: baseline or with a CMS in vehicle 1 or 2"
@@ -33,31 +37,19 @@ DESCRIPTION = (__doc__ or "").split("\n", 1)[1]
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("case", metavar="CASE", help="case file (.toml/.json) or library case id")
-    p.add_argument("--system", default="baseline", choices=("baseline", "cms-1", "cms-2"))
+    p.add_argument(
+        "--system",
+        default="baseline",
+        choices=system_names(),
+        help="baseline (the accident as reconstructed) or a system and its vehicle",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument(
         "--trajectory", metavar="FILE", help="write the replay time series (.npz or JSON)"
     )
     p.add_argument("--settings", metavar="FILE", help="TOML/JSON file with a [simulation] table")
-    g = p.add_argument_group("simulation")
-    g.add_argument("--dt", type=float, help="frame period [s] (default 0.01)")
-    g.add_argument("--horizon", type=float, help="end time on the case axis [s]")
-    g.add_argument(
-        "--extra-time", type=float, help="default horizon = case collision + this [s] (3)"
-    )
-    g.add_argument("--runout-limit", type=float, help="longest post-crash run-out [s] (10)")
-    g = p.add_argument_group("CMS")
-    g.add_argument("--ttc-threshold", type=float, help="trigger when TTC < this [s] (1.8)")
-    g.add_argument("--deceleration", type=float, help="full brake deceleration [m/s^2] (8)")
-    g.add_argument("--latency", type=float, help="trigger to brake start [s] (0.1)")
-    g.add_argument("--lag", type=float, help="brake build-up time [s] (0.26)")
-    g = p.add_argument_group("sensor")
-    g.add_argument("--rays", type=int, help="number of rays (145)")
-    g.add_argument("--opening-deg", type=float, help="horizontal opening angle [deg] (145)")
-    g.add_argument("--range", type=float, help="sensor range [m] (150)")
-    g.add_argument("--mount", type=float, nargs=2, metavar=("X", "Y"),
-                   help="mount point in the vehicle frame [m] (default: front centre)")  # fmt: skip
-    g.add_argument("--yaw-deg", type=float, help="boresight relative to the heading [deg] (0)")
+    # one flag per parameter, generated from the one schema (crashviz.params)
+    params_schema.add_flags(p)
 
 
 def _load_settings(path: str) -> dict[str, Any]:
@@ -96,10 +88,7 @@ def _resolve_case(arg: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     from crashviz.simulate import params_from_mapping, scenario, simulate_scenario
-    from crashviz.units import rad
 
     case, where = _resolve_case(args.case)
     if args.trajectory:
@@ -110,38 +99,10 @@ def run(args: argparse.Namespace) -> int:
             params = params_from_mapping(
                 _load_settings(args.settings), params, where=f"{args.settings}: simulation"
             )
-        top = {k: getattr(args, k) for k in ("dt", "horizon", "extra_time", "runout_limit")}
-        cms = {k: getattr(args, k) for k in ("ttc_threshold", "deceleration", "latency", "lag")}
-        sen: dict[str, Any] = {}
-        if args.rays is not None:
-            sen["rays"] = args.rays
-        if args.opening_deg is not None:
-            sen["opening"] = rad(args.opening_deg)
-        if args.range is not None:
-            sen["range"] = args.range
-        if args.mount is not None:
-            sen["mount"] = (args.mount[0], args.mount[1])
-        if args.yaw_deg is not None:
-            sen["yaw"] = rad(args.yaw_deg)
-        for k, v in {**top, **cms}.items():
-            if v is not None and not math.isfinite(v):
-                raise ValueError(f"--{k.replace('_', '-')}: must be finite")
+        params = params_schema.flag_values(args, params)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    try:
-        params = replace(
-            params,
-            cms=replace(params.cms, **{k: v for k, v in cms.items() if v is not None}),
-            sensor=replace(params.sensor, **sen),
-            record=bool(args.trajectory),
-            **{k: v for k, v in top.items() if v is not None},
-        )
-    except ValueError as exc:
-        # the value objects name their fields (simulation.dt, cms.lag, sensor.rays): name the flag
-        msg = str(exc)
-        field = msg.split(":", 1)[0].rsplit(".", 1)[-1]
-        flag = {"opening": "opening-deg", "yaw": "yaw-deg"}.get(field, field.replace("_", "-"))
-        raise UsageError(f"--{flag}:{msg.split(':', 1)[1]}") from None
+    params = msgspec.structs.replace(params, record=bool(args.trajectory))
     result = simulate_scenario(scenario(case), args.system, params)
     if args.trajectory:
         _write_trajectory(args.trajectory, result)

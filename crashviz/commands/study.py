@@ -6,6 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from crashviz.systems import DEFAULT_STUDY, parse_list
+from crashviz.systems import names as system_names
+
 NAME = "study"
 HELP = "effectivity + sensitivity study (and parameter sweeps) -> summary.json, runs.csv, figures, report.html"
 DESCRIPTION = """\
@@ -42,6 +45,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--library", action="store_true", help="study the shipped case library")
     p.add_argument(
+        "--systems",
+        default=",".join(DEFAULT_STUDY),
+        metavar="LIST",
+        help=(
+            f"comma-separated systems to run (known: {', '.join(system_names())}; default "
+            f"{','.join(DEFAULT_STUDY)}, the paper's; the baseline is always run)"
+        ),
+    )
+    p.add_argument(
         "--out", required=True, metavar="DIR", help="output folder (created; reused to resume)"
     )
     p.add_argument("--sweep", metavar="FILE", help="parameter sweep file (TOML or JSON)")
@@ -76,6 +88,10 @@ def run(args: argparse.Namespace) -> int:
     if args.library:
         paths.append(str(library_dir()))
     output_dir(args.out, "--out")
+    try:
+        study_systems = parse_list(args.systems)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if args.sweep:
         input_file(args.sweep, "--sweep")
     try:
@@ -86,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             workers=args.workers,
             progress=not args.no_progress and sys.stderr.isatty(),
+            study_systems=study_systems,
         )
     except StudyError as exc:
         raise UsageError(str(exc)) from None

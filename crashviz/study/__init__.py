@@ -19,8 +19,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from crashviz import systems
 from crashviz.study.executor import RunSpec, StudyError, execute, read_rows, write_atomic
 from crashviz.study.metrics import (
+    SYSTEMS,
     effectivity,
     pair_situations,
     sensitivity,
@@ -83,23 +85,40 @@ def _clean(x: Any) -> Any:
     return x
 
 
-def _effectivity_block(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    return effectivity(pair_situations(rows)).to_dict()
+def _effectivity_block(
+    rows: Sequence[Mapping[str, Any]], systems_: Sequence[str] = SYSTEMS
+) -> dict[str, Any]:
+    return effectivity(pair_situations(rows, systems=systems_)).to_dict()
+
+
+def _family_systems(study_systems: Sequence[str]) -> dict[str, tuple[str, ...]]:
+    """The active systems of a study grouped by family (``cms``: cms-1, cms-2), in order."""
+    out: dict[str, tuple[str, ...]] = {}
+    for fam in systems.families(list(study_systems)):
+        out[fam] = tuple(n for n in study_systems if systems.get(n).family == fam)
+    return out
 
 
 def build_summary(
     rows: Sequence[Mapping[str, Any]],
     cases: Sequence[Any],
     variants: Sequence[Variant] = (NOMINAL,),
+    study_systems: Sequence[str] = systems.DEFAULT_STUDY,
 ) -> dict[str, Any]:
-    """The summary.json document (the contract keys plus details) from the run table."""
+    """The summary.json document (the contract keys plus details) from the run table.
+
+    ``effectivity`` is over the first system family of ``study_systems`` (the paper's CMS by
+    default); with more than one family, ``effectivity_by_family`` has the same block for each.
+    """
     from crashviz.study.simulation import nominal_parameters
 
     # Group once: a sweep of V variants then costs O(rows), not O(V x rows).
     by_variant: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
         by_variant.setdefault(str(r.get("variant")), []).append(r)
-    nominal = _effectivity_block(by_variant.get(NOMINAL.name, []))
+    fams = _family_systems(study_systems)
+    headline = next(iter(fams.values()), SYSTEMS)
+    nominal = _effectivity_block(by_variant.get(NOMINAL.name, []), headline)
     sens = sensitivity(sensitivity_points(rows))
     failed = [r for r in rows if r.get("error")]
     summary: dict[str, Any] = {
@@ -121,6 +140,12 @@ def build_summary(
             "separating_remaining": "remaining contacts without impulse (grazes): delta-v 0, counted as contacts, not avoided",
         },
     }
+    summary["systems"] = list(study_systems)
+    if len(fams) > 1:
+        summary["effectivity_by_family"] = {
+            fam: _effectivity_block(by_variant.get(NOMINAL.name, []), names)
+            for fam, names in fams.items()
+        }
     if failed:
         summary["errors"] = sorted({f"{r['key']}: {r['error']}" for r in failed})[:50]
     sweep = [v for v in variants if v.name != NOMINAL.name]
@@ -131,7 +156,7 @@ def build_summary(
                 "params": dict(v.params),
                 "effectivity": {
                     k: val
-                    for k, val in _effectivity_block(by_variant.get(v.name, [])).items()
+                    for k, val in _effectivity_block(by_variant.get(v.name, []), headline).items()
                     if k
                     in (
                         "situations",
@@ -172,6 +197,7 @@ def run_study(
     progress: bool = True,
     figures: bool = True,
     pool: Any = None,
+    study_systems: Sequence[str] = systems.DEFAULT_STUDY,
 ) -> dict[str, Any]:
     """Run the study and write its outputs to ``out_dir``; returns the summary.
 
@@ -182,7 +208,7 @@ def run_study(
     out = Path(out_dir)
     cases = load_study_cases(case_paths)
     variants = [NOMINAL, *(load_sweep(sweep) if sweep else [])]
-    specs = make_specs(cases, variants)
+    specs = make_specs(cases, variants, study_systems)
     rows = execute(
         specs,
         {c.id: c for c in cases},
@@ -193,7 +219,7 @@ def run_study(
         progress=progress,
         pool=pool,
     )
-    summary = build_summary(rows, cases, variants)
+    summary = build_summary(rows, cases, variants, study_systems)
     write_runs_csv(out / "runs.csv", rows)
     if figures:
         from crashviz.report import write_report

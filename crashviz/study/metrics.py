@@ -37,11 +37,13 @@ from typing import Any, Literal
 
 import numpy as np
 
+from crashviz import systems
 from crashviz.injury import DEFAULT_CURVES, classify_impact, expected_casualties
 from crashviz.units import ms_to_kmh
 
-SYSTEMS: tuple[str, ...] = ("cms-1", "cms-2")
-"""System run kinds; ``baseline`` is the reconstructed accident without a CMS."""
+SYSTEMS: tuple[str, ...] = tuple(n for n in systems.DEFAULT_STUDY if systems.get(n).active)
+"""The system runs paired by default (the paper's CMS in vehicle 1 and 2); ``baseline`` is the
+reconstructed accident without a system."""
 
 Aggregate = Literal["mean", "max"]
 
@@ -88,23 +90,26 @@ class Situation:
     pdof: tuple[float, float]
 
 
-def pair_situations(rows: Iterable[Row], *, variant: str | None = None) -> list[Situation]:
-    """Pair each system row with the baseline row of the same case and variant.
+def pair_situations(
+    rows: Iterable[Row], *, variant: str | None = None, systems: Iterable[str] = SYSTEMS
+) -> list[Situation]:
+    """Pair each row of ``systems`` with the baseline row of the same case and variant.
 
     Rows with an ``error`` and system rows without a baseline are skipped (a half-finished sweep
     still gives metrics over what is complete). ``variant`` selects one variant (None: all).
     """
     base: dict[tuple[str, str], Row] = {}
-    systems: list[Row] = []
+    runs: list[Row] = []
+    wanted = set(systems)
     for r in rows:
         if r.get("error") or (variant is not None and r.get("variant") != variant):
             continue
         if r.get("system") == "baseline":
             base[(r["variant"], r["case_id"])] = r
-        elif r.get("system") in SYSTEMS:
-            systems.append(r)
+        elif r.get("system") in wanted:
+            runs.append(r)
     out = []
-    for r in sorted(systems, key=lambda r: (r["variant"], r["case_id"], r["system"])):
+    for r in sorted(runs, key=lambda r: (r["variant"], r["case_id"], r["system"])):
         b = base.get((r["variant"], r["case_id"]))
         if b is None:
             continue

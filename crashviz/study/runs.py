@@ -27,10 +27,12 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from crashviz import systems
 from crashviz.study.executor import RunSpec
 from crashviz.study.sweep import NOMINAL, Variant
 
-SIMULATED = ("baseline", "cms-1", "cms-2")
+SIMULATED = systems.DEFAULT_STUDY
+"""The systems a study runs by default (names from :mod:`crashviz.systems`)."""
 
 
 def case_digest(case: Any) -> str:
@@ -42,8 +44,13 @@ def has_manual_contact(case: Any) -> bool:
     return case.collision.contact.rule == "manual"
 
 
-def make_specs(cases: Sequence[Any], variants: Sequence[Variant] = (NOMINAL,)) -> list[RunSpec]:
-    """Every run of a study: per variant, per case, baseline + cms-1 + cms-2; plus one sensitivity
+def make_specs(
+    cases: Sequence[Any],
+    variants: Sequence[Variant] = (NOMINAL,),
+    systems_: Sequence[str] = SIMULATED,
+) -> list[RunSpec]:
+    """Every run of a study: per variant, per case, each of ``systems_`` (default the paper's
+    baseline + cms-1 + cms-2); plus one sensitivity
     run per manual-contact case (the sensitivity is a property of the reconstruction, not of a
     system variant). ``NOMINAL`` is always included so the summary's headline numbers exist."""
     if NOMINAL not in variants:
@@ -52,7 +59,7 @@ def make_specs(cases: Sequence[Any], variants: Sequence[Variant] = (NOMINAL,)) -
     specs = []
     for v in variants:
         for c in cases:
-            for system in SIMULATED:
+            for system in systems_:
                 specs.append(RunSpec(c.id, digests[c.id], system, v.name, v.params))
     for c in cases:
         if has_manual_contact(c):

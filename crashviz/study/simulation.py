@@ -31,6 +31,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from crashviz import params as params_schema
 from crashviz.study.executor import StudyError
 
 
@@ -82,49 +83,15 @@ def vary_case(case: Any, params: Mapping[str, Any]) -> Any:
 
 
 def nominal_parameters() -> dict[str, Any]:
-    """The nominal CMS and sensor settings (SI; the opening angle also in deg for reports)."""
-    from crashviz.cms import CMSParams
-    from crashviz.sensor import SensorParams
-    from crashviz.units import deg
-
-    c, s = CMSParams(), SensorParams()
-    return {
-        "cms": {
-            "ttc_threshold": c.ttc_threshold,
-            "deceleration": c.deceleration,
-            "latency": c.latency,
-            "lag": c.lag,
-        },
-        "sensor": {"rays": s.rays, "opening_angle_deg": deg(s.opening), "range": s.range},
-        "penetration_time": 0.03,
-    }
+    """Every system parameter's default by component (generated from :mod:`crashviz.params`)."""
+    return params_schema.nominal()
 
 
 def sim_params(case: Any, params: Mapping[str, Any]) -> Any:
     """Simulation settings of a run: the case's own ``[simulation]`` table overlaid with the
-    variant's CMS and sensor parameters; no replay recording (studies need only the result)."""
-    from dataclasses import replace
-
-    from crashviz.simulate import params_from_mapping
-
-    base = params_from_mapping(case.simulation, where=f"{case.id}: simulation")
-    cms_kw = {
-        k: float(params[k])
-        for k in ("ttc_threshold", "deceleration", "latency", "lag")
-        if k in params
-    }
-    sen_kw: dict[str, Any] = {}
-    if "opening_angle_deg" in params:
-        from crashviz.units import rad
-
-        sen_kw["opening"] = rad(float(params["opening_angle_deg"]))
-    if "range" in params:
-        sen_kw["range"] = float(params["range"])
-    if "ray_count" in params:
-        sen_kw["rays"] = int(params["ray_count"])
-    return replace(
-        base, cms=replace(base.cms, **cms_kw), sensor=replace(base.sensor, **sen_kw), record=False
-    )
+    variant's system parameters; no replay recording (studies need only the result)."""
+    base = params_schema.from_mapping(case.simulation, where=f"{case.id}: simulation")
+    return msgspec.structs.replace(params_schema.with_axes(base, params), record=False)
 
 
 def _f(x: Any) -> float | None:

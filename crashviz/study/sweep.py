@@ -14,11 +14,14 @@ Each variant is a full effectivity study (every case x baseline, CMS in vehicle 
     # random: a value, a list (uniform choice), {min, max} (uniform) or {mean, std} (normal)
     latency = {min = 0.0, max = 0.3}
 
-Parameters (SI; degrees only where the name says ``_deg``): ``ttc_threshold`` [s],
-``deceleration`` [m/s^2], ``latency`` [s], ``lag`` [s] (CMS); ``opening_angle_deg`` [deg],
-``range`` [m], ``ray_count`` [-] (sensor); ``speed_scale`` [-] (factor on every vehicle's initial
-speed) and ``position_jitter_m`` [m] (standard deviation of a normal shift of each vehicle's
-start along its own path, drawn per variant, case and vehicle from the seed). Parameters not
+System parameters have the names :mod:`crashviz.params` declares (the same as the case's
+``[simulation]`` keys and the command-line flags): ``ttc_threshold``, ``deceleration``,
+``latency``, ``lag`` (CMS); ``rays``, ``opening_deg``, ``range``, ``yaw_deg`` (sensor);
+``fcw_ttc_threshold``, ``fcw_reaction_time``, ``fcw_buildup``, ``fcw_deceleration`` (FCW).
+``opening_angle_deg`` and ``ray_count`` are old spellings, accepted for one more release with a
+warning. Case variations: ``speed_scale`` [-] (factor on every vehicle's initial speed) and
+``position_jitter_m`` [m] (standard deviation of a normal shift of each vehicle's start along its
+own path, drawn per variant, case and vehicle from the seed). Parameters not
 given keep the case's or the system's defaults.
 """
 
@@ -35,23 +38,34 @@ from typing import Any
 
 import numpy as np
 
+from crashviz import params as params_schema
 from crashviz.study.executor import StudyError
 
-# name -> (kind, check, description of the check)
-PARAMETERS: dict[str, tuple[type, Any, str]] = {
-    "ttc_threshold": (float, lambda v: v >= 0, ">= 0 s"),
-    "deceleration": (float, lambda v: v > 0, "> 0 m/s^2"),
-    "latency": (float, lambda v: v >= 0, ">= 0 s"),
-    "lag": (float, lambda v: v >= 0, ">= 0 s"),
-    "opening_angle_deg": (float, lambda v: 0 <= v <= 360, "in [0, 360] deg"),
-    "range": (float, lambda v: v > 0, "> 0 m"),
-    "ray_count": (int, lambda v: v >= 1, ">= 1"),
+CASE_PARAMETERS: dict[str, tuple[type, Any, str]] = {
     "speed_scale": (float, lambda v: v > 0, "> 0"),
     "position_jitter_m": (float, lambda v: v >= 0, ">= 0 m"),
 }
-CMS_PARAMETERS = ("ttc_threshold", "deceleration", "latency", "lag")
-SENSOR_PARAMETERS = ("opening_angle_deg", "range", "ray_count")
-CASE_PARAMETERS = ("speed_scale", "position_jitter_m")
+"""Case variations (not system parameters, so not in :mod:`crashviz.params`): name -> (kind,
+check, description of the check)."""
+
+
+def _axis(name: str) -> tuple[type, Any, str]:
+    cls, f = params_schema.sweep_axes()[name]
+    kind = int if params_schema.is_int(f) else float
+    return (
+        kind,
+        lambda v: params_schema.axis_problem(name, v) is None,
+        params_schema.axis_rule(name),
+    )
+
+
+# name -> (kind, check, description of the check): the system parameters come from the one
+# schema (crashviz.params), so a sweep axis has the same name as the case key and the flag
+PARAMETERS: dict[str, tuple[type, Any, str]] = {
+    **{name: _axis(name) for name in params_schema.sweep_axes()},
+    **CASE_PARAMETERS,
+}
+SYSTEM_PARAMETERS = tuple(params_schema.sweep_axes())
 
 
 @dataclass(frozen=True)
@@ -71,8 +85,13 @@ class Variant:
 NOMINAL = Variant("nominal", ())
 
 
+def _spec(name: str) -> tuple[type, Any, str]:
+    """Kind, check and rule of parameter ``name`` (an old spelling finds its new name's)."""
+    return PARAMETERS[params_schema.DEPRECATED.get(name, name)]
+
+
 def _check_value(src: str, name: str, value: Any) -> Any:
-    kind, ok, what = PARAMETERS[name]
+    kind, ok, what = _spec(name)
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise StudyError(f"{src}: parameters.{name}: must be a number, got {value!r}")
     if kind is int:
@@ -129,7 +148,7 @@ def parse_sweep(doc: Mapping[str, Any], src: str = "sweep") -> list[Variant]:
     if not isinstance(params, Mapping) or not params:
         raise StudyError(f"{src}: parameters: must be a non-empty table")
     for name in params:
-        if name not in PARAMETERS:
+        if name not in PARAMETERS and name not in params_schema.DEPRECATED:
             raise StudyError(
                 f"{src}: parameters.{name}: unknown parameter (known: {', '.join(PARAMETERS)})"
             )
@@ -152,10 +171,12 @@ def parse_sweep(doc: Mapping[str, Any], src: str = "sweep") -> list[Variant]:
         draws = {name: _sampler(src, name, params[name]) for name in names}
         for _ in range(samples):
             points.append({name: draws[name](rng) for name in names})
+    # one spelling from here on: an old name is accepted (with a warning) and stored as the new one
+    canonical = {n: params_schema.canonical_axis(n, f"{src}: parameters") for n in names}
     variants: list[Variant] = []
     for i, p in enumerate(points):
         for r in range(repeats):
-            q = dict(p)
+            q = {canonical[k]: v for k, v in p.items()}
             if q.get("position_jitter_m", 0.0) > 0.0:
                 # One seed per variant so jitter draws differ between variants but not between runs.
                 q["seed"] = int(np.random.SeedSequence([seed, i, r]).generate_state(1)[0])
@@ -164,7 +185,7 @@ def parse_sweep(doc: Mapping[str, Any], src: str = "sweep") -> list[Variant]:
 
 
 def _sampler(src: str, name: str, spec: Any):
-    kind = PARAMETERS[name][0]
+    kind, ok, _ = _spec(name)
     if isinstance(spec, list):
         values = [_check_value(src, name, x) for x in spec]
         if not values:
@@ -190,7 +211,7 @@ def _sampler(src: str, name: str, spec: Any):
                 for _ in range(1000):
                     x = rng.normal(mean, std)
                     x = round(x) if kind is int else float(x)
-                    if PARAMETERS[name][1](x):
+                    if ok(x):
                         return x
                 raise StudyError(
                     f"{src}: parameters.{name}: normal draws keep leaving the valid range"
