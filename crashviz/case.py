@@ -17,7 +17,7 @@ Units (schema docs in docs/cases.md): positions and lengths m, angles rad (count
 +x), speeds m/s, yaw rates rad/s, accelerations m/s^2, times s, masses kg, inertias kg m^2.
 
 Every problem is reported as ``<file>: <field path>: <rule>``, e.g.
-``cases/x.toml: vehicles[0].mass: must be > 0``; :func:`validate_file` lists all problems it finds
+``my_case.toml: vehicles[0].mass: must be > 0``; :func:`validate_file` lists all problems it finds
 (structure first; the semantic rules run once the structure is sound).
 """
 

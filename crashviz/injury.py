@@ -5,8 +5,8 @@ the unit the coefficients were published in (all curves here: mph). Inputs are d
 as everywhere in crashviz); the conversion happens here and only here, through
 :func:`crashviz.units.ms_to_mph`.
 
-Sources of the coefficients (transcribed in ``/work/shared/data/injury-risk.md`` from public code
-that quotes the reports; consult the reports before publishing):
+Sources of the coefficients (transcribed from public code that quotes the reports; consult the
+reports before publishing):
 
 * J.-S. Wang, "MAIS(05/08) Injury Probability Curves as Functions of Delta V", NHTSA report
   DOT HS 813 219 (2022): Table A-3 (all crashes), Table A-6 (frontal), Table A-9 (rear-end).
@@ -115,7 +115,7 @@ CURVES: Mapping[str, InjuryCurve] = {
         ),
     )
 }
-"""The curves of ``shared/data/injury-risk.md``, keyed by a short identifier."""
+"""The published curves listed in the module docstring, keyed by a short identifier."""
 
 DEFAULT_CURVES: tuple[str, ...] = ("nhtsa_all", "malliaris_zero", "malliaris_one")
 """Curves reported by the study: the least and most pessimistic delta-v-only curves and the one

@@ -10,9 +10,10 @@ from crashviz.injury import CURVES, classify_impact, expected_casualties
 from crashviz.units import MPH, kmh_to_ms
 
 
-def test_stated_50_kmh_risks_of_the_data_file():
-    # injury-risk.md: "At 50 km/h delta-v the curves give MAIS3+ risks from about 0.13 (NHTSA all)
-    # to 0.52 (Malliaris Zero)".
+def test_stated_50_kmh_risks_of_the_published_curves():
+    # The coefficients' transcription (from Wang, DOT HS 813 219, and Malliaris et al., SAE
+    # 970393) states: at 50 km/h delta-v the curves give MAIS3+ risks from about 0.13 (NHTSA
+    # all) to 0.52 (Malliaris Zero).
     dv = kmh_to_ms(50.0)
     assert round(CURVES["nhtsa_all"].risk(dv), 2) == 0.13
     assert round(CURVES["malliaris_zero"].risk(dv), 2) == 0.52

@@ -1,5 +1,6 @@
 """Real-browser fixtures: the real ``crashviz view`` on a free loopback port, driven by Playwright
-with Debian's Chromium (recipe: shared BROWSER.md; ``playwright install`` is never used).
+with Debian's Chromium (``/usr/bin/chromium``, installed by ``scripts/test``; ``playwright install``
+is never used, so the tests run offline against the system browser).
 
 Without Chromium the browser tests skip, except when ``CRASHVIZ_REQUIRE_BROWSER=1`` (CI and
 ``scripts/test`` set it): then a missing browser is a failure.
