@@ -34,7 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     from crashviz import __version__
 
     parser.add_argument("--version", action="version", version=f"crashviz {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(
+        dest="command", metavar="COMMAND", help="one of these (default: print this help):"
+    )
     for name in COMMANDS:
         try:
             module = importlib.import_module(f"crashviz.commands.{name}")

@@ -1,8 +1,8 @@
-"""``crashviz cases [--summary] [DIR]``: list the cases of a folder (default: the shipped library).
+"""crashviz cases [--summary] [DIR]: list the cases of a folder (default: the shipped library).
 
-``--summary`` prints the Table-1-like mix (full vs sliding x manual POI vs geometric rule) with
-full vs sliding *computed* by the impact model on each case's own POI and contact plane, never read
-from a label.
+--summary prints the Table-1-like mix (full vs sliding x manual POI vs geometric rule) with full
+vs sliding computed by the impact model on each case's own POI and contact plane, never read from
+a label.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import math
 
 NAME = "cases"
 HELP = "list the case library; --summary: full/sliding x manual/geometric mix computed with the impact model"
+# The docstring doubles as the --help text, so it is plain text (no reST markup).
 DESCRIPTION = __doc__
 
 

@@ -1,6 +1,6 @@
-"""``crashviz impact FILE``: the impact model on JSON input (a contract other tools rely on).
+"""crashviz impact FILE: the impact model on JSON input (a contract other tools rely on).
 
-Input: one object or a list of objects (``-`` reads stdin)::
+Input: one object or a list of objects (FILE - reads stdin):
 
     {"vehicles": [V, V], "poi": [x, y], "contact_plane_angle": rad,
      "restitution": e, "friction": mu}
@@ -8,10 +8,10 @@ Input: one object or a list of objects (``-`` reads stdin)::
          "velocity": [vx, vy], "yaw_rate": rad/s}
      or {"fixed": true, "position": [x, y], "heading": rad}      (immovable obstacle)
 
-With ``"poi": "geometric"`` the point of impact and contact plane come from the geometric rule
-(paper eqs 26-28): every vehicle object then also needs ``length``, ``width``, ``cog_to_front``
-[m], ``contact_plane_angle`` is left out, and the optional ``"penetration_time": s`` first
-advances both vehicles at constant CoG velocity and yaw rate (the paper uses 0.03 s).
+With "poi": "geometric" the point of impact and contact plane come from the geometric rule
+(paper eqs 26-28): every vehicle object then also needs "length", "width", "cog_to_front" [m],
+"contact_plane_angle" is left out, and the optional "penetration_time": s first advances both
+vehicles at constant CoG velocity and yaw rate (the paper uses 0.03 s).
 
 Output: a JSON list with one result object per input object (keys in docs/impact.md).
 Bad input exits 2 with one line on stderr naming the field; nothing goes to stdout.
@@ -29,6 +29,7 @@ from crashviz.cli import UsageError
 
 NAME = "impact"
 HELP = "run the momentum impact model on JSON input and print JSON results"
+# The docstring doubles as the --help text, so it is plain text (no reST markup).
 DESCRIPTION = (__doc__ or "").split("\n", 1)[1]
 
 _VEHICLE_KEYS = {"mass", "yaw_inertia", "position", "heading", "velocity", "yaw_rate"}

@@ -1,17 +1,17 @@
-"""``crashviz simulate CASE``: forward-simulate one case with or without a CMS.
+"""crashviz simulate CASE: forward-simulate one case with or without a CMS.
 
-CASE is a case file (TOML or JSON) or the id of a case in the library (``cases/<id>.toml``).
-``--system baseline`` drives the case's own pre-crash motion; ``cms-1`` / ``cms-2`` equip vehicle
-1 / 2 with the collision mitigation system (ray sensor, TTC trigger, brake after latency and lag).
+CASE is a case file (TOML or JSON) or the id of a case in the library (cases/<id>.toml).
+--system baseline drives the case's own pre-crash motion; cms-1 / cms-2 equip vehicle 1 / 2 with
+the collision mitigation system (ray sensor, TTC trigger, brake after latency and lag).
 
-Settings, later ones winning: the defaults, the case's ``[simulation]`` table, ``--settings FILE``
-(a TOML or JSON file holding a ``[simulation]`` table, or the table's keys at top level), then
-the flags. Keys and units are in docs/simulation.md.
+Settings, later ones winning: the defaults, the case's [simulation] table, --settings FILE (a
+TOML or JSON file holding a [simulation] table, or the table's keys at top level), then the
+flags. Keys and units are in docs/simulation.md.
 
-Output: a short text summary, or with ``--json`` the result object
-``{"case", "system", "collision", "time", "impact", "impact_speeds", "events", "rest", ...}``.
-``--trajectory FILE`` also writes the replay time series (``.npz`` for numpy arrays, anything
-else JSON; format in docs/simulation.md). Bad input exits 2 naming the file and field.
+Output: a short text summary, or with --json the result object
+{"case", "system", "collision", "time", "impact", "impact_speeds", "events", "rest", ...}.
+--trajectory FILE also writes the replay time series (.npz for numpy arrays, anything else
+JSON; format in docs/simulation.md). Bad input exits 2 naming the file and field.
 """
 
 from __future__ import annotations
@@ -27,12 +27,18 @@ from crashviz.cli import UsageError
 
 NAME = "simulate"
 HELP = "forward-simulate a case: baseline or with a CMS in vehicle 1 or 2"
+# The docstring doubles as the --help text, so it is plain text (no reST markup).
 DESCRIPTION = (__doc__ or "").split("\n", 1)[1]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("case", metavar="CASE", help="case file (.toml/.json) or library case id")
-    p.add_argument("--system", default="baseline", choices=("baseline", "cms-1", "cms-2"))
+    p.add_argument(
+        "--system",
+        default="baseline",
+        choices=("baseline", "cms-1", "cms-2"),
+        help="baseline (the case's own motion) or the CMS in vehicle 1 / 2 (default baseline)",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument(
         "--trajectory", metavar="FILE", help="write the replay time series (.npz or JSON)"

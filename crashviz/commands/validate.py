@@ -1,7 +1,7 @@
-"""``crashviz validate PATH...``: check case files and folders and list every problem found.
+"""crashviz validate PATH...: check case files and folders and list every problem found.
 
 Exit status 0 when every file is valid, 2 when any file is invalid (each problem on its own line
-as ``file: field path: rule``).
+as "file: field path: rule").
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import sys
 
 NAME = "validate"
 HELP = "check case files / folders (TOML or JSON); list every problem; exit 2 if any is invalid"
+# The docstring doubles as the --help text, so it is plain text (no reST markup).
 DESCRIPTION = __doc__
 
 
