@@ -10,7 +10,6 @@ no number is computed here that the summary does not already hold, except plotti
 
 from __future__ import annotations
 
-import html
 import io
 import math
 from collections.abc import Mapping, Sequence
@@ -21,6 +20,7 @@ import numpy as np
 from matplotlib import rc_context
 from matplotlib.figure import Figure
 
+from crashviz.htmltext import Markup, esc
 from crashviz.injury import CURVES
 from crashviz.study.executor import write_atomic
 from crashviz.study.metrics import SensitivityPoint, Situation, delta_v_cdfs
@@ -188,20 +188,31 @@ def save_figure(fig: Figure, out_dir: Path, name: str) -> str:
 
 
 # --- HTML -------------------------------------------------------------------------------------------
+#
+# One escape path: every value that reaches the page goes through :func:`esc`
+# (crashviz.htmltext). Text is escaped there; only :class:`Markup` (HTML this module wrote
+# itself) passes unchanged. Case titles and
+# ids, sweep variant and parameter names, error messages and paths are therefore text wherever
+# they are put, and a cell cannot be forgotten: :func:`_table` escapes every head and body cell.
 
 
-def _fmt(x: Any, digits: int = 1) -> str:
+DASH = Markup("&ndash;")
+
+
+def _fmt(x: Any, digits: int = 1) -> Markup:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "&ndash;"
+        return DASH
     if isinstance(x, float):
-        return f"{x:.{digits}f}"
-    return html.escape(str(x))
+        return Markup(f"{x:.{digits}f}")
+    return esc(x)
 
 
-def _table(head: Sequence[str], rows: Sequence[Sequence[Any]], cls: str = "") -> str:
-    h = "".join(f"<th>{html.escape(c)}</th>" for c in head)
-    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
-    return f'<table class="{cls}"><thead><tr>{h}</tr></thead><tbody>{body}</tbody></table>'
+def _table(head: Sequence[Any], rows: Sequence[Sequence[Any]], cls: str = "") -> Markup:
+    h = "".join(f"<th>{esc(c)}</th>" for c in head)
+    body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return Markup(
+        f'<table class="{esc(cls)}"><thead><tr>{h}</tr></thead><tbody>{body}</tbody></table>'
+    )
 
 
 _CSS = """
@@ -226,10 +237,10 @@ def _findings(summary: Mapping[str, Any]) -> str:
     m = e["mean_delta_v_kmh"]
     s = summary["sensitivity"]
     items = [
-        f"The CMS avoided {e['avoided']} of {e['collisions']} situations and reduced the mean delta-v "
+        f"The CMS avoided {esc(e['avoided'])} of {esc(e['collisions'])} situations and reduced the mean delta-v "
         f"from {_fmt(m['baseline'])} km/h to {_fmt(m['system_incl_avoided'])} km/h including avoided "
         f"situations as 0 ({_fmt(e['reduction_pct'], 0)} %), or {_fmt(m['system_excl_avoided'])} km/h over the "
-        f"{e['collisions'] - e['avoided']} remaining collisions, {e['sliding_remaining']} of which slide "
+        f"{esc(e['collisions'] - e['avoided'])} remaining collisions, {esc(e['sliding_remaining'])} of which slide "
         "(paper: 20 of 32, 31.8 to 8.8 km/h, 72 %, 22.9 km/h, 4 of 10).",
     ]
     if s["full"]["cases"] or s["sliding"]["cases"]:
@@ -247,7 +258,7 @@ def _findings(summary: Mapping[str, Any]) -> str:
             f"Expected MAIS3+ injured occupants fall by {_fmt(min(red), 0)}-{_fmt(max(red), 0)} % depending on "
             f"the injury-risk curve ({len(cas)} curves, table below)."
         )
-    return "<ul class='findings'>" + "".join(f"<li>{x}</li>" for x in items) + "</ul>"
+    return Markup("<ul class='findings'>" + "".join(f"<li>{x}</li>" for x in items) + "</ul>")
 
 
 def render_html(
@@ -258,7 +269,8 @@ def render_html(
     assumptions: Sequence[tuple[str, str]],
 ) -> str:
     """The report page: headline tables next to the paper's numbers, figures, per-case table,
-    assumptions. ``figures``: name -> inline SVG markup; ``case_rows``: pre-formatted cells."""
+    assumptions. ``figures``: name -> inline SVG markup (drawn by this module); ``case_rows``
+    and ``assumptions``: cells and texts, escaped as text unless they are :class:`Markup`."""
     e = summary["effectivity"]
     m = e["mean_delta_v_kmh"]
     s = summary["sensitivity"]
@@ -267,8 +279,8 @@ def render_html(
         "<title>crashviz study report</title>",
         f"<style>{_CSS}</style></head><body>",
         "<h1>Effectivity and sensitivity study</h1>",
-        f"<p class='note'>{summary['cases']} cases, {summary['situations']} system situations "
-        f"(CMS in vehicle 1 and in vehicle 2 for each case), {summary.get('runs', '?')} simulation runs"
+        f"<p class='note'>{esc(summary['cases'])} cases, {esc(summary['situations'])} system situations "
+        f"(CMS in vehicle 1 and in vehicle 2 for each case), {esc(summary.get('runs', '?'))} simulation runs"
         f"{' in ' + str(len(summary['sweep'])) + ' sweep variants' if summary.get('sweep') else ''}. "
         "The paper's numbers are from 32 CEDATU accidents reconstructed in PC-Crash; the cases here "
         "are different, so the paper column is for orientation, not a target.</p>",
@@ -302,7 +314,7 @@ def render_html(
                 [
                     "remaining contacts without impulse (grazes)",
                     f"{e.get('separating_remaining', 0)} of {e['collisions'] - e['avoided']}",
-                    "&ndash;",
+                    DASH,
                 ],
             ],
         ),
@@ -344,11 +356,11 @@ def render_html(
                 ["curve", "baseline", "with CMS", "reduction [%]", "source"],
                 [
                     [
-                        html.escape(CURVES[k].label),
+                        CURVES[k].label,
                         _fmt(v["baseline"], 2),
                         _fmt(v["system"], 2),
                         _fmt(v["reduction_pct"]),
-                        html.escape(CURVES[k].source),
+                        CURVES[k].source,
                     ]
                     for k, v in cas.items()
                 ],
@@ -387,7 +399,7 @@ def render_html(
                     ],
                     [
                         "",
-                        "<span class='note'>paper</span>",
+                        Markup("<span class='note'>paper</span>"),
                         PAPER[split]["cases"],
                         *(_fmt(PAPER[split][k], 2) for k in _SENS_KEYS),
                     ],
@@ -451,7 +463,7 @@ def render_html(
         "they are stated here in full.</p><dl class='assume'>"
     )
     for term, text in assumptions:
-        parts.append(f"<dt>{html.escape(term)}</dt><dd>{text}</dd>")
+        parts.append(f"<dt>{esc(term)}</dt><dd>{esc(text)}</dd>")
     parts.append("</dl></body></html>")
     return "\n".join(parts)
 
@@ -459,11 +471,11 @@ def render_html(
 # --- the whole report ---------------------------------------------------------------------------
 
 
-def _outcome(row: Mapping[str, Any] | None) -> str:
+def _outcome(row: Mapping[str, Any] | None) -> Markup | str:
     if row is None:
-        return "&ndash;"
+        return DASH
     if row.get("error"):
-        return f"<span title='{html.escape(str(row['error']))}'>failed</span>"
+        return Markup(f"<span title='{esc(row['error'])}'>failed</span>")
     trig = row.get("trigger_time")
     t = (
         f" (trigger {trig:.2f} s)"
@@ -480,14 +492,15 @@ def _outcome(row: Mapping[str, Any] | None) -> str:
         _fmt(ms_to_kmh(row[k]) if row.get(k) is not None else None)
         for k in ("delta_v_1", "delta_v_2")
     )
-    return f"{dv} km/h{', sliding' if row.get('sliding') else ''}{t}"
+    return Markup(f"{dv} km/h{', sliding' if row.get('sliding') else ''}{esc(t)}")
 
 
-def assumptions(parameters: Mapping[str, Any]) -> list[tuple[str, str]]:
-    """The modelling assumptions stated in the report, with the nominal parameter values."""
+def assumptions(parameters: Mapping[str, Any]) -> list[tuple[str, Markup]]:
+    """The modelling assumptions stated in the report, with the nominal parameter values (the
+    texts are HTML written here; the values in them go through :func:`_fmt` / :func:`esc`)."""
     p = parameters
     cms, sen = p.get("cms", {}), p.get("sensor", {})
-    return [
+    items = [
         (
             "TTC definition",
             "Time until the two vehicle outlines (rectangles, paper Fig. 2) first touch when each moves "
@@ -514,7 +527,7 @@ def assumptions(parameters: Mapping[str, Any]) -> list[tuple[str, str]]:
         ),
         (
             "Sensor",
-            f"{sen.get('rays', '?')} rays over {_fmt(sen.get('opening_angle_deg'), 0)}&deg;, range "
+            f"{esc(sen.get('rays', '?'))} rays over {_fmt(sen.get('opening_angle_deg'), 0)}&deg;, range "
             f"{_fmt(sen.get('range'), 0)} m (Ibeo ScaLa as in the paper); closest hit only, so buildings and "
             "parked vehicles occlude.",
         ),
@@ -536,6 +549,7 @@ def assumptions(parameters: Mapping[str, Any]) -> list[tuple[str, str]]:
             "case variations) are not counted as accidents.",
         ),
     ]
+    return [(term, Markup(text)) for term, text in items]
 
 
 def write_report(
@@ -581,8 +595,8 @@ def write_report(
         )
         case_rows.append(
             [
-                f"<span title='{html.escape(c.title)}'>{html.escape(c.id)}</span>",
-                html.escape(c.family),
+                Markup(f"<span title='{esc(c.title)}'>{esc(c.id)}</span>"),
+                c.family,
                 bdv,
                 _outcome(by.get((c.id, "cms-1"))),
                 _outcome(by.get((c.id, "cms-2"))),

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
+import html
 import re
+from html.parser import HTMLParser
 
 import numpy as np
 import pytest
@@ -107,7 +109,8 @@ def _summary(sweep=None):
 
 def test_html_is_self_contained_and_shows_the_numbers_and_assumptions():
     s = _summary()
-    rows = [["<b>evil</b>".replace("<", "&lt;"), "tap", "1/2", "avoided", "avoided"]]
+    # cells are text: render_html escapes them (only Markup passes as HTML)
+    rows = [["<b>evil</b>", "tap", "1/2", "avoided", "avoided"]]
     page = render_html(
         s,
         figures={"sensitivity": "<svg id='x'></svg>"},
@@ -116,6 +119,7 @@ def test_html_is_self_contained_and_shows_the_numbers_and_assumptions():
     )
     assert not re.search(r"""(src|href)=["'](?!#)""", page)
     assert "<svg id='x'></svg>" in page and "<b>evil" not in page
+    assert "<td>&lt;b&gt;evil&lt;/b&gt;</td>" in page
     e = s["effectivity"]
     assert f"{e['avoided']} of {e['collisions']}" in page
     assert f"{e['mean_delta_v_kmh']['baseline']:.1f}" in page
@@ -138,3 +142,54 @@ def test_sweep_section_and_figure():
     page = render_html(_summary(sweep), figures={}, case_rows=[], assumptions=[])
     assert "Parameter sweep" in page and "v00002" in page
     assert figure_sweep([]) is None
+
+
+HOSTILE_TITLE = "<script>alert(1)</script><img src=x onerror=alert(2)>"
+HOSTILE_DESCRIPTION = "ends the cell early </td></table><script>alert(3)</script>"
+
+
+class _Elements(HTMLParser):
+    """Element names, attribute values and text of a page, as a browser would parse them."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tags: list[str] = []
+        self.attrs: list[str] = []
+        self.text: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append(tag)
+        self.attrs += [v or "" for _, v in attrs]
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def test_case_text_reaches_the_report_only_as_text(tmp_path):
+    """A study on an id-safe copy of a library case whose title and description are markup:
+    report.html holds them as text (escaped), never as elements."""
+    import msgspec
+
+    from crashviz.case import default_case_path, load_case, save_case
+    from crashviz.study import run_study
+
+    case = load_case(default_case_path())
+    hostile = msgspec.structs.replace(
+        case, id="xss_probe", title=HOSTILE_TITLE, description=HOSTILE_DESCRIPTION
+    )
+    src = tmp_path / "cases" / "xss_probe.toml"
+    src.parent.mkdir()
+    save_case(hostile, src)
+    out = tmp_path / "out <b>dir</b>"
+    run_study([src], out, workers=1, progress=False)
+    page = (out / "report.html").read_text(encoding="utf-8")
+
+    for raw in ("<script", "<img", "</td></table>", "<b>dir"):
+        assert raw not in page
+    assert html.escape(HOSTILE_TITLE, quote=True) in page  # the title is there, escaped
+    parsed = _Elements()
+    parsed.feed(page)
+    assert "script" not in parsed.tags and "img" not in parsed.tags
+    # as a browser reads it: the title is the tooltip text of the case cell, verbatim
+    assert HOSTILE_TITLE in parsed.attrs
+    assert "xss_probe" in "".join(parsed.text)
