@@ -515,3 +515,23 @@ def test_colour_limit_rounds_up_by_at_most_half(x):
     lim = nice_limit(x)
     assert lim >= max(x, 0.1) - 1e-12
     assert lim <= 1.5 * max(x, 0.1) + 1e-12
+
+
+def test_case_text_in_the_app_panels_is_escaped(tmp_path):
+    # viser renders markdown and HTML panels unsanitised: a vehicle name from the case must
+    # arrive as text, not as an element
+    import msgspec
+
+    from crashviz.app.gui import page_title, readouts_markdown
+    from crashviz.app.state import AppState
+    from crashviz.case import default_case_path, load_case, save_case
+
+    bad = "<img src=x onerror=alert(2)>"
+    case = load_case(default_case_path())
+    vehicles = [msgspec.structs.replace(case.vehicles[0], name=bad), *case.vehicles[1:]]
+    path = tmp_path / "xss_app.toml"
+    save_case(msgspec.structs.replace(case, id="xss_app", vehicles=vehicles), path)
+    state = AppState.from_path(path)
+    md = readouts_markdown(state)
+    assert "<img" not in md and "&lt;img src=x onerror=alert(2)&gt;" in md
+    assert page_title(state) == "crashviz \u2014 xss_app"

@@ -12,6 +12,7 @@ the state cannot chase each other.
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections.abc import Callable
@@ -20,6 +21,7 @@ from pathlib import Path
 
 from crashviz.app.scene import ExplorerScene, legend_html, wxyz_yaw
 from crashviz.app.state import AppState
+from crashviz.htmltext import esc
 from crashviz.units import deg
 
 READOUT_ROWS = (
@@ -51,17 +53,42 @@ def library_cases() -> dict[str, Path]:
     return {p.name: p for p in files}
 
 
+def page_title(state: AppState) -> str:
+    """The browser tab's title: "crashviz" and the open case's id (just "crashviz" without one)."""
+    sc = state.scenario
+    return f"crashviz \u2014 {sc.case_id}" if state.loaded and sc is not None else "crashviz"
+
+
+def show_title(client, title: str) -> None:
+    """Put ``title`` in one tab's title bar and panel label.
+
+    viser 1.1.1 has no API for the document title (its page says "Viser"), so the title is set by
+    the client-side script message viser itself uses to ship plotly.js; ``json.dumps`` makes the
+    title a JavaScript string literal, so a case id cannot inject code.
+    """
+    from viser._messages import RunJavascriptMessage
+
+    client.gui.set_panel_label(title)
+    client.gui._websock_interface.queue_message(
+        RunJavascriptMessage(source=f"document.title = {json.dumps(title)};")
+    )
+
+
 def readouts_markdown(state: AppState) -> str:
-    """The explorer readouts as one markdown block (what the page shows, word for word)."""
+    """The explorer readouts as one markdown block (what the page shows, word for word).
+
+    viser renders markdown with raw HTML enabled, so text from the case (vehicle names, titles,
+    validation messages quoting the file) goes through :func:`crashviz.htmltext.esc`.
+    """
     r = state.readouts
     if not state.loaded:
-        return f"**Case error**\n\n{r.get('status', state.case_error)}"
-    lines = [f"**{r.get('status', '')}**", ""]
+        return f"**Case error**\n\n{esc(r.get('status', state.case_error))}"
+    lines = [f"**{esc(r.get('status', ''))}**", ""]
     if r.get("poi_note"):
-        lines += [f"_{r['poi_note']}_", ""]
+        lines += [f"_{esc(r['poi_note'])}_", ""]
     assert state.scenario is not None  # loaded
     if "delta_v_1" in r:
-        n1, n2 = (v.name for v in state.scenario.vehicles)
+        n1, n2 = (esc(v.name) for v in state.scenario.vehicles)
         lines += [
             f"| | 1: {n1} | 2: {n2} |",
             "|---|---|---|",
@@ -70,7 +97,7 @@ def readouts_markdown(state: AppState) -> str:
             lines.append(f"| {label} | {r[key + '_1']} | {r[key + '_2']} |")
         lines += ["", f"Energy lost: {r['energy']}"]
     if state.message:
-        lines += ["", f"> {state.message}"]
+        lines += ["", f"> {esc(state.message)}"]
     return "\n".join(lines)
 
 
@@ -263,6 +290,9 @@ class Session:
 
     # ------------------------------------------------------------------ drawing
     def _rebuild_scene(self) -> None:
+        # every case change comes through here, so the tab title follows the open case
+        if self.client is not None:
+            show_title(self.client, page_title(self.state))
         if self.explorer is not None:
             self.explorer.remove()
             self.explorer = None
@@ -284,7 +314,9 @@ class Session:
         self._syncing = True
         try:
             self.case_error_md.visible = bool(s.case_error)
-            self.case_error_md.content = f"**Case error:** {s.case_error}" if s.case_error else ""
+            self.case_error_md.content = (
+                f"**Case error:** {esc(s.case_error)}" if s.case_error else ""
+            )
             if s.loaded:
                 self.poi_x.value = round(s.poi[0], 4)
                 self.poi_y.value = round(s.poi[1], 4)

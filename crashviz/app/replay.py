@@ -20,6 +20,7 @@ import numpy as np
 
 from crashviz.app.scene import VEHICLE_COLOURS, add_car, add_occluders, add_road, yaw_wxyz
 from crashviz.app.state import SYSTEM_LABELS, SYSTEMS, AppState
+from crashviz.htmltext import esc
 from crashviz.units import ms_to_kmh
 
 if TYPE_CHECKING:
@@ -175,7 +176,7 @@ def plot_data(run) -> tuple[np.ndarray, ...]:
 def replay_markdown(state: AppState) -> str:
     r = state.replay_readouts
     if not r:
-        return f"_{state.message or 'No replay yet.'}_"
+        return f"_{esc(state.message or 'No replay yet.')}_"
     lines = [
         f"**{r['system']}** - {r['time']}",
         "",
@@ -287,12 +288,12 @@ class ReplayPanel:
     def _export(self, client) -> None:
         s = self.state
         if not s.ensure_replay():
-            self.export_info.content = f"Export failed: {s.message}"
+            self.export_info.content = f"Export failed: {esc(s.message)}"
             return
         try:
             html = export_html(s)
         except Exception as exc:  # noqa: BLE001
-            self.export_info.content = f"Export failed: {exc}"
+            self.export_info.content = f"Export failed: {esc(exc)}"
             return
         assert s.scenario is not None  # replay runs exist only for a loaded case
         name = f"crashviz-replay-{s.scenario.case_id}-{s.replay.system}.html"
@@ -305,7 +306,7 @@ class ReplayPanel:
             where = f"Could not write {path}: {exc}"
         if client is not None:
             client.send_file_download(name, html.encode("utf-8"))
-        self.export_info.content = where
+        self.export_info.content = esc(where)  # the path is text (markdown renders raw HTML)
         self.last_export = path
 
     # ------------------------------------------------------------------ drawing

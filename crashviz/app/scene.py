@@ -19,6 +19,7 @@ import numpy as np
 
 from crashviz.app.carmesh import PART_NAMES, car_vertices, load_car_parts
 from crashviz.app.state import AppState, SensitivityMap
+from crashviz.htmltext import esc
 
 if TYPE_CHECKING:  # viser is imported by the app at run time; the scene only needs its types
     import viser
@@ -522,14 +523,15 @@ def map_image_rgba(m: SensitivityMap) -> np.ndarray:
 
 
 def legend_html(m: SensitivityMap | None, vehicle_name: str) -> str:
-    """HTML colour bar [km/h] for the map (GUI side)."""
+    """HTML colour bar [km/h] for the map (GUI side); the vehicle name comes from the case, so it
+    is escaped (viser renders this HTML unsanitised)."""
     if m is None:
         return "<div style='font-size:0.8em'>No map</div>"
     lim = nice_limit(m.limit_kmh)
     ref = "current result" if m.reference == "current" else "reconstruction"
     return (
         "<div style='font-size:0.8em;line-height:1.3'>"
-        f"delta-v of <b>{vehicle_name}</b> minus the {ref} ({m.reference_kmh:.1f} km/h), km/h"
+        f"delta-v of <b>{esc(vehicle_name)}</b> minus the {ref} ({m.reference_kmh:.1f} km/h), km/h"
         "<div style='height:12px;margin:3px 0;border:1px solid #888;"
         "background:linear-gradient(to right,#2166ac,#f7f7f7,#b2182b)'></div>"
         "<div style='display:flex;justify-content:space-between'>"

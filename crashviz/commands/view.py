@@ -15,7 +15,7 @@ rule" and "Reconstruction" snap the POI and plane; readouts, the Explain panel (
 the POI sensitivity map update live. Replay: baseline versus CMS runs with sensor rays.
 
 Without CASE the default case opens; the Case dropdown switches among the cases in cases/.
-The server binds 127.0.0.1 unless --host says otherwise. Stop it with Ctrl-C.
+The server binds 127.0.0.1 unless --host says otherwise. Stop it with Ctrl+C.
 """
 
 
@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
         app = serve(args.case, host=args.host, port=args.port)
     except OSError as exc:
         raise UsageError(f"--port {args.port}: cannot listen on {args.host}: {exc}") from exc
-    print(f"crashviz view: serving at {app.url}", flush=True)
+    # the URL stays the first token after "serving at" (tests/browser/conftest.py reads it)
+    print(f"crashviz view: serving at {app.url} (press Ctrl+C to stop)", flush=True)
     if args.case is not None:
         print(f"crashviz view: case {args.case}", flush=True)
     try:

@@ -89,6 +89,7 @@ class ViewServer:
                 break
             m = re.search(r"serving at (http://\S+)", line)
             if m:
+                self.url_line = line.strip()
                 return m.group(1)
         err = self.proc.stderr.read() if self.proc.poll() is not None else ""
         raise RuntimeError(f"crashviz view printed no URL: {err}")

@@ -99,3 +99,27 @@ def test_two_tabs_work_independently_and_a_broken_case_is_shown(open_tab, tmp_pa
     x = round(poi[0] + 0.3, 2)
     set_number(a, "POI x [m]", x)
     wait_text(a, delta_v_row((x, y)))
+
+
+def test_the_page_title_names_crashviz_and_follows_the_open_case(open_tab):
+    page = open_tab()
+    default_id = load_case(default_case_path()).id
+    page.wait_for_function("id => document.title.includes(id)", arg=default_id)
+    assert "crashviz" in page.title() and default_id in page.title()
+    # opening another library case retitles the tab
+    other = sorted(
+        p for p in default_case_path().parent.glob("*.toml") if p != default_case_path()
+    )[0]
+    other_id = load_case(other).id
+    row = page.locator("div.mantine-Flex-root", has=page.locator("label:text-is('Case file')"))
+    box = row.locator("input").first
+    box.fill(str(other))
+    box.press("Tab")
+    page.wait_for_timeout(500)  # let the typed path reach the server before the click
+    page.get_by_role("button", name="Open case file").click()
+    page.wait_for_function("id => document.title.includes(id)", arg=other_id)
+    assert "crashviz" in page.title() and default_id not in page.title()
+
+
+def test_the_url_line_says_how_to_stop_the_server(view_server):
+    assert "Ctrl+C" in view_server.url_line and "stop" in view_server.url_line
