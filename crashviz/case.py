@@ -16,25 +16,31 @@ A case is one two-vehicle junction collision as a reconstruction would describe 
 Units (schema docs in docs/cases.md): positions and lengths m, angles rad (counter-clockwise from
 +x), speeds m/s, yaw rates rad/s, accelerations m/s^2, times s, masses kg, inertias kg m^2.
 
-Every problem is reported as ``<file>: <field path>: <rule>``, e.g.
-``cases/x.toml: vehicles[0].mass: must be > 0``; :func:`validate_file` lists all problems it finds
-(structure first; the semantic rules run once the structure is sound).
+Every problem is reported as ``<file>: <field path>: <rule>`` (:class:`crashviz.errors.Problem`),
+e.g. ``cases/x.toml: vehicles[0].mass: must be > 0``; :func:`validate_file` lists all problems it
+finds (structure first; the semantic rules run once the structure is sound).
+
+This module is the schema: data and field rules, no physics. The loaders here check the schema
+(``rules=schema_problems``); :mod:`crashviz.casetools` has the same loaders with the full
+validation (the pre-crash motion must lead to the collision configuration, the ``[simulation]``
+table must be one the simulation reads): use those to load a case for analysis.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import re
-import types
-import typing
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path as FsPath
 from typing import Any, Literal
 
 import msgspec
+import msgspec.inspect as mi
 import numpy as np
+import shapely
 
+from crashviz.errors import InputError, Problem
+from crashviz.formats import FORMATS, Format, decode_table, format_of, toml_dumps
 from crashviz.motion import (
     ArcSegment,
     ClothoidSegment,
@@ -42,8 +48,7 @@ from crashviz.motion import (
     SpeedSpec,
     VehicleMotion,
 )
-from crashviz.units import deg, wrap_angle
-from crashviz.vehicle import Vehicle
+from crashviz.vehicle import Vehicle, outline_world
 
 __all__ = [
     "Case",
@@ -53,23 +58,26 @@ __all__ = [
     "Contact",
     "Occluder",
     "Precrash",
+    "Problem",
     "Road",
     "RoadLine",
+    "Rules",
     "Vehicle",
     "DEFAULT_CASE_ID",
-    "case_impact",
-    "collision_from_motion",
-    "collision_outlines",
-    "complete_case",
+    "case_files",
+    "convert_case",
     "default_case_path",
     "dumps_case",
     "library_dir",
     "load_case",
     "load_cases",
     "loads_case",
-    "resolve_contact",
+    "parse_case",
+    "physics_ready",
     "save_case",
-    "validate_case",
+    "schema_problems",
+    "structure_problems",
+    "toml_dumps",
     "validate_file",
     "validate_paths",
 ]
@@ -195,18 +203,13 @@ class Case(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
     def outline(self, i: int, x, y, heading) -> np.ndarray:
         """Outline corners [m] of vehicle ``i`` at the given pose(s), shape (..., 4, 2)."""
-        from crashviz.vehicle import outline_world
-
         v = self.vehicles[i]
         return outline_world(v.length, v.width, v.cog_to_front, x, y, heading)
 
 
-class CaseError(ValueError):
-    """A case file breaks the schema or a rule; ``problems`` lists every message found."""
-
-    def __init__(self, problems: list[str]):
-        self.problems = list(problems)
-        super().__init__("\n".join(self.problems))
+class CaseError(InputError):
+    """A case file breaks the schema or a rule; ``problems`` lists every :class:`Problem` found
+    (the one input error type, :class:`crashviz.errors.InputError`, named for cases)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -227,338 +230,383 @@ def default_case_path() -> FsPath:
 # --------------------------------------------------------------------------------------------
 # Structural checking with every problem listed
 # --------------------------------------------------------------------------------------------
-
-_AT = re.compile(r"^(.*) - at `\$(.*)`$")
-
-
-def _fmt_path(path: str) -> str:
-    return path[1:] if path.startswith(".") else path
+#
+# The decoded file (builtins) is walked along msgspec's type information of :class:`Case`, so
+# every problem's field path comes from the walk itself (msgspec alone stops at the first
+# problem, and its messages would have to be parsed for the path).
 
 
-def _msgspec_problem(exc: Exception, path: str) -> str:
-    msg = str(exc)
-    m = _AT.match(msg)
-    sub = ""
-    if m:
-        msg, sub = m.group(1), m.group(2)
-    full = _fmt_path(path + sub)
-    m2 = re.match(r"Object contains unknown field `(.*)`", msg)
-    if m2:
-        return f"{_fmt_path(full + '.' + m2.group(1))}: unknown field"
-    m2 = re.match(r"Object missing required field `(.*)`", msg)
-    if m2:
-        return f"{_fmt_path(full + '.' + m2.group(1))}: missing required field"
-    m2 = re.match(r"Invalid enum value (.*)", msg)
-    if m2:
-        return f"{full or '(top level)'}: invalid value {m2.group(1)}"
-    msg = msg[:1].lower() + msg[1:]
-    return f"{full or '(top level)'}: {msg.replace('`', '')}"
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
 
 
-def _config(cls: type) -> Any:
-    return cls.__struct_config__  # type: ignore[attr-defined]
+def _type_name(t: mi.Type) -> str:
+    """The JSON-ish name of a type, as msgspec's own messages spell it."""
+    if isinstance(t, mi.UnionType):
+        return " | ".join(_type_name(a) for a in t.types)
+    if isinstance(t, mi.LiteralType):
+        return _value_name(t.values[0])
+    names: list[tuple[type, str]] = [
+        (mi.FloatType, "float"),
+        (mi.IntType, "int"),
+        (mi.StrType, "str"),
+        (mi.BoolType, "bool"),
+        (mi.NoneType, "null"),
+        (mi.ListType, "array"),
+        (mi.TupleType, "array"),
+        (mi.DictType, "object"),
+        (mi.StructType, "object"),
+    ]
+    return next((n for cls, n in names if isinstance(t, cls)), type(t).__name__)
 
 
-def _struct_types(tp) -> list[type]:
-    """Struct classes inside a (possibly Optional / union) annotation."""
-    if isinstance(tp, type) and issubclass(tp, msgspec.Struct):
-        return [tp]
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        return [t for a in typing.get_args(tp) for t in _struct_types(a)]
-    return []
+def _value_name(v: Any) -> str:
+    if v is None:
+        return "null"
+    for cls, n in ((bool, "bool"), (int, "int"), (float, "float"), (str, "str")):
+        if isinstance(v, cls):
+            return n
+    if isinstance(v, list | tuple):
+        return "array"
+    if isinstance(v, dict):
+        return "object"
+    return type(v).__name__
 
 
-def _check_structure(raw: Any, tp: Any, path: str, out: list[str]) -> None:
-    """Append one message per structural problem (recursing so that independent problems in
-    different fields are all reported, where msgspec alone stops at the first)."""
-    try:
-        msgspec.convert(raw, tp)
-        return
-    except msgspec.ValidationError as exc:
-        first = exc
-    structs = _struct_types(tp)
-    if isinstance(raw, dict) and structs:
-        cls = structs[0]
-        if len(structs) > 1:  # tagged union: pick the class by its tag
-            tag_field = _config(structs[0]).tag_field
-            match = [s for s in structs if _config(s).tag == raw.get(tag_field)]
-            if not match:
-                out.append(_msgspec_problem(first, path))
-                return
-            cls = match[0]
-        fields = msgspec.structs.fields(cls)
-        names = {f.encode_name for f in fields}
-        tag_field = _config(cls).tag_field
+def _leaf_ok(raw: Any, t: mi.Type) -> bool:
+    if isinstance(t, mi.FloatType):
+        return isinstance(raw, int | float) and not isinstance(raw, bool)
+    if isinstance(t, mi.IntType):
+        return isinstance(raw, int) and not isinstance(raw, bool)
+    if isinstance(t, mi.StrType):
+        return isinstance(raw, str)
+    if isinstance(t, mi.BoolType):
+        return isinstance(raw, bool)
+    if isinstance(t, mi.NoneType):
+        return raw is None
+    return isinstance(t, mi.AnyType)
+
+
+def _check_struct(raw: dict, t: mi.StructType, path: str, out: list[Problem]) -> None:
+    names = {f.encode_name for f in t.fields}
+    if t.forbid_unknown_fields:
         for key in raw:
-            if key not in names and key != tag_field:
-                out.append(f"{_fmt_path(f'{path}.{key}')}: unknown field")
-        for f in fields:
-            sub = f"{path}.{f.encode_name}"
-            if f.encode_name not in raw:
-                if f.default is msgspec.NODEFAULT and f.default_factory is msgspec.NODEFAULT:
-                    out.append(f"{_fmt_path(sub)}: missing required field")
-                continue
-            _check_structure(raw[f.encode_name], f.type, sub, out)
-        return
-    if isinstance(raw, list) and typing.get_origin(tp) is list:
-        (item,) = typing.get_args(tp)
-        for i, v in enumerate(raw):
-            _check_structure(v, item, f"{path}[{i}]", out)
-        return
-    out.append(_msgspec_problem(first, path))
+            if key not in names and key != t.tag_field:
+                out.append(Problem(_join(path, key), "unknown field"))
+    for f in t.fields:
+        sub = _join(path, f.encode_name)
+        if f.encode_name not in raw:
+            if f.required:
+                out.append(Problem(sub, "missing required field"))
+            continue
+        _check_structure(raw[f.encode_name], f.type, sub, out)
+
+
+def _check_union(raw: Any, t: mi.UnionType, path: str, out: list[Problem]) -> bool:
+    """Check a union member chosen by the value; False if no member fits its kind."""
+    if raw is None and any(isinstance(a, mi.NoneType) for a in t.types):
+        return True
+    structs = [a for a in t.types if isinstance(a, mi.StructType)]
+    if structs and isinstance(raw, dict):
+        tag_field = structs[0].tag_field
+        if len(structs) > 1 and tag_field is not None:  # tagged union: the tag picks the class
+            if tag_field not in raw:
+                out.append(Problem(_join(path, tag_field), "missing required field"))
+                return True
+            match = [s for s in structs if s.tag == raw[tag_field]]
+            if not match:
+                out.append(Problem(_join(path, tag_field), f"invalid value {raw[tag_field]!r}"))
+                return True
+            structs = match
+        _check_struct(raw, structs[0], path, out)
+        return True
+    others = [a for a in t.types if not isinstance(a, mi.NoneType)]
+    if len(others) == 1 and not isinstance(others[0], mi.StructType):
+        before = len(out)
+        _check_structure(raw, others[0], path, out)
+        # a wrong kind of value names the whole union, as msgspec does ("array | null")
+        if len(out) == before + 1 and out[-1].rule.startswith("expected "):
+            out[-1] = Problem(path or "(top level)", _expected(t, raw))
+        return True
+    return any(_leaf_ok(raw, a) for a in others)
+
+
+def _expected(t: mi.Type, raw: Any) -> str:
+    return f"expected {_type_name(t)}, got {_value_name(raw)}"
+
+
+def _check_structure(raw: Any, t: mi.Type, path: str, out: list[Problem]) -> None:
+    """Append one :class:`Problem` per structural problem of ``raw`` against the type ``t``
+    (recursing, so that independent problems in different fields are all reported)."""
+    where = path or "(top level)"
+    if isinstance(t, mi.UnionType):
+        if not _check_union(raw, t, path, out):
+            out.append(Problem(where, _expected(t, raw)))
+    elif isinstance(t, mi.StructType):
+        if isinstance(raw, dict):
+            _check_struct(raw, t, path, out)
+        else:
+            out.append(Problem(where, _expected(t, raw)))
+    elif isinstance(t, mi.ListType):
+        if isinstance(raw, list):
+            for i, v in enumerate(raw):
+                _check_structure(v, t.item_type, f"{path}[{i}]", out)
+        else:
+            out.append(Problem(where, _expected(t, raw)))
+    elif isinstance(t, mi.TupleType):
+        if not isinstance(raw, list | tuple):
+            out.append(Problem(where, _expected(t, raw)))
+        elif len(raw) != len(t.item_types):
+            out.append(Problem(where, f"expected array of length {len(t.item_types)}, got {len(raw)}"))
+        else:
+            for i, (v, it) in enumerate(zip(raw, t.item_types, strict=True)):
+                _check_structure(v, it, f"{path}[{i}]", out)
+    elif isinstance(t, mi.DictType):
+        if isinstance(raw, dict):
+            for k, v in raw.items():
+                _check_structure(k, t.key_type, path, out)
+                _check_structure(v, t.value_type, _join(path, str(k)), out)
+        else:
+            out.append(Problem(where, _expected(t, raw)))
+    elif isinstance(t, mi.LiteralType):
+        if raw not in t.values or type(raw) is not type(t.values[0]):
+            if isinstance(raw, type(t.values[0])) and not isinstance(raw, bool):
+                out.append(Problem(where, f"invalid value {raw!r}"))
+            else:
+                out.append(Problem(where, _expected(t, raw)))
+    elif not _leaf_ok(raw, t):
+        out.append(Problem(where, _expected(t, raw)))
+
+
+def structure_problems(raw: dict[str, Any]) -> list[Problem]:
+    """Every structural problem of a decoded case file ([] if msgspec can convert it)."""
+    out: list[Problem] = []
+    _check_structure(raw, mi.type_info(Case), "", out)
+    return out
+
+
+def convert_case(raw: dict[str, Any]) -> tuple[Case | None, list[Problem]]:
+    """The :class:`Case` of a decoded file, or the structural problems that prevent it."""
+    problems = structure_problems(raw)
+    if problems:
+        return None, problems
+    try:
+        return msgspec.convert(raw, Case), []
+    except msgspec.ValidationError as exc:  # a rule the walk above does not know: say it whole
+        return None, [Problem("(top level)", str(exc))]
 
 
 # --------------------------------------------------------------------------------------------
-# Semantic rules
+# Semantic rules of the schema (field values; no physics: see crashviz.casetools for the rules
+# that compare the pre-crash motion with the collision configuration)
 # --------------------------------------------------------------------------------------------
 
 
-def _finite_walk(obj: Any, path: str, out: list[str]) -> None:
+def _finite_walk(obj: Any, path: str, out: list[Problem]) -> None:
     if isinstance(obj, float):
         if not math.isfinite(obj):
-            out.append(f"{_fmt_path(path)}: must be finite")
+            out.append(Problem(path, "must be finite"))
     elif isinstance(obj, dict):
         for k, v in obj.items():
-            _finite_walk(v, f"{path}.{k}", out)
+            _finite_walk(v, _join(path, k), out)
     elif isinstance(obj, list | tuple):
         for i, v in enumerate(obj):
             _finite_walk(v, f"{path}[{i}]", out)
 
 
-def _polygon_problems(points: list[tuple[float, float]], path: str, out: list[str]) -> None:
-    import shapely
-
+def _polygon_problems(points: list[tuple[float, float]], path: str, out: list[Problem]) -> None:
     if len(points) < 3:
-        out.append(f"{path}: a polygon needs >= 3 points, got {len(points)}")
+        out.append(Problem(path, f"a polygon needs >= 3 points, got {len(points)}"))
         return
     poly = shapely.Polygon(points)
     if not poly.is_valid:
-        out.append(f"{path}: must be a simple polygon ({shapely.is_valid_reason(poly)})")
+        out.append(Problem(path, f"must be a simple polygon ({shapely.is_valid_reason(poly)})"))
     elif poly.area <= 0.0:
-        out.append(f"{path}: must have a positive area")
+        out.append(Problem(path, "must have a positive area"))
 
 
-def validate_case(case: Case) -> list[str]:
-    """Every semantic problem of a structurally valid case, as ``field path: rule`` strings."""
-    out: list[str] = []
-    _finite_walk(msgspec.to_builtins(case), "", out)
-    if out:
-        return out  # the geometric rules below need finite numbers
-
+def _header_problems(case: Case, out: list[Problem]) -> None:
     if case.schema != SCHEMA_VERSION:
         out.append(
-            f"schema: unsupported version {case.schema} (this crashviz reads {SCHEMA_VERSION})"
+            Problem(
+                "schema",
+                f"unsupported version {case.schema} (this crashviz reads {SCHEMA_VERSION})",
+            )
         )
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", case.id):
-        out.append("id: must be non-empty letters, digits, '_', '-', '.'")
+        out.append(Problem("id", "must be non-empty letters, digits, '_', '-', '.'"))
     if not case.title.strip():
-        out.append("title: must not be empty")
+        out.append(Problem("title", "must not be empty"))
 
+
+def _vehicle_problems(case: Case, out: list[Problem]) -> None:
     if len(case.vehicles) != 2:
-        out.append(f"vehicles: must list exactly 2 vehicles, got {len(case.vehicles)}")
+        out.append(Problem("vehicles", f"must list exactly 2 vehicles, got {len(case.vehicles)}"))
     for i, v in enumerate(case.vehicles):
         p = f"vehicles[{i}]"
         for name in ("mass", "yaw_inertia", "length", "width", "wheelbase", "cog_to_front"):
             if getattr(v, name) <= 0.0:
-                out.append(f"{p}.{name}: must be > 0")
+                out.append(Problem(f"{p}.{name}", "must be > 0"))
         if v.length > 0 and v.cog_to_front >= v.length:
-            out.append(f"{p}.cog_to_front: must be < length ({v.length} m)")
+            out.append(Problem(f"{p}.cog_to_front", f"must be < length ({v.length} m)"))
         if v.length > 0 and v.wheelbase >= v.length:
-            out.append(f"{p}.wheelbase: must be < length ({v.length} m)")
+            out.append(Problem(f"{p}.wheelbase", f"must be < length ({v.length} m)"))
 
+
+def _collision_problems(case: Case, out: list[Problem]) -> None:
     c = case.collision
     if c.penetration_time < 0.0:
-        out.append("collision.penetration_time: must be >= 0")
+        out.append(Problem("collision.penetration_time", "must be >= 0"))
     if c.first_contact_time < MIN_PRECRASH:
         out.append(
-            f"collision.first_contact_time: must be >= {MIN_PRECRASH:g} s "
-            "(the pre-crash motion starts at t = 0 and must cover at least 5 s)"
+            Problem(
+                "collision.first_contact_time",
+                f"must be >= {MIN_PRECRASH:g} s "
+                "(the pre-crash motion starts at t = 0 and must cover at least 5 s)",
+            )
         )
     if abs(c.time - (c.first_contact_time + c.penetration_time)) > 1e-9:
         out.append(
-            "collision.time: must equal first_contact_time + penetration_time "
-            f"(= {c.first_contact_time + c.penetration_time!r} s)"
+            Problem(
+                "collision.time",
+                "must equal first_contact_time + penetration_time "
+                f"(= {c.first_contact_time + c.penetration_time!r} s)",
+            )
         )
     if not 0.0 <= c.restitution <= 1.0:
-        out.append("collision.restitution: must be in [0, 1]")
+        out.append(Problem("collision.restitution", "must be in [0, 1]"))
     if c.friction < 0.0:
-        out.append("collision.friction: must be >= 0")
+        out.append(Problem("collision.friction", "must be >= 0"))
     if not 0.0 < c.road_friction <= 1.5:
-        out.append("collision.road_friction: must be in (0, 1.5]")
-    if c.contact.rule == "manual":
-        if c.contact.poi is None:
-            out.append('collision.contact.poi: required when rule = "manual"')
-        if c.contact.contact_plane_angle is None:
-            out.append('collision.contact.contact_plane_angle: required when rule = "manual"')
-    else:
-        if c.contact.poi is not None:
-            out.append(
-                'collision.contact.poi: must be omitted when rule = "geometric" (computed from the outlines)'
-            )
-        if c.contact.contact_plane_angle is not None:
-            out.append(
-                'collision.contact.contact_plane_angle: must be omitted when rule = "geometric" '
-                "(computed from the outlines)"
-            )
+        out.append(Problem("collision.road_friction", "must be in (0, 1.5]"))
+    _contact_problems(c.contact, out)
     if len(c.vehicles) != 2:
-        out.append(f"collision.vehicles: must list exactly 2 vehicles, got {len(c.vehicles)}")
-    if len(case.precrash) != 2:
-        out.append(f"precrash: must list exactly 2 vehicles, got {len(case.precrash)}")
+        out.append(
+            Problem("collision.vehicles", f"must list exactly 2 vehicles, got {len(c.vehicles)}")
+        )
 
-    motion_ok = True
-    for i, pc in enumerate(case.precrash):
-        p = f"precrash[{i}]"
-        if not pc.path.segments:
-            out.append(f"{p}.path.segments: must have at least one segment")
-            motion_ok = False
-        for j, seg in enumerate(pc.path.segments):
-            sp = f"{p}.path.segments[{j}]"
-            if seg.length <= 0.0:
-                out.append(f"{sp}.length: must be > 0")
-                motion_ok = False
-            if isinstance(seg, ArcSegment) and abs(seg.radius) < 0.5:
-                out.append(
-                    f"{sp}.radius: must be at least 0.5 m in magnitude (sign = turn direction)"
+
+def _contact_problems(ct: Contact, out: list[Problem]) -> None:
+    fields = {"poi": ct.poi, "contact_plane_angle": ct.contact_plane_angle}
+    for name, value in fields.items():
+        if ct.rule == "manual" and value is None:
+            out.append(Problem(f"collision.contact.{name}", 'required when rule = "manual"'))
+        elif ct.rule == "geometric" and value is not None:
+            out.append(
+                Problem(
+                    f"collision.contact.{name}",
+                    'must be omitted when rule = "geometric" (computed from the outlines)',
                 )
-                motion_ok = False
-            if (
-                isinstance(seg, ClothoidSegment)
-                and max(abs(seg.curvature_start), abs(seg.curvature_end)) > 2.0
-            ):
-                out.append(f"{sp}: curvature must be within +-2 1/m (radius >= 0.5 m)")
-                motion_ok = False
-        if pc.speed.initial < 0.0:
-            out.append(f"{p}.speed.initial: must be >= 0")
-            motion_ok = False
-        for j, ph in enumerate(pc.speed.phases):
-            sp = f"{p}.speed.phases[{j}]"
-            if ph.duration <= 0.0:
-                out.append(f"{sp}.duration: must be > 0")
-                motion_ok = False
-            rule = {
-                "constant": (ph.acceleration == 0.0, 'must be 0 for kind = "constant"'),
-                "accelerate": (ph.acceleration > 0.0, 'must be > 0 for kind = "accelerate"'),
-                "brake": (
-                    ph.acceleration < 0.0,
-                    'must be < 0 for kind = "brake" (a deceleration is negative)',
-                ),
-            }
-            ok, msg = rule[ph.kind]
-            if not ok:
-                out.append(f"{sp}.acceleration: {msg}")
-                motion_ok = False
+            )
 
+
+def _path_problems(path: PathSpec, p: str, out: list[Problem]) -> bool:
+    """Problems of one pre-crash path; True if it can be evaluated."""
+    ok = True
+    if not path.segments:
+        out.append(Problem(f"{p}.segments", "must have at least one segment"))
+        ok = False
+    for j, seg in enumerate(path.segments):
+        sp = f"{p}.segments[{j}]"
+        if seg.length <= 0.0:
+            out.append(Problem(f"{sp}.length", "must be > 0"))
+            ok = False
+        if isinstance(seg, ArcSegment) and abs(seg.radius) < 0.5:
+            out.append(
+                Problem(
+                    f"{sp}.radius", "must be at least 0.5 m in magnitude (sign = turn direction)"
+                )
+            )
+            ok = False
+        if (
+            isinstance(seg, ClothoidSegment)
+            and max(abs(seg.curvature_start), abs(seg.curvature_end)) > 2.0
+        ):
+            out.append(Problem(sp, "curvature must be within +-2 1/m (radius >= 0.5 m)"))
+            ok = False
+    return ok
+
+
+_PHASE_RULES = {
+    "constant": (lambda a: a == 0.0, 'must be 0 for kind = "constant"'),
+    "accelerate": (lambda a: a > 0.0, 'must be > 0 for kind = "accelerate"'),
+    "brake": (lambda a: a < 0.0, 'must be < 0 for kind = "brake" (a deceleration is negative)'),
+}
+
+
+def _speed_problems(speed: SpeedSpec, p: str, out: list[Problem]) -> bool:
+    """Problems of one speed profile; True if it can be evaluated."""
+    ok = True
+    if speed.initial < 0.0:
+        out.append(Problem(f"{p}.initial", "must be >= 0"))
+        ok = False
+    for j, ph in enumerate(speed.phases):
+        sp = f"{p}.phases[{j}]"
+        if ph.duration <= 0.0:
+            out.append(Problem(f"{sp}.duration", "must be > 0"))
+            ok = False
+        fits, msg = _PHASE_RULES[ph.kind]
+        if not fits(ph.acceleration):
+            out.append(Problem(f"{sp}.acceleration", msg))
+            ok = False
+    return ok
+
+
+def _precrash_problems(case: Case, out: list[Problem]) -> bool:
+    """Problems of the pre-crash motion; True if every motion can be evaluated."""
+    if len(case.precrash) != 2:
+        out.append(Problem("precrash", f"must list exactly 2 vehicles, got {len(case.precrash)}"))
+    ok = True
+    for i, pc in enumerate(case.precrash):
+        ok &= _path_problems(pc.path, f"precrash[{i}].path", out)
+        ok &= _speed_problems(pc.speed, f"precrash[{i}].speed", out)
+    return ok
+
+
+def _scenery_problems(case: Case, out: list[Problem]) -> None:
     for i, occ in enumerate(case.occluders):
         _polygon_problems(occ.polygon, f"occluders[{i}].polygon", out)
     if case.road is not None:
         if case.road.lane_width is not None and case.road.lane_width <= 0.0:
-            out.append("road.lane_width: must be > 0")
+            out.append(Problem("road.lane_width", "must be > 0"))
         for i, line in enumerate(case.road.lines):
             if len(line.points) < 2:
                 out.append(
-                    f"road.lines[{i}].points: a polyline needs >= 2 points, got {len(line.points)}"
+                    Problem(
+                        f"road.lines[{i}].points",
+                        f"a polyline needs >= 2 points, got {len(line.points)}",
+                    )
                 )
 
-    if case.simulation:
-        out.extend(_simulation_problems(case.simulation))
 
-    # The consistency rules need a usable motion and outline; other problems do not stop them.
+def schema_problems(case: Case) -> list[Problem]:
+    """Every problem of the field values of a structurally valid case (no physics: the rules
+    that evaluate the motion against the collision configuration are
+    :func:`crashviz.casetools.validate_case`, which runs these first)."""
+    out: list[Problem] = []
+    _finite_walk(msgspec.to_builtins(case), "", out)
+    if out:
+        return out  # the rules below need finite numbers
+    _header_problems(case, out)
+    _vehicle_problems(case, out)
+    _collision_problems(case, out)
+    _precrash_problems(case, out)
+    _scenery_problems(case, out)
+    return out
+
+
+def physics_ready(case: Case) -> bool:
+    """True if the motion and the outlines can be evaluated (the consistency rules need that;
+    other problems do not stop them)."""
+    motion_ok = _precrash_problems(case, [])
     shapes_ok = all(0.0 < v.cog_to_front < v.length and v.width > 0.0 for v in case.vehicles)
-    counts_ok = len(case.vehicles) == len(case.precrash) == len(c.vehicles) == 2
-    if not (motion_ok and shapes_ok and counts_ok):
-        return out
-    out.extend(_consistency_problems(case))
-    return out
+    counts_ok = len(case.vehicles) == len(case.precrash) == len(case.collision.vehicles) == 2
+    return motion_ok and shapes_ok and counts_ok
 
 
-def _simulation_problems(table: dict[str, Any]) -> list[str]:
-    """The ``[simulation]`` table is read by the forward simulation; ask it what it rejects."""
-    try:
-        from crashviz.simulate import params_from_mapping
-    except ImportError:  # no simulation module: the table cannot be checked here
-        return []
-    try:
-        params_from_mapping(table)
-    except ValueError as exc:
-        return [str(exc)]
-    return []
-
-
-def _consistency_problems(case: Case) -> list[str]:
-    """The pre-crash motion must lead to the collision configuration, and first contact must be
-    the first touch of the two outlines."""
-    import shapely
-
-    out: list[str] = []
-    c = case.collision
-    motions = case.motions()
-    for i, (m, cv) in enumerate(zip(motions, c.vehicles, strict=True)):
-        p = f"collision.vehicles[{i}]"
-        s_col = float(m.distance_at(c.time))
-        if s_col > m.path.length + 1e-9:
-            out.append(
-                f"precrash[{i}].path: ends after {m.path.length:.3f} m but the vehicle reaches the "
-                f"collision at {s_col:.3f} m (the path must cover the pre-crash motion)"
-            )
-        x, y, h = (float(a) for a in m.pose_at(c.time))
-        d = math.hypot(x - cv.position[0], y - cv.position[1])
-        if d > POSITION_TOL:
-            out.append(
-                f"{p}.position: the pre-crash motion is at [{x:.3f}, {y:.3f}] at collision.time, "
-                f"{d:.3f} m away (must be within {POSITION_TOL} m)"
-            )
-        dh = abs(deg(wrap_angle(h - cv.heading)))
-        if dh > HEADING_TOL_DEG:
-            out.append(
-                f"{p}.heading: the pre-crash motion has heading {h:.5f} rad at collision.time, "
-                f"{dh:.3f} deg away (must be within {HEADING_TOL_DEG} deg)"
-            )
-        vx, vy = (float(a) for a in m.velocity_at(c.first_contact_time))
-        dv = math.hypot(vx - cv.velocity[0], vy - cv.velocity[1])
-        if dv > VELOCITY_TOL:
-            out.append(
-                f"{p}.velocity: the pre-crash motion has [{vx:.3f}, {vy:.3f}] m/s at "
-                f"first_contact_time, {dv:.3f} m/s away (must be within {VELOCITY_TOL} m/s)"
-            )
-        w = float(m.yaw_rate_at(c.first_contact_time))
-        if abs(w - cv.yaw_rate) > YAW_RATE_TOL:
-            out.append(
-                f"{p}.yaw_rate: the pre-crash motion has {w:.4f} rad/s at first_contact_time "
-                f"(must be within {YAW_RATE_TOL} rad/s)"
-            )
-
-    # Outlines: apart before first contact, touching at it, overlapping at the configuration.
-    def polys(t):
-        states = [m.pose_at(t) for m in motions]
-        return [shapely.polygons(case.outline(i, *states[i])) for i in range(2)]
-
-    t_fc = c.first_contact_time
-    times = np.append(np.arange(0.0, t_fc - 1e-3, 0.02), t_fc - 1e-3)
-    a, b = polys(times)
-    hit = np.nonzero(shapely.intersects(a, b))[0]
-    if len(hit):
-        out.append(
-            f"collision.first_contact_time: the outlines already overlap at t = {times[hit[0]]:.3f} s "
-            "(first contact must be the first touch of the two outlines)"
-        )
-    a, b = polys(t_fc)
-    gap = a.distance(b)
-    if gap > TOUCH_TOL:
-        out.append(
-            f"collision.first_contact_time: the outlines are {gap:.3f} m apart at first contact "
-            f"(must touch within {TOUCH_TOL} m)"
-        )
-    if c.contact.rule == "geometric" and c.penetration_time > 0.0:
-        cfg = [
-            shapely.Polygon(case.outline(i, *cv.position, cv.heading))
-            for i, cv in enumerate(c.vehicles)
-        ]
-        if cfg[0].intersection(cfg[1]).area <= 0.0:
-            out.append(
-                "collision.vehicles: the outlines do not overlap at the collision configuration, "
-                "so the geometric rule has no overlap to place the POI in"
-            )
-    return out
+Rules = Callable[[Case], list[Problem]]
+"""A validation of a converted case: the schema's own (:func:`schema_problems`) or the full one
+with the physics consistency (:func:`crashviz.casetools.validate_case`)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -566,36 +614,24 @@ def _consistency_problems(case: Case) -> list[str]:
 # --------------------------------------------------------------------------------------------
 
 
-def _decode_raw(data: bytes | str, fmt: str) -> Any:
+def _format(fmt: str | Format) -> Format:
+    return fmt if isinstance(fmt, Format) else FORMATS[f".{fmt}"]
+
+
+def parse_case(
+    data: bytes | str, fmt: str | Format, name: str, rules: Rules = schema_problems
+) -> tuple[Case | None, list[Problem]]:
+    """The case of a file's content and every problem found (each naming ``name``)."""
     if isinstance(data, str):
         data = data.encode()
-    if fmt == "toml":
-        return msgspec.toml.decode(data)
-    return msgspec.json.decode(data)
-
-
-def _format_of(path: FsPath | str) -> str:
-    suffix = FsPath(path).suffix.lower()
-    if suffix == ".toml":
-        return "toml"
-    if suffix == ".json":
-        return "json"
-    raise CaseError([f"{path}: unknown case format {suffix!r} (use .toml or .json)"])
-
-
-def _parse(data: bytes | str, fmt: str, name: str) -> tuple[Case | None, list[str]]:
     try:
-        raw = _decode_raw(data, fmt)
-    except (msgspec.DecodeError, UnicodeDecodeError) as exc:
-        return None, [f"{name}: not valid {fmt.upper()}: {exc}"]
-    if not isinstance(raw, dict):
-        return None, [f"{name}: the top level must be a table / object"]
-    problems: list[str] = []
-    _check_structure(raw, Case, "", problems)
-    if problems:
-        return None, [f"{name}: {p}" for p in problems]
-    case = msgspec.convert(raw, Case)
-    return case, [f"{name}: {p}" for p in validate_case(case)]
+        raw = decode_table(data, _format(fmt), name)
+    except InputError as exc:
+        return None, exc.problems
+    case, problems = convert_case(raw)
+    if case is not None:
+        problems = rules(case)
+    return case, [p.in_file(name) for p in problems]
 
 
 def _display(path: FsPath | str) -> str:
@@ -606,18 +642,25 @@ def _display(path: FsPath | str) -> str:
         return str(path)
 
 
-def validate_file(path: FsPath | str) -> list[str]:
-    """Every problem of one case file, each prefixed with the file name ([] if valid)."""
+def _read(path: FsPath | str, name: str) -> tuple[bytes, Format]:
+    try:
+        fmt = format_of(path, "case")
+    except InputError as exc:
+        raise CaseError(exc.problems) from None
+    try:
+        return FsPath(path).read_bytes(), fmt
+    except OSError as exc:
+        raise CaseError(Problem("", f"cannot read: {exc.strerror or exc}", name)) from None
+
+
+def validate_file(path: FsPath | str, rules: Rules = schema_problems) -> list[str]:
+    """Every problem of one case file as ``file: field.path: rule`` ([] if valid)."""
     name = _display(path)
     try:
-        fmt = _format_of(path)
+        data, fmt = _read(path, name)
     except CaseError as exc:
-        return exc.problems
-    try:
-        data = FsPath(path).read_bytes()
-    except OSError as exc:
-        return [f"{name}: cannot read: {exc.strerror or exc}"]
-    return _parse(data, fmt, name)[1]
+        return exc.messages
+    return [str(p) for p in parse_case(data, fmt, name, rules)[1]]
 
 
 def case_files(paths: Iterable[FsPath | str]) -> list[FsPath]:
@@ -626,45 +669,51 @@ def case_files(paths: Iterable[FsPath | str]) -> list[FsPath]:
     for p in paths:
         p = FsPath(p)
         if p.is_dir():
-            files.extend(sorted(q for q in p.iterdir() if q.suffix.lower() in (".toml", ".json")))
+            files.extend(sorted(q for q in p.iterdir() if q.suffix.lower() in FORMATS))
         else:
             files.append(p)
     return files
 
 
-def validate_paths(paths: Iterable[FsPath | str]) -> dict[str, list[str]]:
+def validate_paths(
+    paths: Iterable[FsPath | str], rules: Rules = schema_problems
+) -> dict[str, list[str]]:
     """Problems per file for files and folders (folders: every *.toml and *.json inside)."""
-    return {_display(f): validate_file(f) for f in case_files(paths)}
+    return {_display(f): validate_file(f, rules) for f in case_files(paths)}
 
 
-def loads_case(data: bytes | str, fmt: Literal["toml", "json"], name: str = "<case>") -> Case:
+def loads_case(
+    data: bytes | str,
+    fmt: Literal["toml", "json"],
+    name: str = "<case>",
+    rules: Rules = schema_problems,
+) -> Case:
     """Parse and validate a case from text; raises :class:`CaseError` listing every problem."""
-    case, problems = _parse(data, fmt, name)
+    case, problems = parse_case(data, fmt, name, rules)
     if problems or case is None:
         raise CaseError(problems)
     return case
 
 
-def load_case(path: FsPath | str) -> Case:
+def load_case(path: FsPath | str, rules: Rules = schema_problems) -> Case:
     """Load and validate a case file (.toml or .json); raises :class:`CaseError`."""
     name = _display(path)
-    fmt = _format_of(path)
-    try:
-        data = FsPath(path).read_bytes()
-    except OSError as exc:
-        raise CaseError([f"{name}: cannot read: {exc.strerror or exc}"]) from exc
-    return loads_case(data, fmt, name)  # type: ignore[arg-type]
+    data, fmt = _read(path, name)
+    case, problems = parse_case(data, fmt, name, rules)
+    if problems or case is None:
+        raise CaseError(problems)
+    return case
 
 
-def load_cases(directory: FsPath | str | None = None) -> list[Case]:
+def load_cases(directory: FsPath | str | None = None, rules: Rules = schema_problems) -> list[Case]:
     """All cases of a folder (default: the shipped library), sorted by id; raises
     :class:`CaseError` listing the problems of every invalid file."""
     directory = library_dir() if directory is None else FsPath(directory)
     cases: list[Case] = []
-    problems: list[str] = []
+    problems: list[Problem] = []
     for f in case_files([directory]):
         try:
-            cases.append(load_case(f))
+            cases.append(load_case(f, rules))
         except CaseError as exc:
             problems.extend(exc.problems)
     if problems:
@@ -674,234 +723,16 @@ def load_cases(directory: FsPath | str | None = None) -> list[Case]:
 
 def dumps_case(case: Case, fmt: Literal["toml", "json"] = "toml") -> str:
     """Case as TOML or JSON text; loading it back gives an equal Case (floats as shortest repr)."""
-    if fmt == "json":
-        return msgspec.json.format(msgspec.json.encode(case), indent=2).decode() + "\n"
-    return toml_dumps(msgspec.to_builtins(case))
+    encode = _format(fmt).encode
+    assert encode is not None
+    return encode(msgspec.to_builtins(case))
 
 
 def save_case(case: Case, path: FsPath | str) -> None:
     """Write a case; the format follows the suffix (.toml or .json)."""
-    fmt = _format_of(path)
-    FsPath(path).write_text(dumps_case(case, fmt), encoding="utf-8")  # type: ignore[arg-type]
-
-
-# --------------------------------------------------------------------------------------------
-# A small TOML writer (the standard library reads TOML but does not write it)
-# --------------------------------------------------------------------------------------------
-
-_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _key(k: str) -> str:
-    return k if _BARE.match(k) else json.dumps(k, ensure_ascii=False)
-
-
-def _scalar(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)  # shortest repr round-trips exactly
-    if isinstance(v, str):
-        # JSON escapes are valid TOML basic-string escapes; TOML also forbids a raw DEL
-        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_scalar(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_scalar(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def _is_table_array(v: Any) -> bool:
-    return isinstance(v, list) and len(v) > 0 and all(isinstance(x, dict) for x in v)
-
-
-def _emit_table(d: dict, prefix: list[str], lines: list[str]) -> None:
-    for k, v in d.items():
-        if v is None:
-            continue
-        if not isinstance(v, dict) and not _is_table_array(v):
-            lines.append(f"{_key(k)} = {_scalar(v)}")
-    for k, v in d.items():
-        if isinstance(v, dict):
-            name = prefix + [_key(k)]
-            lines.append("")
-            lines.append(f"[{'.'.join(name)}]")
-            _emit_table(v, name, lines)
-        elif _is_table_array(v):
-            name = prefix + [_key(k)]
-            for item in v:
-                lines.append("")
-                lines.append(f"[[{'.'.join(name)}]]")
-                _emit_table(item, name, lines)
-
-
-def toml_dumps(d: dict) -> str:
-    """TOML text for a dict of str/int/float/bool, lists and nested dicts (None values omitted)."""
-    lines: list[str] = []
-    _emit_table(d, [], lines)
-    return "\n".join(lines).lstrip("\n") + "\n"
-
-
-# --------------------------------------------------------------------------------------------
-# Physics helpers on a case
-# --------------------------------------------------------------------------------------------
-
-
-GRID_DT = 0.005  # s: overlap grid before the bisection for first contact
-
-
-def collision_from_motion(
-    vehicles: list[Vehicle], motions, t_end: float, penetration_time: float = 0.03
-) -> tuple[float, list[CollisionVehicle]] | None:
-    """First contact and the collision configuration from the pre-crash motion, by the forward
-    simulation's procedure: overlap test on a 5 ms grid from t = 0 to ``t_end`` [s], bisection
-    (:func:`crashviz.contact.first_contact_time`) in the first overlapping step, then both poses
-    moved on by ``penetration_time`` [s] with :func:`crashviz.contact.advance_pose` at the CoG
-    velocities and yaw rates of first contact. Returns ``(t_fc, [state1, state2])`` (velocities
-    and yaw rates are those of first contact), or None if the outlines never touch (or already
-    touch at t = 0)."""
-    from crashviz.contact import (
-        advance_pose,
-        first_contact_time,
-        outlines_overlap,
-        outlines_overlap_batch,
-    )
-    from crashviz.vehicle import outline_world
-
-    t = np.arange(0.0, t_end, GRID_DT)
-    outl = []
-    for v, m in zip(vehicles, motions, strict=True):
-        x, y, h = m.pose_at(t)
-        outl.append(outline_world(v.length, v.width, v.cog_to_front, x, y, h))
-    hit = outlines_overlap_batch(outl[0], outl[1])
-    if not hit.any() or hit[0]:
-        return None
-    k = int(np.argmax(hit))
-
-    def overlaps(tt: float) -> bool:
-        o = []
-        for v, m in zip(vehicles, motions, strict=True):
-            x, y, h = (float(a) for a in m.pose_at(tt))
-            o.append(outline_world(v.length, v.width, v.cog_to_front, x, y, h))
-        return outlines_overlap(o[0], o[1])
-
-    t_fc = float(first_contact_time(overlaps, float(t[k - 1]), float(t[k])))
-    states = []
-    for m in motions:
-        x, y, h, vx, vy, w = (float(a) for a in m.state_at(t_fc))
-        x2, y2, h2 = advance_pose(x, y, h, vx, vy, w, penetration_time)
-        states.append(
-            CollisionVehicle(
-                position=(float(x2), float(y2)), heading=float(h2), velocity=(vx, vy), yaw_rate=w
-            )
-        )
-    return t_fc, states
-
-
-def complete_case(data: dict[str, Any], *, name: str = "<case>", t_end: float = 60.0) -> Case:
-    """A hand-written case with its collision configuration computed from its pre-crash motion.
-
-    ``data`` is the decoded file (a dict). ``collision.time``, ``collision.first_contact_time``
-    and ``collision.vehicles`` may be missing; they are (re)computed with
-    :func:`collision_from_motion` (searching t = 0 .. ``t_end`` s) and the result is validated.
-    Raises :class:`CaseError` naming ``name`` and the fields.
-    """
-    import copy
-
-    data = copy.deepcopy(data)
-    col = data.setdefault("collision", {})
-    if isinstance(col, dict):
-        col.setdefault("time", 0.0)
-        col.setdefault("first_contact_time", 0.0)
-        col["vehicles"] = [{"position": [0.0, 0.0], "heading": 0.0, "velocity": [0.0, 0.0]}] * 2
-    problems: list[str] = []
-    _check_structure(data, Case, "", problems)
-    if problems:
-        raise CaseError([f"{name}: {p}" for p in problems])
-    case = msgspec.convert(data, Case)
-    if len(case.vehicles) != 2 or len(case.precrash) != 2:
-        raise CaseError([f"{name}: vehicles, precrash: must list exactly 2 vehicles each"])
-    pen = case.collision.penetration_time
-    found = collision_from_motion(case.vehicles, list(case.motions()), t_end, pen)
-    if found is None:
-        raise CaseError(
-            [
-                f"{name}: precrash: the outlines never touch between t = 0 and {t_end:g} s (or touch at t = 0)"
-            ]
-        )
-    t_fc, states = found
-    case = msgspec.structs.replace(
-        case,
-        collision=msgspec.structs.replace(
-            case.collision, time=t_fc + pen, first_contact_time=t_fc, vehicles=states
-        ),
-    )
-    problems = validate_case(case)
-    if problems:
-        raise CaseError([f"{name}: {p}" for p in problems])
-    return case
-
-
-def collision_outlines(case: Case) -> tuple[np.ndarray, np.ndarray]:
-    """Outlines (4, 2) [m] of both vehicles at the collision configuration."""
-    a, b = (
-        case.outline(i, *cv.position, cv.heading) for i, cv in enumerate(case.collision.vehicles)
-    )
-    return a, b
-
-
-def resolve_contact(
-    case: Case, rule: Literal["case", "geometric"] = "case"
-) -> tuple[tuple[float, float], float]:
-    """POI [m] and contact plane angle [rad] at the collision configuration: the case's own
-    (``rule="case"``: the manual ones, or the geometric rule when the case used it) or always the
-    geometric rule (``rule="geometric"``, what the forward simulation uses)."""
-    ct = case.collision.contact
-    if rule == "case" and ct.rule == "manual":
-        if ct.poi is None or ct.contact_plane_angle is None:
-            raise CaseError([f"{case.id}: collision.contact: manual rule without poi / plane"])
-        return (float(ct.poi[0]), float(ct.poi[1])), float(ct.contact_plane_angle)
-    from crashviz.contact import geometric_contact
-
-    res = geometric_contact(*collision_outlines(case))
-    if not res.contact or res.poi is None or res.contact_plane_angle is None:
-        raise CaseError(
-            [f"{case.id}: collision.vehicles: no overlap at the collision configuration"]
-        )
-    return (float(res.poi[0]), float(res.poi[1])), float(res.contact_plane_angle)
-
-
-def impact_states(case: Case):
-    """The two :class:`crashviz.impact.VehicleState` of the collision configuration."""
-    from crashviz.impact import VehicleState
-
-    return tuple(
-        VehicleState(
-            mass=v.mass,
-            yaw_inertia=v.yaw_inertia,
-            position=(cv.position[0], cv.position[1]),
-            heading=cv.heading,
-            velocity=(cv.velocity[0], cv.velocity[1]),
-            yaw_rate=cv.yaw_rate,
-        )
-        for v, cv in zip(case.vehicles, case.collision.vehicles, strict=True)
-    )
-
-
-def case_impact(case: Case, *, rule: Literal["case", "geometric"] = "case"):
-    """The impact model on the case's collision configuration with its own POI/CP (``rule="case"``)
-    or with the geometric rule (``rule="geometric"``, what the forward simulation uses)."""
-    from crashviz.impact import impact
-
-    poi, cpa = resolve_contact(case, rule)
-    v1, v2 = impact_states(case)
-    c = case.collision
-    return impact(
-        v1, v2, poi=poi, contact_plane_angle=cpa, restitution=c.restitution, friction=c.friction
-    )
+    try:
+        fmt = format_of(path, "case")
+    except InputError as exc:
+        raise CaseError(exc.problems) from None
+    assert fmt.encode is not None
+    FsPath(path).write_text(fmt.encode(msgspec.to_builtins(case)), encoding="utf-8")

@@ -51,10 +51,15 @@ from crashviz.case import (
     Road,
     RoadLine,
     Vehicle,
-    case_impact,
-    collision_from_motion,
     dumps_case,
     library_dir,
+)
+from crashviz.casetools import (
+    case_impact,
+    collision_from_motion,
+    format_mix,
+    mix_table,
+    summary_rows,
     validate_case,
 )
 from crashviz.motion import (
@@ -952,8 +957,6 @@ def generate(out_dir: FsPath | None = None) -> dict[str, str]:
     ids = [c.id for c, _ in rows]
     if DEFAULT_CASE_ID not in ids:
         raise RuntimeError(f"DEFAULT_CASE_ID {DEFAULT_CASE_ID!r} is not in the generated library")
-    from crashviz.commands.cases import summary_rows
-
     cases = [c for c, _ in rows]
     files["README.md"] = library_readme(cases, summary_rows(cases), cat)
     return files
@@ -961,8 +964,6 @@ def generate(out_dir: FsPath | None = None) -> dict[str, str]:
 
 def library_readme(cases: list[Case], rows: list[dict], cat: dict[str, VehicleEntry]) -> str:
     """cases/README.md: how the library was built, its sources, and the computed mix."""
-    from crashviz.commands.cases import format_mix, mix_table
-
     table = format_mix(mix_table(rows))
     by_id = {r["id"]: r for r in rows}
     manual = [r["poi_distance_m"] for r in rows if r["poi_distance_m"] is not None]

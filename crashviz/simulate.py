@@ -877,3 +877,29 @@ def trajectory_arrays(result: SimResult) -> dict[str, np.ndarray]:
     if result.trajectory is None:
         raise ValueError("trajectory: the simulation ran with record=False")
     return result.trajectory.arrays()
+
+
+
+@dataclass(frozen=True)
+class _Bodies:
+    """The part of a :class:`Scenario` the contact search reads (vehicles with ``outline``)."""
+
+    vehicles: tuple[Any, ...]
+
+
+def first_contact_bracket(
+    vehicles: Iterable[Any], motions, t_end: float, dt: float
+) -> tuple[float, float] | None:
+    """``(t_free, t_overlap)`` around the first contact of two vehicles (anything with
+    ``outline(x, y, heading)``) on their motions, by the simulation's own search: overlap on the
+    frames ``0, dt, ...`` below ``t_end`` with the swept-TTC guard for grazes shorter than a
+    frame. None if the outlines never touch, or already touch at t = 0. The bracket holds one
+    transition from free to overlapping (refine it with
+    :func:`crashviz.contact.first_contact_time`)."""
+    sc: Any = _Bodies(tuple(vehicles))
+    t = np.arange(0.0, t_end, dt)
+    fr = _Frames.evaluate(sc, motions, t)
+    br = _contact_bracket(sc, motions, fr, dt)
+    if br is None or br[1] <= float(t[0]):
+        return None
+    return br

@@ -9,7 +9,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
+from pathlib import Path
+
+from crashviz.casetools import (
+    CaseError,
+    complete_case,
+    format_mix,
+    load_cases,
+    mix_table,
+    summary_rows,
+)
+from crashviz.case import dumps_case, library_dir, save_case
+from crashviz.cli import UsageError
+from crashviz.formats import read_table
+from crashviz.errors import InputError
 
 NAME = "cases"
 HELP = "list the case library; --summary: full/sliding x manual/geometric mix computed with the impact model"
@@ -32,66 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="with --complete: write here (.toml or .json)")
 
 
-def summary_rows(cases) -> list[dict]:
-    """Per case: id, family, rule, obstructed, sliding (computed with the impact model on the
-    case's own POI/CP), delta-v [km/h] of both vehicles, impact speeds [km/h] and, for manual
-    cases, the distance [m] between the manual POI and the geometric rule's POI."""
-    from crashviz.case import case_impact, collision_outlines
-    from crashviz.contact import geometric_contact
-    from crashviz.units import ms_to_kmh
-
-    rows = []
-    for case in cases:
-        r = case_impact(case)
-        geo = geometric_contact(*collision_outlines(case))
-        ct = case.collision.contact
-        d = None
-        if ct.rule == "manual" and geo.poi is not None:
-            d = math.hypot(ct.poi[0] - geo.poi[0], ct.poi[1] - geo.poi[1])
-        rows.append(
-            {
-                "id": case.id,
-                "family": case.family,
-                "rule": ct.rule,
-                "obstructed": bool(case.occluders),
-                "sliding": bool(r.sliding),
-                "separating": bool(r.separating),
-                "delta_v_kmh": [float(ms_to_kmh(v)) for v in r.delta_v_abs],
-                "impact_speed_kmh": [
-                    float(ms_to_kmh(math.hypot(*cv.velocity))) for cv in case.collision.vehicles
-                ],
-                "poi_distance_m": d,
-                "friction": case.collision.friction,
-            }
-        )
-    return rows
-
-
-def mix_table(rows: list[dict]) -> dict[str, dict[str, int]]:
-    """{"geometric"|"manual"|"sum": {"full", "sliding", "sum"}} counts."""
-    table = {k: {"full": 0, "sliding": 0, "sum": 0} for k in ("geometric", "manual", "sum")}
-    for r in rows:
-        col = "sliding" if r["sliding"] else "full"
-        for k in (r["rule"], "sum"):
-            table[k][col] += 1
-            table[k]["sum"] += 1
-    return table
-
-
-def format_mix(table: dict[str, dict[str, int]]) -> str:
-    lines = [f"{'':16}{'full':>8}{'sliding':>9}{'sum':>6}"]
-    for k, label in (("geometric", "geometric rule"), ("manual", "manual POI"), ("sum", "sum")):
-        t = table[k]
-        lines.append(f"{label:16}{t['full']:>8}{t['sliding']:>9}{t['sum']:>6}")
-    return "\n".join(lines)
-
-
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from crashviz.case import CaseError, library_dir, load_cases
-    from crashviz.cli import UsageError
-
     if args.complete:
         return _complete(args)
     folder = Path(args.dir) if args.dir else library_dir()
@@ -100,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cases = load_cases(folder)
     except CaseError as exc:
-        raise UsageError("invalid case files:\n" + "\n".join(exc.problems)) from exc
+        raise UsageError("invalid case files:\n" + "\n".join(exc.messages)) from exc
     if not args.summary:
         if args.json:
             print(
@@ -150,34 +104,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _complete(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    import msgspec
-
-    from crashviz.case import CaseError, complete_case, dumps_case, save_case
-    from crashviz.cli import UsageError
-
     src = Path(args.complete)
     try:
-        data = src.read_bytes()
-    except OSError as exc:
-        raise UsageError(f"{src}: cannot read: {exc.strerror or exc}") from exc
-    try:
-        raw = (
-            msgspec.json.decode(data)
-            if src.suffix.lower() == ".json"
-            else msgspec.toml.decode(data)
-        )
-    except msgspec.DecodeError as exc:
-        raise UsageError(
-            f"{src}: not valid {src.suffix.lstrip('.').upper() or 'TOML'}: {exc}"
-        ) from exc
-    if not isinstance(raw, dict):
-        raise UsageError(f"{src}: the top level must be a table / object")
-    try:
+        raw = read_table(src, what="case")
         case = complete_case(raw, name=str(src))
-    except CaseError as exc:
-        raise UsageError("\n".join(exc.problems)) from exc
+    except InputError as exc:
+        raise UsageError(str(exc)) from exc
     if args.out:
         if Path(args.out).suffix.lower() not in (".toml", ".json"):
             raise UsageError(f"--out {args.out}: use a .toml or .json file name")

@@ -22,7 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from crashviz.case import validate_paths
+    from crashviz.casetools import validate_paths
     from crashviz.cli import UsageError
 
     missing = [p for p in args.paths if not Path(p).exists()]
