@@ -357,7 +357,9 @@ def _check_structure(raw: Any, t: mi.Type, path: str, out: list[Problem]) -> Non
         if not isinstance(raw, list | tuple):
             out.append(Problem(where, _expected(t, raw)))
         elif len(raw) != len(t.item_types):
-            out.append(Problem(where, f"expected array of length {len(t.item_types)}, got {len(raw)}"))
+            out.append(
+                Problem(where, f"expected array of length {len(t.item_types)}, got {len(raw)}")
+            )
         else:
             for i, (v, it) in enumerate(zip(raw, t.item_types, strict=True)):
                 _check_structure(v, it, f"{path}[{i}]", out)

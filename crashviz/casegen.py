@@ -40,6 +40,7 @@ from typing import Any
 
 import msgspec
 import numpy as np
+import shapely
 
 from crashviz.case import (
     DEFAULT_CASE_ID,
@@ -62,6 +63,7 @@ from crashviz.casetools import (
     summary_rows,
     validate_case,
 )
+from crashviz.contact import geometric_contact
 from crashviz.motion import (
     ArcSegment,
     ClothoidSegment,
@@ -622,8 +624,6 @@ def scp_occluders(kind: str, h2: float, rng) -> list[Occluder]:
     approach (heading ``h2``): the two Euro NCAP parked obstruction vehicles in a parking strip
     beside vehicle 2's arm just past the kerb corner, and/or a corner building whose walls are set
     back 1.5-4 m from the kerbs (rounded concentrically with the 8 m kerb corner)."""
-    import shapely
-
     ua = np.array([-1.0, 0.0])  # vehicle 1's arm, pointing away from the junction
     ub = -_dir(h2)  # vehicle 2's arm
     na = np.array([0.0, 1.0 if ub[1] > 0 else -1.0])  # main-road kerb normal towards the quadrant
@@ -796,8 +796,6 @@ def _plain(case: Case) -> Case:
 
 def build_case(slot: Slot, cat: dict[str, VehicleEntry], max_draws: int = 600) -> tuple[Case, int]:
     """Draw until the computed class matches the slot; returns (case, number of draws)."""
-    from crashviz.contact import geometric_contact
-
     rng = np.random.default_rng([SEED, slot.index])
     for draw in range(1, max_draws + 1):
         draft = (draft_tap if slot.family == "tap" else draft_scp)(slot, rng, cat)

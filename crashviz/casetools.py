@@ -128,41 +128,51 @@ def _consistency_problems(case: Case) -> list[Problem]:
         p = f"collision.vehicles[{i}]"
         s_col = float(m.distance_at(c.time))
         if s_col > m.path.length + 1e-9:
-            out.append(Problem(
-                f"precrash[{i}].path",
-                f"ends after {m.path.length:.3f} m but the vehicle reaches the "
-                f"collision at {s_col:.3f} m (the path must cover the pre-crash motion)"
-            ))
+            out.append(
+                Problem(
+                    f"precrash[{i}].path",
+                    f"ends after {m.path.length:.3f} m but the vehicle reaches the "
+                    f"collision at {s_col:.3f} m (the path must cover the pre-crash motion)",
+                )
+            )
         x, y, h = (float(a) for a in m.pose_at(c.time))
         d = math.hypot(x - cv.position[0], y - cv.position[1])
         if d > POSITION_TOL:
-            out.append(Problem(
-                f"{p}.position",
-                f"the pre-crash motion is at [{x:.3f}, {y:.3f}] at collision.time, "
-                f"{d:.3f} m away (must be within {POSITION_TOL} m)"
-            ))
+            out.append(
+                Problem(
+                    f"{p}.position",
+                    f"the pre-crash motion is at [{x:.3f}, {y:.3f}] at collision.time, "
+                    f"{d:.3f} m away (must be within {POSITION_TOL} m)",
+                )
+            )
         dh = abs(deg(wrap_angle(h - cv.heading)))
         if dh > HEADING_TOL_DEG:
-            out.append(Problem(
-                f"{p}.heading",
-                f"the pre-crash motion has heading {h:.5f} rad at collision.time, "
-                f"{dh:.3f} deg away (must be within {HEADING_TOL_DEG} deg)"
-            ))
+            out.append(
+                Problem(
+                    f"{p}.heading",
+                    f"the pre-crash motion has heading {h:.5f} rad at collision.time, "
+                    f"{dh:.3f} deg away (must be within {HEADING_TOL_DEG} deg)",
+                )
+            )
         vx, vy = (float(a) for a in m.velocity_at(c.first_contact_time))
         dv = math.hypot(vx - cv.velocity[0], vy - cv.velocity[1])
         if dv > VELOCITY_TOL:
-            out.append(Problem(
-                f"{p}.velocity",
-                f"the pre-crash motion has [{vx:.3f}, {vy:.3f}] m/s at "
-                f"first_contact_time, {dv:.3f} m/s away (must be within {VELOCITY_TOL} m/s)"
-            ))
+            out.append(
+                Problem(
+                    f"{p}.velocity",
+                    f"the pre-crash motion has [{vx:.3f}, {vy:.3f}] m/s at "
+                    f"first_contact_time, {dv:.3f} m/s away (must be within {VELOCITY_TOL} m/s)",
+                )
+            )
         w = float(m.yaw_rate_at(c.first_contact_time))
         if abs(w - cv.yaw_rate) > YAW_RATE_TOL:
-            out.append(Problem(
-                f"{p}.yaw_rate",
-                f"the pre-crash motion has {w:.4f} rad/s at first_contact_time "
-                f"(must be within {YAW_RATE_TOL} rad/s)"
-            ))
+            out.append(
+                Problem(
+                    f"{p}.yaw_rate",
+                    f"the pre-crash motion has {w:.4f} rad/s at first_contact_time "
+                    f"(must be within {YAW_RATE_TOL} rad/s)",
+                )
+            )
 
     # Outlines: apart before first contact, touching at it, overlapping at the configuration.
     def polys(t):
@@ -174,30 +184,36 @@ def _consistency_problems(case: Case) -> list[Problem]:
     a, b = polys(times)
     hit = np.nonzero(shapely.intersects(a, b))[0]
     if len(hit):
-        out.append(Problem(
-            "collision.first_contact_time",
-            f"the outlines already overlap at t = {times[hit[0]]:.3f} s "
-            "(first contact must be the first touch of the two outlines)"
-        ))
+        out.append(
+            Problem(
+                "collision.first_contact_time",
+                f"the outlines already overlap at t = {times[hit[0]]:.3f} s "
+                "(first contact must be the first touch of the two outlines)",
+            )
+        )
     a, b = polys(t_fc)
     gap = a.distance(b)
     if gap > TOUCH_TOL:
-        out.append(Problem(
-            "collision.first_contact_time",
-            f"the outlines are {gap:.3f} m apart at first contact "
-            f"(must touch within {TOUCH_TOL} m)"
-        ))
+        out.append(
+            Problem(
+                "collision.first_contact_time",
+                f"the outlines are {gap:.3f} m apart at first contact "
+                f"(must touch within {TOUCH_TOL} m)",
+            )
+        )
     if c.contact.rule == "geometric" and c.penetration_time > 0.0:
         cfg = [
             shapely.Polygon(case.outline(i, *cv.position, cv.heading))
             for i, cv in enumerate(c.vehicles)
         ]
         if cfg[0].intersection(cfg[1]).area <= 0.0:
-            out.append(Problem(
-                "collision.vehicles",
-                "the outlines do not overlap at the collision configuration, "
-                "so the geometric rule has no overlap to place the POI in"
-            ))
+            out.append(
+                Problem(
+                    "collision.vehicles",
+                    "the outlines do not overlap at the collision configuration, "
+                    "so the geometric rule has no overlap to place the POI in",
+                )
+            )
     return out
 
 
@@ -225,7 +241,10 @@ def collision_from_motion(
         return None
 
     def overlaps(tt: float) -> bool:
-        o = [v.outline(*(float(a) for a in m.pose_at(tt))) for v, m in zip(vehicles, motions)]
+        o = [
+            v.outline(*(float(a) for a in m.pose_at(tt)))
+            for v, m in zip(vehicles, motions, strict=True)
+        ]
         return outlines_overlap(o[0], o[1])
 
     # the contact module's bisection from the bracket (the simulation's own refinement adds a
@@ -302,7 +321,9 @@ def resolve_contact(
     ct = case.collision.contact
     if rule == "case" and ct.rule == "manual":
         if ct.poi is None or ct.contact_plane_angle is None:
-            raise CaseError(Problem("collision.contact", "manual rule without poi / plane", case.id))
+            raise CaseError(
+                Problem("collision.contact", "manual rule without poi / plane", case.id)
+            )
         return (float(ct.poi[0]), float(ct.poi[1])), float(ct.contact_plane_angle)
     res = geometric_contact(*collision_outlines(case))
     if not res.contact or res.poi is None or res.contact_plane_angle is None:

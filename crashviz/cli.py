@@ -13,6 +13,8 @@ import argparse
 import importlib
 import sys
 
+from crashviz import __version__
+
 COMMANDS = ("impact", "bench", "validate", "cases", "simulate", "study", "view")
 
 
@@ -31,8 +33,6 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog="Run 'crashviz COMMAND --help' for the options of one command. Units are SI.",
     )
-    from crashviz import __version__
-
     parser.add_argument("--version", action="version", version=f"crashviz {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:

@@ -6,10 +6,10 @@ Every reader of "TOML or JSON by suffix" goes through :func:`read_table`; an imp
 
 from __future__ import annotations
 
-from collections.abc import Callable
 import json
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any

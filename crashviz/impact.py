@@ -49,7 +49,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from crashviz.units import deg
+from crashviz.units import deg, ms_to_kmh
 
 __all__ = [
     "VehicleState",
@@ -355,8 +355,6 @@ class ImpactResult(NamedTuple):
 
 
 def _kmh(v: float) -> float:
-    from crashviz.units import ms_to_kmh
-
     return float(ms_to_kmh(v))
 
 

@@ -23,7 +23,13 @@ from matplotlib.figure import Figure
 
 from crashviz.injury import CURVES
 from crashviz.study.executor import write_atomic
-from crashviz.study.metrics import SensitivityPoint, Situation, delta_v_cdfs
+from crashviz.study.metrics import (
+    SensitivityPoint,
+    Situation,
+    delta_v_cdfs,
+    pair_situations,
+    sensitivity_points,
+)
 from crashviz.units import ms_to_kmh
 
 # The paper's results, for side-by-side orientation (its cases are CEDATU accidents, not ours).
@@ -546,8 +552,6 @@ def write_report(
 ) -> dict[str, str]:
     """Figures (``figures/*.png`` and ``*.svg``) and ``report.html`` of a study; returns the
     figure names and their SVG paths."""
-    from crashviz.study.metrics import pair_situations, sensitivity_points
-
     out = Path(out_dir)
     fig_dir = out / "figures"
     sits = pair_situations(rows, variant="nominal")

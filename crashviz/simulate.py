@@ -879,7 +879,6 @@ def trajectory_arrays(result: SimResult) -> dict[str, np.ndarray]:
     return result.trajectory.arrays()
 
 
-
 @dataclass(frozen=True)
 class _Bodies:
     """The part of a :class:`Scenario` the contact search reads (vehicles with ``outline``)."""

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 G = 9.80665
 """Standard gravity [m/s^2] (CGPM 1901)."""
 
@@ -45,8 +47,6 @@ def rad(degrees):
 
 def wrap_angle(a):
     """Wrap an angle [rad] to (-pi, pi] (floats and numpy arrays)."""
-    import numpy as np
-
     w = np.remainder(np.asarray(a, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
     w = np.where(w == -math.pi, math.pi, w)
     return float(w) if np.ndim(w) == 0 else w

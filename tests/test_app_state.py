@@ -16,7 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from crashviz.app.state import SYSTEMS, AppState
-from crashviz.case import default_case_path, library_dir, load_case
+from crashviz.case import default_case_path, library_dir
+from crashviz.casetools import collision_outlines, load_case, resolve_contact
 from crashviz.contact import geometric_contact
 from crashviz.impact import VehicleState, impact
 from crashviz.units import ms_to_kmh, rad
@@ -112,8 +113,6 @@ def test_moving_the_poi_changes_delta_v_as_the_core_model_says():
 
 def _reconstruction(s: AppState):
     case = load_case(s.case_path)
-    from crashviz.case import resolve_contact
-
     return resolve_contact(case)
 
 
@@ -144,8 +143,6 @@ def test_out_of_range_parameters_are_refused_with_a_message():
 def test_geometric_rule_button_uses_the_contact_module_and_reconstruction_restores():
     s = fresh()
     case = load_case(s.case_path)
-    from crashviz.case import collision_outlines
-
     c = geometric_contact(*collision_outlines(case))
     s.set_poi(s.poi[0] + 1.0, s.poi[1] + 1.0)
     s.set_friction(1.2)

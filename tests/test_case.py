@@ -17,15 +17,19 @@ from hypothesis import strategies as st
 from crashviz.case import (
     DEFAULT_CASE_ID,
     CaseError,
-    case_impact,
-    collision_outlines,
     default_case_path,
     dumps_case,
     library_dir,
+    save_case,
+)
+from crashviz.casetools import (
+    case_impact,
+    collision_outlines,
+    complete_case,
     load_case,
     load_cases,
     loads_case,
-    save_case,
+    validate_case,
     validate_file,
 )
 from crashviz.units import deg, wrap_angle
@@ -245,8 +249,6 @@ def test_generator_is_deterministic_and_matches_the_committed_files():
 
 
 def test_complete_case_recomputes_a_library_configuration():
-    from crashviz.case import complete_case
-
     case = load_case(default_case_path())
     d = msgspec.to_builtins(case)
     for k in ("time", "first_contact_time", "vehicles"):
@@ -264,8 +266,6 @@ def test_complete_case_recomputes_a_library_configuration():
 
 
 def test_the_hand_written_example_in_the_docs_completes_and_validates(tmp_path):
-    from crashviz.case import complete_case, validate_case
-
     doc = (ROOT / "docs" / "cases.md").read_text()
     block = doc.split("## Writing a case by hand")[1].split("```toml\n")[1].split("```")[0]
     case = complete_case(msgspec.toml.decode(block.encode()), name="docs/cases.md")

@@ -12,7 +12,8 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.case import case_impact, library_dir, load_case
+from crashviz.case import library_dir
+from crashviz.casetools import case_impact, load_case
 from crashviz.cms import CMSParams, time_to_collision
 from crashviz.motion import LineSegment, PathSpec, SpeedProfile, SpeedSpec, VehicleMotion
 from crashviz.runout import RunOut

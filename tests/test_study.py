@@ -229,7 +229,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from crashviz.case import case_impact, loads_case, save_case  # noqa: E402
+from crashviz.case import save_case  # noqa: E402
+from crashviz.casetools import case_impact, loads_case  # noqa: E402
 from crashviz.study import build_summary, load_study_cases  # noqa: E402
 from crashviz.study.executor import execute, read_rows, row_line  # noqa: E402
 from crashviz.study.runs import make_specs, run_spec  # noqa: E402
@@ -332,7 +333,7 @@ def test_library_style_study_writes_the_contract(case_dir, tmp_path):
             "max_abs_delta_v_dev_kmh",
         }
     # the baseline reproduces each case's collision with the geometric rule (independent path:
-    # the case's own collision configuration through crashviz.case.case_impact)
+    # the case's own collision configuration through crashviz.casetools.case_impact)
     cases = load_study_cases([case_dir])
     expect = np.mean([np.mean(case_impact(c, rule="geometric").delta_v_abs) for c in cases])
     assert e["mean_delta_v_kmh"]["baseline"] == pytest.approx(expect / KMH, rel=1e-6)

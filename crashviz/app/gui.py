@@ -18,8 +18,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from crashviz.app.replay import ReplayPanel
 from crashviz.app.scene import ExplorerScene, legend_html, wxyz_yaw
 from crashviz.app.state import AppState
+from crashviz.case import library_dir
 from crashviz.units import deg
 
 READOUT_ROWS = (
@@ -42,8 +44,6 @@ class AppConfig:
 def library_cases() -> dict[str, Path]:
     """Case files in ``cases/`` keyed by file name (empty if the case library is unavailable)."""
     try:
-        from crashviz.case import library_dir
-
         d = Path(library_dir())
     except Exception:  # noqa: BLE001 - the dropdown is optional, the app is not
         return {}
@@ -122,8 +122,6 @@ class Session:
         self.last_update_ms = 0.0
         self.last_map_ms = 0.0
         self._build_gui()
-        from crashviz.app.replay import ReplayPanel
-
         self.replay = ReplayPanel(self)
         self._rebuild_scene()
         self.refresh()

@@ -18,8 +18,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from crashviz.app.scene import VEHICLE_COLOURS, add_car, add_occluders, add_road, yaw_wxyz
+from crashviz.app.scene import (
+    VEHICLE_COLOURS,
+    add_car,
+    add_ground,
+    add_occluders,
+    add_road,
+    yaw_wxyz,
+)
 from crashviz.app.state import SYSTEM_LABELS, SYSTEMS, AppState
+from crashviz.app.viserhost import stop_server, viser_server
 from crashviz.units import ms_to_kmh
 
 if TYPE_CHECKING:
@@ -415,9 +423,6 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
     serializer records one pose update per frame with ``insert_sleep`` between frames, and
     ``as_html`` embeds the recording and viser's client into one file that plays offline.
     """
-    from crashviz.app.scene import add_ground
-    from crashviz.app.server import stop_server, viser_server
-
     assert state.replay_runs and state.scenario is not None
     view = state.replay
     server = viser_server()

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
-import sys
 import threading
 from pathlib import Path
 
 from crashviz.app.gui import AppConfig, Session, library_cases
+from crashviz.app.viserhost import stop_server, viser_server
+
+__all__ = ["App", "serve", "stop_server", "viser_server"]
 
 
 class App:
@@ -32,24 +33,6 @@ class App:
         for s in sessions:
             s.close()
         stop_server(self.server)
-
-
-def viser_server(*, host: str = "127.0.0.1", port: int = 0, label: str | None = None):
-    """A viser server whose start-up banner goes to stderr.
-
-    viser 1.1.1 prints its banner to stdout even with ``verbose=False``; ``crashviz bench``
-    prints JSON on stdout and ``crashviz view`` prints the URL there, so the banner must not.
-    """
-    import viser
-
-    with contextlib.redirect_stdout(sys.stderr):
-        return viser.ViserServer(host=host, port=port, label=label, verbose=False)
-
-
-def stop_server(server) -> None:
-    """Stop a viser server with its goodbye line on stderr (see :func:`viser_server`)."""
-    with contextlib.redirect_stdout(sys.stderr):
-        server.stop()
 
 
 def serve(case: str | Path | None = None, *, host: str = "127.0.0.1", port: int = 8080) -> App:

@@ -20,8 +20,13 @@ from typing import Any, Literal
 
 import numpy as np
 
+from crashviz.case import CollisionVehicle, default_case_path
+from crashviz.casetools import load_case
+from crashviz.contact import geometric_contact
+from crashviz.impact import VehicleState, impact, impact_batch
+from crashviz.simulate import simulate
 from crashviz.units import deg, ms_to_kmh, rad, wrap_angle
-from crashviz.vehicle import outline_world
+from crashviz.vehicle import Vehicle
 
 SYSTEMS = ("baseline", "cms-1", "cms-2")
 """Replay systems (names of :mod:`crashviz.simulate`): the original accident and the CMS in
@@ -34,28 +39,30 @@ MapReference = Literal["current", "reconstruction"]
 
 @dataclass(frozen=True)
 class VehicleInfo:
-    """What the app needs of one vehicle: parameters [SI] and its state at the collision."""
+    """One vehicle as the app uses it: the vehicle (:class:`crashviz.vehicle.Vehicle`, the one
+    vehicle type with the physical parameters [SI]), its state at the collision configuration and
+    the name shown."""
 
+    vehicle: Vehicle
+    state: CollisionVehicle
     name: str
-    mass: float
-    yaw_inertia: float
-    length: float
-    width: float
-    cog_to_front: float
-    position: tuple[float, float]
-    heading: float
-    velocity: tuple[float, float]
-    yaw_rate: float
+
+    # the parameters and the state read through, so the app has one copy of each number
+    mass = property(lambda self: self.vehicle.mass)
+    yaw_inertia = property(lambda self: self.vehicle.yaw_inertia)
+    length = property(lambda self: self.vehicle.length)
+    width = property(lambda self: self.vehicle.width)
+    cog_to_front = property(lambda self: self.vehicle.cog_to_front)
+    position = property(lambda self: self.state.position)
+    heading = property(lambda self: self.state.heading)
+    velocity = property(lambda self: self.state.velocity)
+    yaw_rate = property(lambda self: self.state.yaw_rate)
 
     def outline(self) -> np.ndarray:
         """Outline corners [m] at the collision configuration, (4, 2), counter-clockwise."""
-        return outline_world(
-            self.length, self.width, self.cog_to_front, *self.position, self.heading
-        )
+        return self.vehicle.outline(*self.state.position, self.state.heading)
 
-    def vehicle_state(self):
-        from crashviz.impact import VehicleState
-
+    def vehicle_state(self) -> VehicleState:
         return VehicleState(
             mass=self.mass,
             yaw_inertia=self.yaw_inertia,
@@ -91,20 +98,7 @@ def scenario_from_case(case: Any) -> Scenario:
     col = case.collision
     vehicles = []
     for i, (veh, st) in enumerate(zip(case.vehicles, col.vehicles, strict=True)):
-        vehicles.append(
-            VehicleInfo(
-                name=str(getattr(veh, "name", "") or f"vehicle {i + 1}"),
-                mass=float(veh.mass),
-                yaw_inertia=float(veh.yaw_inertia),
-                length=float(veh.length),
-                width=float(veh.width),
-                cog_to_front=float(veh.cog_to_front),
-                position=(float(st.position[0]), float(st.position[1])),
-                heading=float(st.heading),
-                velocity=(float(st.velocity[0]), float(st.velocity[1])),
-                yaw_rate=float(st.yaw_rate),
-            )
-        )
+        vehicles.append(VehicleInfo(veh, st, str(veh.name or f"vehicle {i + 1}")))
     contact = getattr(col, "contact", None)
     rule = str(getattr(contact, "rule", "manual") if contact is not None else "manual")
     poi = getattr(contact, "poi", None) if contact is not None else None
@@ -245,8 +239,6 @@ class AppState:
         """User action: open a case file. A broken file sets :attr:`case_error` and clears the
         scenario (the GUI shows the error in place of the scene); returns whether it loaded."""
         try:
-            from crashviz.case import default_case_path, load_case
-
             p = Path(default_case_path() if path is None else path)
             self.case_path = p
             case = load_case(p)
@@ -393,8 +385,6 @@ class AppState:
         if ref is None:
             return None
         try:
-            from crashviz.impact import impact_batch
-
             xs = self.poi[0] + np.linspace(-h, h, n)
             ys = self.poi[1] + np.linspace(-h, h, n)
             gx, gy = np.meshgrid(xs, ys)  # [j, i] -> (xs[i], ys[j])
@@ -449,8 +439,6 @@ class AppState:
         if sc is None:
             return None
         try:
-            from crashviz.contact import geometric_contact
-
             return geometric_contact(sc.vehicles[0].outline(), sc.vehicles[1].outline())
         except Exception as exc:  # noqa: BLE001 - a missing or failing rule must not stop the app
             self.message = f"Geometric rule unavailable: {_error_text(exc)}"
@@ -479,8 +467,6 @@ class AppState:
         if sc is None:
             return None
         try:
-            from crashviz.impact import impact
-
             return impact(
                 sc.vehicles[0].vehicle_state(),
                 sc.vehicles[1].vehicle_state(),
@@ -602,8 +588,6 @@ class AppState:
             self.message = "Replay needs a case loaded from a case file"
             return False
         try:
-            from crashviz.simulate import simulate
-
             runs = {system: simulate(self._case_obj, system) for system in SYSTEMS}
         except Exception as exc:  # noqa: BLE001
             self.message = f"Forward simulation failed: {_error_text(exc)}"

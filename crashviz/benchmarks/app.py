@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import itertools
 
+from crashviz.app.gui import AppConfig, Session
+from crashviz.app.viserhost import stop_server, viser_server
 from crashviz.benchmarks import median_time
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    from crashviz.app.gui import AppConfig, Session
-    from crashviz.app.server import stop_server, viser_server
-
     repeats = 5 if quick else 21
     server = viser_server()
     try:

@@ -13,13 +13,12 @@ import math
 import numpy as np
 
 from crashviz.benchmarks import median_time
+from crashviz.contact import geometric_contact, geometric_contact_batch, outlines_overlap_batch
+from crashviz.vehicle import outline_world
 
 
 def overlapping_pairs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """n random pairs of car-sized outlines (B, 4, 2) that overlap (at least touch)."""
-    from crashviz.contact import outlines_overlap_batch
-    from crashviz.vehicle import outline_world
-
     rng = np.random.default_rng(seed)
     chunks1, chunks2, have = [], [], 0
     while have < n:
@@ -42,8 +41,6 @@ def overlapping_pairs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    from crashviz.contact import geometric_contact, geometric_contact_batch
-
     n = 20_000 if quick else 200_000
     repeats = 3 if quick else 7
     o1, o2 = overlapping_pairs(n)

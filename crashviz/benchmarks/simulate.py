@@ -18,12 +18,22 @@ import math
 import numpy as np
 
 from crashviz.benchmarks import median_time
+from crashviz.casetools import load_cases
+from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
+from crashviz.sensor import SensorParams, cast_rays
+from crashviz.simulate import (
+    SYSTEMS,
+    Scenario,
+    SimParams,
+    SimVehicle,
+    scenario,
+    simulate_many,
+    simulate_scenario,
+)
+from crashviz.vehicle import outline_world
 
 
 def _scenario():
-    from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
-    from crashviz.simulate import Scenario, SimVehicle
-
     def veh(name, start, heading, speed):
         path = PathSpec(start, heading, [LineSegment(300.0)])
         motion = VehicleMotion.from_specs(path, SpeedSpec(speed))
@@ -45,10 +55,6 @@ def _scenario():
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    from crashviz.sensor import SensorParams, cast_rays
-    from crashviz.simulate import SYSTEMS, SimParams, simulate_many, simulate_scenario
-    from crashviz.vehicle import outline_world
-
     repeats = 5 if quick else 15
     sc = _scenario()
     p = SimParams(horizon=5.0, record=False, sensor=SensorParams(rays=145))
@@ -73,9 +79,6 @@ def run(quick: bool = False) -> dict[str, float]:
     )
 
     try:
-        from crashviz.case import load_cases
-        from crashviz.simulate import scenario
-
         cases = load_cases()
     except Exception:  # noqa: BLE001 - no library: nothing more to measure
         cases = []

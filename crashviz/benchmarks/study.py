@@ -21,6 +21,12 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from crashviz.benchmarks import median_time
+from crashviz.case import library_dir
+from crashviz.report import write_report
+from crashviz.study import build_summary, load_study_cases, run_study
+from crashviz.study.executor import execute, write_atomic
+from crashviz.study.runs import make_specs, run_spec
+from crashviz.study.sweep import NOMINAL, parse_sweep
 
 
 def _noop(x: int) -> int:
@@ -28,12 +34,6 @@ def _noop(x: int) -> int:
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    from crashviz.case import library_dir
-    from crashviz.study import build_summary, load_study_cases, run_study
-    from crashviz.study.executor import execute, write_atomic
-    from crashviz.study.runs import make_specs, run_spec
-    from crashviz.study.sweep import NOMINAL, parse_sweep
-
     lib = library_dir()
     try:
         cases = load_study_cases([lib])
@@ -72,7 +72,9 @@ def run(quick: bool = False) -> dict[str, float]:
 
         def report() -> None:
             n[0] += 1
-            run_study([lib], Path(tmp) / f"rep{n[0]}", pool=pool, progress=False)
+            run_study(
+                [lib], Path(tmp) / f"rep{n[0]}", pool=pool, progress=False, report=write_report
+            )
 
         t_full = median_time(report, repeats=max(1, repeats // 2))
         out["library_study_report_s"] = max(0.0, t_full - out["library_study_s"])

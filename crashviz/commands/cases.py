@@ -11,19 +11,6 @@ import argparse
 import json
 from pathlib import Path
 
-from crashviz.casetools import (
-    CaseError,
-    complete_case,
-    format_mix,
-    load_cases,
-    mix_table,
-    summary_rows,
-)
-from crashviz.case import dumps_case, library_dir, save_case
-from crashviz.cli import UsageError
-from crashviz.formats import read_table
-from crashviz.errors import InputError
-
 NAME = "cases"
 HELP = "list the case library; --summary: full/sliding x manual/geometric mix computed with the impact model"
 DESCRIPTION = __doc__
@@ -46,6 +33,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # the parser imports every command module for --help: the case tools load with the command
+    from crashviz.case import library_dir
+    from crashviz.casetools import (
+        CaseError,
+        format_mix,
+        load_cases,
+        mix_table,
+        summary_rows,
+    )
+    from crashviz.cli import UsageError
+
     if args.complete:
         return _complete(args)
     folder = Path(args.dir) if args.dir else library_dir()
@@ -104,6 +102,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _complete(args: argparse.Namespace) -> int:
+    from crashviz.case import dumps_case, save_case
+    from crashviz.casetools import complete_case
+    from crashviz.cli import UsageError
+    from crashviz.errors import InputError
+    from crashviz.formats import read_table
+
     src = Path(args.complete)
     try:
         raw = read_table(src, what="case")

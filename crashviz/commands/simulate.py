@@ -60,24 +60,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _load_settings(path: str) -> dict[str, Any]:
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        if p.suffix.lower() == ".json":
-            obj = json.loads(data)
-        else:
-            import tomllib
+    from crashviz.errors import InputError
+    from crashviz.formats import read_table
 
-            obj = tomllib.loads(data.decode())
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise UsageError(
-            f"{path}: not valid {'JSON' if p.suffix == '.json' else 'TOML'}: {exc}"
-        ) from None
-    if not isinstance(obj, dict):
-        raise UsageError(f"{path}: must hold a table")
+    try:
+        obj = read_table(path, what="settings")
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
     table = obj.get("simulation", obj)
     if not isinstance(table, dict):
         raise UsageError(f"{path}: simulation: must be a table")
@@ -85,7 +74,8 @@ def _load_settings(path: str) -> dict[str, Any]:
 
 
 def _resolve_case(arg: str):
-    from crashviz.case import CaseError, library_dir, load_case
+    from crashviz.case import library_dir
+    from crashviz.casetools import CaseError, load_case
 
     p = Path(arg)
     if not p.exists() and p.suffix == "":

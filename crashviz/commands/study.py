@@ -52,6 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from crashviz.cli import UsageError
+    from crashviz.report import write_report
     from crashviz.study import StudyError, run_study
 
     if args.workers is not None and args.workers < 1:
@@ -64,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             workers=args.workers,
             progress=not args.no_progress and sys.stderr.isatty(),
+            report=write_report,
         )
     except StudyError as exc:
         raise UsageError(str(exc)) from None

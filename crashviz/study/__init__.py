@@ -15,10 +15,12 @@ import csv
 import io
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from crashviz.case import case_files
+from crashviz.casetools import CaseError, load_case
 from crashviz.study.executor import RunSpec, StudyError, execute, read_rows, write_atomic
 from crashviz.study.metrics import (
     effectivity,
@@ -26,6 +28,8 @@ from crashviz.study.metrics import (
     sensitivity,
     sensitivity_points,
 )
+from crashviz.study.runs import make_specs, run_spec
+from crashviz.study.simulation import nominal_parameters
 from crashviz.study.sweep import NOMINAL, Variant, load_sweep
 
 __all__ = [
@@ -37,6 +41,9 @@ __all__ = [
     "write_runs_csv",
 ]
 
+ReportWriter = Callable[[Path, dict[str, Any], list[dict[str, Any]], list[Any]], Any]
+"""Writes a study's figures and report (``out_dir, summary, rows, cases``)."""
+
 FIRST_COLUMNS = ("key", "variant", "case_id", "family", "system", "error")
 
 
@@ -45,8 +52,6 @@ def load_study_cases(paths: Sequence[str | Path]) -> list[Any]:
 
     Raises :class:`StudyError` listing every invalid file's problems, or a duplicate id.
     """
-    from crashviz.case import CaseError, case_files, load_case
-
     files = case_files(paths)
     if not files:
         raise StudyError(f"{', '.join(map(str, paths))}: no case files (*.toml, *.json) found")
@@ -60,7 +65,7 @@ def load_study_cases(paths: Sequence[str | Path]) -> list[Any]:
         try:
             c = load_case(f)
         except CaseError as exc:
-            problems.extend(exc.problems)
+            problems.extend(exc.messages)
             continue
         if c.id in seen:
             problems.append(f"{f}: id: {c.id!r} is also the id of {seen[c.id]}")
@@ -93,8 +98,6 @@ def build_summary(
     variants: Sequence[Variant] = (NOMINAL,),
 ) -> dict[str, Any]:
     """The summary.json document (the contract keys plus details) from the run table."""
-    from crashviz.study.simulation import nominal_parameters
-
     # Group once: a sweep of V variants then costs O(rows), not O(V x rows).
     by_variant: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
@@ -170,15 +173,15 @@ def run_study(
     scheduler: str | None = None,
     workers: int | None = None,
     progress: bool = True,
-    figures: bool = True,
+    report: ReportWriter | None = None,
     pool: Any = None,
 ) -> dict[str, Any]:
     """Run the study and write its outputs to ``out_dir``; returns the summary.
 
-    Rerunning into the same ``out_dir`` resumes: runs already in ``runs.jsonl`` are not redone.
+    ``report`` writes the figures and report.html (:func:`crashviz.report.write_report`; the
+    report layer sits above the study, so the caller passes it in). Rerunning into the same
+    ``out_dir`` resumes: runs already in ``runs.jsonl`` are not redone.
     """
-    from crashviz.study.runs import make_specs, run_spec
-
     out = Path(out_dir)
     cases = load_study_cases(case_paths)
     variants = [NOMINAL, *(load_sweep(sweep) if sweep else [])]
@@ -195,10 +198,8 @@ def run_study(
     )
     summary = build_summary(rows, cases, variants)
     write_runs_csv(out / "runs.csv", rows)
-    if figures:
-        from crashviz.report import write_report
-
-        write_report(out, summary, rows, cases)
+    if report is not None:
+        report(out, summary, rows, cases)
     write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 

@@ -26,14 +26,18 @@ import re
 import sys
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from crashviz import __version__
+from crashviz.errors import InputError
+
 Row = dict[str, Any]
 
 
-class StudyError(Exception):
+class StudyError(InputError):
     """A study input or output file is unusable (message names the file)."""
 
 
@@ -51,8 +55,6 @@ class RunSpec:
     key: str = field(init=False)
 
     def __post_init__(self) -> None:
-        from crashviz import __version__
-
         blob = json.dumps(
             {
                 # A new crashviz version may simulate differently: its runs are new runs.
@@ -236,8 +238,6 @@ def execute(
                         for chunk in _chunks(todo, 1, max_chunk):
                             emit(run_chunk(chunk, cases, runner))
                     else:
-                        from concurrent.futures import ProcessPoolExecutor
-
                         ex = ProcessPoolExecutor(max_workers=n)
                         try:
                             _run_pool(ex, todo, cases, runner, n, max_chunk, emit)
@@ -266,8 +266,6 @@ def _progress(total: int, enabled: bool):
 
 
 def _run_pool(ex, todo, cases, runner, n, max_chunk, emit) -> None:
-    from concurrent.futures import as_completed
-
     futs = []
     for chunk in _chunks(todo, n, max_chunk):
         sub = {s.case_id: cases[s.case_id] for s in chunk}

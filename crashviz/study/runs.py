@@ -27,8 +27,11 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from crashviz.casetools import case_impact
 from crashviz.study.executor import RunSpec
+from crashviz.study.simulation import simulate_row
 from crashviz.study.sweep import NOMINAL, Variant
+from crashviz.units import deg, wrap_angle
 
 SIMULATED = ("baseline", "cms-1", "cms-2")
 
@@ -70,9 +73,6 @@ def _num(x: Any) -> float | None:
 def sensitivity_row(case: Any) -> dict[str, Any]:
     """Manual vs geometric POI/CP on the case's collision configuration (paper: reference vs test
     simulations)."""
-    from crashviz.case import case_impact
-    from crashviz.units import deg, wrap_angle
-
     ref = case_impact(case, rule="case")
     geo = case_impact(case, rule="geometric")
     d = float(np.hypot(ref.poi[0] - geo.poi[0], ref.poi[1] - geo.poi[1]))
@@ -95,8 +95,6 @@ def run_spec(spec: RunSpec, case: Any) -> dict[str, Any]:
     """One row of the table for one spec (see the module docstring for the columns)."""
     if spec.system == "sensitivity":
         return sensitivity_row(case)
-    from crashviz.study.simulation import simulate_row
-
     row = simulate_row(case, spec.system, spec.param_dict)
     row["family"] = case.family
     for k, v in spec.params:

@@ -26,12 +26,18 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import msgspec
 import numpy as np
 
+from crashviz.cms import CMSParams
+from crashviz.motion import LineSegment
+from crashviz.sensor import SensorParams
+from crashviz.simulate import params_from_mapping, simulate
 from crashviz.study.executor import StudyError
+from crashviz.units import deg, rad
 
 
 def jitter_draw(seed: int, case_id: str, sigma: float) -> tuple[float, float]:
@@ -43,8 +49,6 @@ def jitter_draw(seed: int, case_id: str, sigma: float) -> tuple[float, float]:
 
 
 def _shift_path(path: Any, delta: float, where: str) -> Any:
-    from crashviz.motion import LineSegment
-
     if delta == 0.0:
         return path
     h = path.heading
@@ -83,10 +87,6 @@ def vary_case(case: Any, params: Mapping[str, Any]) -> Any:
 
 def nominal_parameters() -> dict[str, Any]:
     """The nominal CMS and sensor settings (SI; the opening angle also in deg for reports)."""
-    from crashviz.cms import CMSParams
-    from crashviz.sensor import SensorParams
-    from crashviz.units import deg
-
     c, s = CMSParams(), SensorParams()
     return {
         "cms": {
@@ -103,10 +103,6 @@ def nominal_parameters() -> dict[str, Any]:
 def sim_params(case: Any, params: Mapping[str, Any]) -> Any:
     """Simulation settings of a run: the case's own ``[simulation]`` table overlaid with the
     variant's CMS and sensor parameters; no replay recording (studies need only the result)."""
-    from dataclasses import replace
-
-    from crashviz.simulate import params_from_mapping
-
     base = params_from_mapping(case.simulation, where=f"{case.id}: simulation")
     cms_kw = {
         k: float(params[k])
@@ -115,8 +111,6 @@ def sim_params(case: Any, params: Mapping[str, Any]) -> Any:
     }
     sen_kw: dict[str, Any] = {}
     if "opening_angle_deg" in params:
-        from crashviz.units import rad
-
         sen_kw["opening"] = rad(float(params["opening_angle_deg"]))
     if "range" in params:
         sen_kw["range"] = float(params["range"])
@@ -136,8 +130,6 @@ def _f(x: Any) -> float | None:
 
 def result_row(res: Any) -> dict[str, Any]:
     """A :class:`crashviz.simulate.SimResult` as table columns (see :mod:`crashviz.study.runs`)."""
-    from crashviz.units import deg
-
     events: dict[str, float] = {}
     for e in res.events:
         events.setdefault(e.kind, e.t)  # first occurrence of each kind
@@ -186,7 +178,5 @@ def result_row(res: Any) -> dict[str, Any]:
 
 def simulate_row(case: Any, system: str, params: Mapping[str, Any]) -> dict[str, Any]:
     """One forward simulation of a (possibly varied) case as a table row."""
-    from crashviz.simulate import simulate
-
     varied = vary_case(case, params)
     return result_row(simulate(varied, system, sim_params(case, params)))

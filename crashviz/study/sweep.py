@@ -25,9 +25,7 @@ given keep the case's or the system's defaults.
 from __future__ import annotations
 
 import itertools
-import json
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from crashviz.errors import InputError
+from crashviz.formats import read_table
 from crashviz.study.executor import StudyError
 
 # name -> (kind, check, description of the check)
@@ -97,18 +97,11 @@ def _int(src: str, doc: Mapping[str, Any], key: str, default: int, lo: int) -> i
 
 def load_sweep(path: str | Path) -> list[Variant]:
     """Variants of a sweep file (TOML or JSON); errors name the file and the field."""
-    path = Path(path)
     src = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise StudyError(f"{src}: cannot read ({exc.strerror})") from None
-    try:
-        doc = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
-    except (ValueError, tomllib.TOMLDecodeError) as exc:
-        raise StudyError(
-            f"{src}: not valid {'JSON' if path.suffix.lower() == '.json' else 'TOML'} ({exc})"
-        ) from None
+        doc = read_table(path, what="sweep")
+    except InputError as exc:
+        raise StudyError(exc.problems) from None
     return parse_sweep(doc, src)
 
 

@@ -181,7 +181,8 @@ def dismiss_notices(page) -> None:
 def expected_delta_v_row(poi) -> str:
     """The page's delta-v table row (innerText) for a POI on the default case, computed with the
     core model directly (so the browser tests check the page against the model, not itself)."""
-    from crashviz.case import default_case_path, impact_states, load_case, resolve_contact
+    from crashviz.case import default_case_path
+    from crashviz.casetools import impact_states, load_case, resolve_contact
     from crashviz.impact import impact
     from crashviz.units import ms_to_kmh
 

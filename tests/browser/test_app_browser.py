@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import pytest
 
-from crashviz.case import default_case_path, load_case, resolve_contact
+from crashviz.case import default_case_path
+from crashviz.casetools import load_case, resolve_contact
 
 pytestmark = pytest.mark.browser
 
