@@ -26,6 +26,7 @@ import sys
 from typing import Any
 
 from crashviz.cli import UsageError
+from crashviz.errors import InputError, Problem
 
 NAME = "impact"
 HELP = "run the momentum impact model on JSON input and print JSON results"
@@ -44,9 +45,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--indent", type=int, default=2, help="JSON indentation (0 for one line)")
 
 
-class _Bad(Exception):
+class _Bad(InputError):
+    """A bad field of an impact request (the one input error type, one problem)."""
+
     def __init__(self, path: str, rule: str):
-        super().__init__(f"{path}: {rule}")
+        super().__init__(Problem(path, rule))
 
 
 def _finite(v: Any, path: str) -> float:
@@ -242,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         reqs = [parse_request(o, "" if single else f"[{i}].") for i, o in enumerate(items)]
     except _Bad as exc:
-        raise UsageError(f"{name}: {exc}") from None
+        raise UsageError("\n".join(str(p.in_file(name)) for p in exc.problems)) from None
     results = [evaluate(r) for r in reqs]
     if single and results[0].get("contact") is False:
         raise UsageError(

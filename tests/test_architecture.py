@@ -1,0 +1,281 @@
+"""The import graph of crashviz: no cycles, no imports inside functions (except the optional heavy
+dependencies and the CLI's command modules) and no import against the layers.
+
+The layer table is the one drawn in docs/architecture.md; keep the two the same.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent.parent / "crashviz"
+
+# Layer of each module (longest matching prefix). An import may go to the same or a lower layer,
+# never a higher one.
+LAYERS: dict[str, int] = {
+    # 0 base: units, errors and file formats, the vehicle, motion/path geometry, parameters
+    "crashviz": 0,
+    "crashviz.units": 0,
+    "crashviz.errors": 0,
+    "crashviz.formats": 0,
+    "crashviz.vehicle": 0,
+    "crashviz.motion": 0,
+    "crashviz.params": 0,
+    # 1 schema (data and validation, no physics) and model (the physics of one moment)
+    "crashviz.case": 1,
+    "crashviz.impact": 1,
+    "crashviz.contact": 1,
+    "crashviz.sensor": 1,
+    "crashviz.cms": 1,
+    "crashviz.runout": 1,
+    "crashviz.injury": 1,
+    # 2 simulation
+    "crashviz.simulate": 2,
+    "crashviz.systems": 2,
+    # 3 study and case tools
+    "crashviz.casetools": 3,
+    "crashviz.casegen": 3,
+    "crashviz.study": 3,
+    # 4 front ends: app, report, CLI, benchmarks
+    "crashviz.app": 4,
+    "crashviz.report": 4,
+    "crashviz.cli": 4,
+    "crashviz.__main__": 4,
+    "crashviz.commands": 4,
+    "crashviz.benchmarks": 4,
+}
+
+# Layer 1 holds two sides that must not import each other: the schema does no physics, and the
+# model does not know the case file.
+SCHEMA = ("crashviz.case",)
+MODEL = (
+    "crashviz.impact",
+    "crashviz.contact",
+    "crashviz.sensor",
+    "crashviz.cms",
+    "crashviz.runout",
+    "crashviz.injury",
+)
+
+# Imports allowed inside functions: optional or heavy third-party packages that only some paths
+# need (the study's cluster and progress bar, the report's figures, the app's server and meshes,
+# the browser tests' driver), so that `import crashviz.<x>` stays light.
+LAZY_OK = {
+    "dask",
+    "distributed",
+    "matplotlib",
+    "scipy",
+    "viser",
+    "playwright",
+    "trimesh",
+    "pyarrow",
+    "tqdm",
+}
+# The CLI builds its parser by importing every command module (importlib), so a command module
+# imports what its command needs inside run(); that keeps `crashviz --help` fast.
+LAZY_MODULES = ("crashviz.commands",)
+# Not yet moved to module level: the simulation internals are being reworked on another branch
+# (remove an entry when its import is hoisted; a new function-level import still fails).
+PENDING = {
+    ("crashviz.simulate", "crashviz.contact"),
+    ("crashviz.simulate", "crashviz.impact"),
+    ("crashviz.simulate", "crashviz.sensor"),
+    ("crashviz.simulate", "crashviz.units"),
+    ("crashviz.simulate", "concurrent.futures"),
+}
+
+
+def _module_name(path: Path, root: Path) -> str:
+    parts = list(path.relative_to(root.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _is_type_checking(node: ast.If) -> bool:
+    t = node.test
+    return (isinstance(t, ast.Name) and t.id == "TYPE_CHECKING") or (
+        isinstance(t, ast.Attribute) and t.attr == "TYPE_CHECKING"
+    )
+
+
+def _imports(tree: ast.Module, module: str, is_pkg: bool):
+    """(target, lineno, in_function) of every import that runs (not under TYPE_CHECKING)."""
+    out: list[tuple[str, int, bool, list[str]]] = []
+
+    def visit(node: ast.AST, in_fn: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and _is_type_checking(child):
+                for sub in child.orelse:
+                    visit(sub, in_fn)
+                continue
+            fn = in_fn or isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda)
+            if isinstance(child, ast.Import):
+                out.extend((a.name, child.lineno, in_fn, []) for a in child.names)
+            elif isinstance(child, ast.ImportFrom):
+                if child.level:
+                    base = module.split(".") if is_pkg else module.split(".")[:-1]
+                    base = base[: len(base) - child.level + 1]
+                    target = ".".join([*base, child.module] if child.module else base)
+                else:
+                    target = child.module or ""
+                out.append((target, child.lineno, in_fn, [a.name for a in child.names]))
+            visit(child, fn)
+
+    visit(tree, False)
+    return out
+
+
+def import_graph(root: Path = PACKAGE):
+    """{module: [(target module, lineno, in_function)]} over crashviz's own modules, plus the
+    function-level imports of third-party modules."""
+    files = {_module_name(f, root): f for f in sorted(root.rglob("*.py"))}
+    graph: dict[str, list[tuple[str, int, bool]]] = {}
+    for mod, f in files.items():
+        edges = []
+        for target, line, in_fn, names in _imports(
+            ast.parse(f.read_text(encoding="utf-8")), mod, f.name == "__init__.py"
+        ):
+            subs = [f"{target}.{n}" for n in names if f"{target}.{n}" in files]
+            for t in subs or [target]:
+                edges.append((t, line, in_fn))
+                # importing a.b.c runs the package a.b first (unless it is the importer's own)
+                parts = t.split(".")
+                for k in range(2, len(parts)):
+                    pkg = ".".join(parts[:k])
+                    if pkg in files and not (mod == pkg or mod.startswith(pkg + ".")):
+                        edges.append((pkg, line, in_fn))
+        graph[mod] = edges
+    return graph, files
+
+
+def _layer(module: str) -> int | None:
+    best = None
+    for prefix, layer in LAYERS.items():
+        if module == prefix or module.startswith(prefix + "."):
+            if best is None or len(prefix) > len(best[0]):
+                best = (prefix, layer)
+    return None if best is None else best[1]
+
+
+def _in(module: str, group: tuple[str, ...]) -> bool:
+    return any(module == g or module.startswith(g + ".") for g in group)
+
+
+def find_cycles(graph) -> list[list[str]]:
+    """One cycle per strongly connected component of the crashviz-internal graph."""
+    nodes = set(graph)
+    adj = {m: sorted({t for t, _, _ in graph[m] if t in nodes and t != m}) for m in graph}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    sccs: list[list[str]] = []
+    counter = [0]
+
+    def strong(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in adj[v]:
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                sccs.append(comp)
+
+    for v in sorted(adj):
+        if v not in index:
+            strong(v)
+
+    cycles = []
+    for comp in sccs:  # a path back to the start inside the component, for the message
+        members = set(comp)
+        start = min(comp)
+        path, seen = [start], {start}
+        while True:
+            nxt = [w for w in adj[path[-1]] if w in members]
+            back = [w for w in nxt if w == start]
+            if back and len(path) > 1:
+                break
+            fresh = [w for w in nxt if w not in seen]
+            if not fresh:
+                break
+            path.append(fresh[0])
+            seen.add(fresh[0])
+        cycles.append([*path, start])
+    return cycles
+
+
+def cycle_problems(root: Path = PACKAGE) -> list[str]:
+    graph, _ = import_graph(root)
+    return [" -> ".join(c) for c in find_cycles(graph)]
+
+
+def local_import_problems(root: Path = PACKAGE) -> list[str]:
+    graph, files = import_graph(root)
+    out = []
+    for mod, edges in graph.items():
+        if _in(mod, LAZY_MODULES):
+            continue
+        for target, line, in_fn in edges:
+            if not in_fn or target.split(".")[0] in LAZY_OK:
+                continue
+            if (mod, target) in PENDING or (mod, target.rsplit(".", 1)[0]) in PENDING:
+                continue
+            out.append(
+                f"{files[mod].relative_to(root.parent)}:{line}: import of {target} inside a function"
+            )
+    return out
+
+
+def layer_problems(root: Path = PACKAGE) -> list[str]:
+    graph, files = import_graph(root)
+    out = []
+    for mod, edges in graph.items():
+        lm = _layer(mod)
+        assert lm is not None, f"{mod}: not in the layer table (tests/test_architecture.py)"
+        for target, line, _ in edges:
+            if not target.startswith("crashviz"):
+                continue
+            lt = _layer(target)
+            where = f"{files[mod].relative_to(root.parent)}:{line}"
+            if lt is None:
+                out.append(f"{where}: {target} is not in the layer table")
+            elif lt > lm:
+                out.append(f"{where}: {mod} (layer {lm}) imports {target} (layer {lt})")
+            elif (_in(mod, SCHEMA) and _in(target, MODEL)) or (
+                _in(mod, MODEL) and _in(target, SCHEMA)
+            ):
+                out.append(f"{where}: {mod} imports {target} (schema and model are separate)")
+    return out
+
+
+def test_no_import_cycles():
+    assert cycle_problems() == []
+
+
+def test_no_imports_inside_functions():
+    assert local_import_problems() == []
+
+
+def test_imports_follow_the_layers():
+    assert layer_problems() == []
+
+
+def test_the_docs_draw_the_same_layer_table():
+    doc = (PACKAGE.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
+    for prefix, layer in LAYERS.items():
+        assert f"| {layer} | `{prefix}` |" in doc, prefix
