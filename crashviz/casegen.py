@@ -40,6 +40,7 @@ from typing import Any
 
 import msgspec
 import numpy as np
+import shapely
 
 from crashviz.case import (
     DEFAULT_CASE_ID,
@@ -51,12 +52,18 @@ from crashviz.case import (
     Road,
     RoadLine,
     Vehicle,
-    case_impact,
-    collision_from_motion,
     dumps_case,
     library_dir,
+)
+from crashviz.casetools import (
+    case_impact,
+    collision_from_motion,
+    format_mix,
+    mix_table,
+    summary_rows,
     validate_case,
 )
+from crashviz.contact import geometric_contact
 from crashviz.motion import (
     ArcSegment,
     ClothoidSegment,
@@ -618,8 +625,6 @@ def scp_occluders(kind: str, h2: float, rng) -> list[Occluder]:
     approach (heading ``h2``): the two Euro NCAP parked obstruction vehicles in a parking strip
     beside vehicle 2's arm just past the kerb corner, and/or a corner building whose walls are set
     back 1.5-4 m from the kerbs (rounded concentrically with the 8 m kerb corner)."""
-    import shapely
-
     ua = np.array([-1.0, 0.0])  # vehicle 1's arm, pointing away from the junction
     ub = -_dir(h2)  # vehicle 2's arm
     na = np.array([0.0, 1.0 if ub[1] > 0 else -1.0])  # main-road kerb normal towards the quadrant
@@ -792,8 +797,6 @@ def _plain(case: Case) -> Case:
 
 def build_case(slot: Slot, cat: dict[str, VehicleEntry], max_draws: int = 600) -> tuple[Case, int]:
     """Draw until the computed class matches the slot; returns (case, number of draws)."""
-    from crashviz.contact import geometric_contact
-
     rng = np.random.default_rng([SEED, slot.index])
     for draw in range(1, max_draws + 1):
         draft = (draft_tap if slot.family == "tap" else draft_scp)(slot, rng, cat)
@@ -953,8 +956,6 @@ def generate(out_dir: FsPath | None = None) -> dict[str, str]:
     ids = [c.id for c, _ in rows]
     if DEFAULT_CASE_ID not in ids:
         raise RuntimeError(f"DEFAULT_CASE_ID {DEFAULT_CASE_ID!r} is not in the generated library")
-    from crashviz.commands.cases import summary_rows
-
     cases = [c for c, _ in rows]
     files["README.md"] = library_readme(cases, summary_rows(cases), cat)
     return files
@@ -962,8 +963,6 @@ def generate(out_dir: FsPath | None = None) -> dict[str, str]:
 
 def library_readme(cases: list[Case], rows: list[dict], cat: dict[str, VehicleEntry]) -> str:
     """cases/README.md: how the library was built, its sources, and the computed mix."""
-    from crashviz.commands.cases import format_mix, mix_table
-
     table = format_mix(mix_table(rows))
     by_id = {r["id"]: r for r in rows}
     manual = [r["poi_distance_m"] for r in rows if r["poi_distance_m"] is not None]

@@ -15,6 +15,7 @@ import importlib
 import sys
 from pathlib import Path
 
+from crashviz import __version__
 from crashviz.resources import library_dir
 
 COMMANDS = ("impact", "bench", "validate", "cases", "simulate", "study", "view")
@@ -120,8 +121,6 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog="Run 'crashviz COMMAND --help' for the options of one command. Units are SI.",
     )
-    from crashviz import __version__
-
     parser.add_argument("--version", action="version", version=f"crashviz {__version__}")
     sub = parser.add_subparsers(
         dest="command", metavar="COMMAND", help="one of these (default: print this help):"

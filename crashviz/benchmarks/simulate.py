@@ -18,13 +18,21 @@ import math
 import numpy as np
 
 from crashviz.benchmarks import BenchError, median_time
+from crashviz.casetools import load_cases
+from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
+from crashviz.sensor import SensorParams, cast_rays
+from crashviz.simulate import (
+    Scenario,
+    SimParams,
+    scenario,
+    simulate_many,
+    simulate_scenario,
+)
+from crashviz.systems import DEFAULT_STUDY as SYSTEMS
+from crashviz.vehicle import Vehicle, outline_world
 
 
 def _scenario():
-    from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
-    from crashviz.simulate import Scenario
-    from crashviz.vehicle import Vehicle
-
     def veh(name, start, heading, speed):
         path = PathSpec(start, heading, [LineSegment(300.0)])
         motion = VehicleMotion.from_specs(path, SpeedSpec(speed))
@@ -50,11 +58,6 @@ def _scenario():
 
 
 def run(quick: bool = False) -> dict[str, float]:
-    from crashviz.sensor import SensorParams, cast_rays
-    from crashviz.simulate import SimParams, simulate_many, simulate_scenario
-    from crashviz.systems import DEFAULT_STUDY as SYSTEMS
-    from crashviz.vehicle import outline_world
-
     repeats = 5 if quick else 15
     sc = _scenario()
     p = SimParams(horizon=5.0, record=False, sensor=SensorParams(rays=145))
@@ -77,9 +80,6 @@ def run(quick: bool = False) -> dict[str, float]:
     out["sensor_scan_ms"] = 1e3 * median_time(
         lambda: cast_rays(np.zeros((n, 2)), z, [car, occ]), repeats=repeats
     )
-
-    from crashviz.case import load_cases
-    from crashviz.simulate import scenario
 
     try:
         cases = load_cases()

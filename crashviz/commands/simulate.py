@@ -57,24 +57,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _load_settings(path: str) -> dict[str, Any]:
-    p = input_file(path, "--settings")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        if p.suffix.lower() == ".json":
-            obj = json.loads(data)
-        else:
-            import tomllib
+    from crashviz.errors import InputError
+    from crashviz.formats import read_table
 
-            obj = tomllib.loads(data.decode())
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise UsageError(
-            f"{path}: not valid {'JSON' if p.suffix == '.json' else 'TOML'}: {exc}"
-        ) from None
-    if not isinstance(obj, dict):
-        raise UsageError(f"{path}: must hold a table")
+    input_file(path, "--settings")
+    try:
+        obj = read_table(path, what="settings")
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
     table = obj.get("simulation", obj)
     if not isinstance(table, dict):
         raise UsageError(f"{path}: simulation: must be a table")
@@ -82,13 +72,13 @@ def _load_settings(path: str) -> dict[str, Any]:
 
 
 def _resolve_case(arg: str):
-    from crashviz.case import CaseError, load_case
+    from crashviz.casetools import CaseError, load_case
 
     p = case_argument(arg)
     try:
         return load_case(p), str(p)
     except CaseError as exc:
-        raise UsageError(_one_line(exc.problems)) from None
+        raise UsageError(_one_line(exc.messages)) from None
 
 
 def run(args: argparse.Namespace) -> int:

@@ -73,6 +73,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from crashviz.cli import UsageError, case_argument, input_file, output_dir
+    from crashviz.report import write_report
     from crashviz.resources import library_dir
     from crashviz.study import StudyError, run_study
 
@@ -103,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
             workers=args.workers,
             progress=not args.no_progress and sys.stderr.isatty(),
             study_systems=study_systems,
+            report=write_report,
         )
     except StudyError as exc:
         raise UsageError(str(exc)) from None

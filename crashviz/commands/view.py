@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from crashviz.app.server import serve
-    from crashviz.case import validate_file
+    from crashviz.casetools import validate_file
     from crashviz.cli import UsageError, case_argument, one_line
 
     if not 0 <= args.port <= 65535:

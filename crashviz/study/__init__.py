@@ -15,11 +15,13 @@ import csv
 import io
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from crashviz import systems
+from crashviz.case import case_files
+from crashviz.casetools import CaseError, load_case
 from crashviz.study.executor import RunSpec, StudyError, execute, read_rows, write_atomic
 from crashviz.study.metrics import (
     SYSTEMS,
@@ -28,6 +30,8 @@ from crashviz.study.metrics import (
     sensitivity,
     sensitivity_points,
 )
+from crashviz.study.runs import make_specs, run_spec
+from crashviz.study.simulation import nominal_parameters
 from crashviz.study.sweep import NOMINAL, Variant, load_sweep
 
 __all__ = [
@@ -39,6 +43,9 @@ __all__ = [
     "write_runs_csv",
 ]
 
+ReportWriter = Callable[[Path, dict[str, Any], list[dict[str, Any]], list[Any]], Any]
+"""Writes a study's figures and report (``out_dir, summary, rows, cases``)."""
+
 FIRST_COLUMNS = ("key", "variant", "case_id", "family", "system", "error")
 
 
@@ -47,8 +54,6 @@ def load_study_cases(paths: Sequence[str | Path]) -> list[Any]:
 
     Raises :class:`StudyError` listing every invalid file's problems, or a duplicate id.
     """
-    from crashviz.case import CaseError, case_files, load_case
-
     files = case_files(paths)
     if not files:
         raise StudyError(f"{', '.join(map(str, paths))}: no case files (*.toml, *.json) found")
@@ -62,7 +67,7 @@ def load_study_cases(paths: Sequence[str | Path]) -> list[Any]:
         try:
             c = load_case(f)
         except CaseError as exc:
-            problems.extend(exc.problems)
+            problems.extend(exc.messages)
             continue
         if c.id in seen:
             problems.append(f"{f}: id: {c.id!r} is also the id of {seen[c.id]}")
@@ -110,8 +115,6 @@ def build_summary(
     ``effectivity`` is over the first system family of ``study_systems`` (the paper's CMS by
     default); with more than one family, ``effectivity_by_family`` has the same block for each.
     """
-    from crashviz.study.simulation import nominal_parameters
-
     # Group once: a sweep of V variants then costs O(rows), not O(V x rows).
     by_variant: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
@@ -195,16 +198,16 @@ def run_study(
     scheduler: str | None = None,
     workers: int | None = None,
     progress: bool = True,
-    figures: bool = True,
+    report: ReportWriter | None = None,
     pool: Any = None,
     study_systems: Sequence[str] = systems.DEFAULT_STUDY,
 ) -> dict[str, Any]:
     """Run the study and write its outputs to ``out_dir``; returns the summary.
 
-    Rerunning into the same ``out_dir`` resumes: runs already in ``runs.jsonl`` are not redone.
+    ``report`` writes the figures and report.html (:func:`crashviz.report.write_report`; the
+    report layer sits above the study, so the caller passes it in). Rerunning into the same
+    ``out_dir`` resumes: runs already in ``runs.jsonl`` are not redone.
     """
-    from crashviz.study.runs import make_specs, run_spec
-
     out = Path(out_dir)
     cases = load_study_cases(case_paths)
     variants = [NOMINAL, *(load_sweep(sweep) if sweep else [])]
@@ -221,10 +224,8 @@ def run_study(
     )
     summary = build_summary(rows, cases, variants, study_systems)
     write_runs_csv(out / "runs.csv", rows)
-    if figures:
-        from crashviz.report import write_report
-
-        write_report(out, summary, rows, cases)
+    if report is not None:
+        report(out, summary, rows, cases)
     write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 

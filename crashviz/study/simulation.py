@@ -32,7 +32,10 @@ import msgspec
 import numpy as np
 
 from crashviz import params as params_schema
+from crashviz.motion import LineSegment
+from crashviz.simulate import simulate
 from crashviz.study.executor import StudyError
+from crashviz.units import deg
 
 
 def jitter_draw(seed: int, case_id: str, sigma: float) -> tuple[float, float]:
@@ -44,8 +47,6 @@ def jitter_draw(seed: int, case_id: str, sigma: float) -> tuple[float, float]:
 
 
 def _shift_path(path: Any, delta: float, where: str) -> Any:
-    from crashviz.motion import LineSegment
-
     if delta == 0.0:
         return path
     h = path.heading
@@ -103,8 +104,6 @@ def _f(x: Any) -> float | None:
 
 def result_row(res: Any) -> dict[str, Any]:
     """A :class:`crashviz.simulate.SimResult` as table columns (see :mod:`crashviz.study.runs`)."""
-    from crashviz.units import deg
-
     events: dict[str, float] = {}
     for e in res.events:
         events.setdefault(e.kind, e.t)  # first occurrence of each kind
@@ -153,7 +152,5 @@ def result_row(res: Any) -> dict[str, Any]:
 
 def simulate_row(case: Any, system: str, params: Mapping[str, Any]) -> dict[str, Any]:
     """One forward simulation of a (possibly varied) case as a table row."""
-    from crashviz.simulate import simulate
-
     varied = vary_case(case, params)
     return result_row(simulate(varied, system, sim_params(case, params)))
