@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -709,8 +710,6 @@ def simulate_many(
         prepared.append((sc, system, params))
     if workers <= 1 or len(prepared) < 2:
         return [simulate_scenario(*p) for p in prepared]
-    from concurrent.futures import ProcessPoolExecutor
-
     with ProcessPoolExecutor(max_workers=workers) as pool:
         chunks = max(1, len(prepared) // (4 * workers))
         return list(pool.map(_run_job, prepared, chunksize=chunks))

@@ -22,6 +22,8 @@ LAYERS: dict[str, int] = {
     "crashviz.vehicle": 0,
     "crashviz.motion": 0,
     "crashviz.params": 0,
+    "crashviz.resources": 0,
+    "crashviz.htmltext": 0,
     # 1 schema (data and validation, no physics) and model (the physics of one moment)
     "crashviz.case": 1,
     "crashviz.impact": 1,
@@ -30,6 +32,7 @@ LAYERS: dict[str, int] = {
     "crashviz.cms": 1,
     "crashviz.runout": 1,
     "crashviz.injury": 1,
+    "crashviz.brake": 1,
     # 2 simulation
     "crashviz.simulate": 2,
     "crashviz.systems": 2,
@@ -44,6 +47,9 @@ LAYERS: dict[str, int] = {
     "crashviz.__main__": 4,
     "crashviz.commands": 4,
     "crashviz.benchmarks": 4,
+    # package data: the case library (no code) and the assets (the mesh generator uses the app)
+    "crashviz.library": 0,
+    "crashviz.assets": 4,
 }
 
 # Layer 1 holds two sides that must not import each other: the schema does no physics, and the
@@ -56,6 +62,7 @@ MODEL = (
     "crashviz.cms",
     "crashviz.runout",
     "crashviz.injury",
+    "crashviz.brake",
 )
 
 # Imports allowed inside functions: optional or heavy third-party packages that only some paths
@@ -75,15 +82,8 @@ LAZY_OK = {
 # The CLI builds its parser by importing every command module (importlib), so a command module
 # imports what its command needs inside run(); that keeps `crashviz --help` fast.
 LAZY_MODULES = ("crashviz.commands",)
-# Not yet moved to module level: the simulation internals are being reworked on another branch
-# (remove an entry when its import is hoisted; a new function-level import still fails).
-PENDING = {
-    ("crashviz.simulate", "crashviz.contact"),
-    ("crashviz.simulate", "crashviz.impact"),
-    ("crashviz.simulate", "crashviz.sensor"),
-    ("crashviz.simulate", "crashviz.units"),
-    ("crashviz.simulate", "concurrent.futures"),
-}
+# Function-level imports of crashviz modules still waiting to move to module level: none.
+PENDING: set[tuple[str, str]] = set()
 
 
 def _module_name(path: Path, root: Path) -> str:

@@ -238,7 +238,6 @@ def test_paths_named_in_docstrings_exist(py):
 
 # scripts/test belongs to the CI part of the same issue (another change): its reference to a style
 # guide outside the repository is fixed there, so it is the one known exception here.
-_KNOWN_ELSEWHERE = {"scripts/test"}
 # This file names outside paths on purpose, as inputs of the self-check below.
 _SELF = Path(__file__).resolve()
 
@@ -246,7 +245,7 @@ _SELF = Path(__file__).resolve()
 def test_no_file_points_outside_the_repository():
     problems = []
     for p in _text_files():
-        if _rel(p) in _KNOWN_ELSEWHERE or p.resolve() == _SELF:
+        if p.resolve() == _SELF:
             continue
         text = _URL.sub(" ", p.read_text(encoding="utf-8"))
         for m in _OUTSIDE.finditer(text):

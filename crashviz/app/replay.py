@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from crashviz import systems
 from crashviz.app.scene import (
     VEHICLE_COLOURS,
     add_car,
@@ -69,7 +70,7 @@ def ray_segments(run, k: int) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def equipped_vehicle(system: str) -> int | None:
-    return {"cms-1": 0, "cms-2": 1}.get(system)
+    return systems.equipped(system)
 
 
 @dataclass

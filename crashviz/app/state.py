@@ -20,6 +20,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from crashviz import systems
 from crashviz.case import CollisionVehicle, default_case_path
 from crashviz.casetools import load_case
 from crashviz.contact import geometric_contact
@@ -28,11 +29,14 @@ from crashviz.simulate import simulate
 from crashviz.units import deg, ms_to_kmh, rad, wrap_angle
 from crashviz.vehicle import Vehicle
 
-SYSTEMS = ("baseline", "cms-1", "cms-2")
-"""Replay systems (names of :mod:`crashviz.simulate`): the original accident and the CMS in
-vehicle 1 or in vehicle 2."""
+SYSTEMS = systems.names()
+"""Replay systems (the registry's, :mod:`crashviz.systems`): the original accident and every
+system in vehicle 1 or in vehicle 2."""
 
-SYSTEM_LABELS = {"baseline": "Baseline", "cms-1": "CMS in vehicle 1", "cms-2": "CMS in vehicle 2"}
+SYSTEM_LABELS = {
+    name: ("Baseline" if not systems.get(name).active else systems.get(name).label)
+    for name in SYSTEMS
+}
 
 MapReference = Literal["current", "reconstruction"]
 
@@ -677,7 +681,8 @@ class AppState:
         )
         out["time"] = f"t = {float(tr.t[k]):.2f} s"
         out["speeds"] = ", ".join(f"{names[i]} {_fmt_kmh(float(tr.speed[k, i]))}" for i in range(2))
-        equipped = {"cms-1": 0, "cms-2": 1}.get(view.system)
+        spec = systems.get(view.system)
+        equipped = spec.vehicle
         if equipped is None:
             out["cms"] = "No CMS (baseline)"
         else:
@@ -690,8 +695,10 @@ class AppState:
                 ttc_txt, det = "-", "-"
             b = float(tr.brake[k])
             brake = f"braking {b:.1f} m/s^2" if b > 0.0 else "not braking"
-            trig = "" if run.trigger_time is None else f", triggered at {run.trigger_time:.2f} s"
-            out["cms"] = f"CMS in {names[equipped]}: TTC {ttc_txt}, detected {det}, {brake}{trig}"
+            acted = "warned" if spec.trigger_event == "warning" else spec.trigger_event
+            trig = "" if run.trigger_time is None else f", {acted} at {run.trigger_time:.2f} s"
+            who = spec.family.upper()
+            out["cms"] = f"{who} in {names[equipped]}: TTC {ttc_txt}, detected {det}, {brake}{trig}"
         if not run.collision:
             out["outcome"] = "Collision avoided"
         elif run.time is not None and float(tr.t[k]) >= run.time - 1e-9:

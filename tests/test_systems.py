@@ -1,0 +1,89 @@
+"""Systems as plug-ins: the registry, and the forward collision warning built from its stages."""
+
+from __future__ import annotations
+
+import msgspec
+import pytest
+
+from crashviz import systems
+from crashviz.casetools import load_case
+from crashviz.cli import main
+from crashviz.params import FCWParams, SimParams
+from crashviz.resources import library_dir
+from crashviz.simulate import simulate
+
+DEFAULT = "15_scp_farside_obstructed_slide_manual"
+
+
+@pytest.fixture(scope="module")
+def case():
+    return load_case(library_dir() / f"{DEFAULT}.toml")
+
+
+def test_registry_names_and_equipped_vehicles():
+    assert systems.names() == ("baseline", "cms-1", "cms-2", "fcw-1", "fcw-2")
+    assert [systems.equipped(n) for n in systems.names()] == [None, 0, 1, 0, 1]
+    assert systems.DEFAULT_STUDY == ("baseline", "cms-1", "cms-2")
+    with pytest.raises(ValueError, match="must be one of baseline, cms-1"):
+        systems.get("aeb-1")
+
+
+def test_system_list_adds_the_baseline_and_rejects_unknown_names():
+    assert systems.parse_list("fcw-1,cms-2") == ("baseline", "fcw-1", "cms-2")
+    with pytest.raises(ValueError, match="unknown system 'cms-3'"):
+        systems.parse_list("cms-1,cms-3")
+
+
+@pytest.mark.parametrize("vehicle", [1, 2])
+def test_fcw_with_the_cms_timing_reproduces_the_cms_run(case, vehicle):
+    # the FCW is the CMS's sense and decide stages with a driver as the actuator: with the
+    # driver reacting like the CMS brake (threshold, delay, build-up, level) both runs coincide
+    base = SimParams()
+    c = base.cms
+    fcw = FCWParams(ttc_threshold=c.ttc_threshold, reaction_time=c.latency, buildup=c.lag,
+                    deceleration=c.deceleration)  # fmt: skip
+    p = msgspec.structs.replace(base, fcw=fcw, record=False)
+    a = simulate(case, f"cms-{vehicle}", p)
+    b = simulate(case, f"fcw-{vehicle}", p)
+    assert a.trigger_time == b.trigger_time and a.collision == b.collision
+    assert [(e.t, e.kind) for e in a.events] == [
+        (e.t, "triggered" if e.kind == "warning" else e.kind) for e in b.events
+    ]
+    assert (a.rest == b.rest).all()
+
+
+def test_fcw_warns_then_the_driver_brakes_after_the_reaction_time(case):
+    p = msgspec.structs.replace(
+        SimParams(), fcw=FCWParams(ttc_threshold=4.0, reaction_time=0.8, buildup=0.3), record=False
+    )
+    r = simulate(case, "fcw-1", p)
+    kinds = {e.kind: e.t for e in r.events if e.vehicle == 1}
+    assert "warning" in kinds and "triggered" not in kinds
+    assert kinds["warning"] == r.trigger_time
+    assert kinds["brake_start"] == pytest.approx(kinds["warning"] + 0.8, abs=1e-12)
+    assert kinds["brake_full"] == pytest.approx(kinds["brake_start"] + 0.3, abs=1e-12)
+    # a later driver (longer reaction) can only be worse off: never earlier at rest
+    later = simulate(case, "fcw-1", msgspec.structs.replace(p, fcw=FCWParams(
+        ttc_threshold=4.0, reaction_time=1.6, buildup=0.3)))  # fmt: skip
+    assert later.trigger_time == r.trigger_time
+
+
+def test_study_runs_the_fcw_from_the_command_line(tmp_path, capsys):
+    out = tmp_path / "r"
+    code = main(["study", DEFAULT, "--out", str(out), "--workers", "1", "--no-progress",
+                 "--systems", "baseline,cms-1,cms-2,fcw-1,fcw-2"])  # fmt: skip
+    assert code == 0
+    import json
+
+    s = json.loads((out / "summary.json").read_text())
+    assert s["systems"] == ["baseline", "cms-1", "cms-2", "fcw-1", "fcw-2"]
+    assert set(s["effectivity_by_family"]) == {"cms", "fcw"}
+    assert s["effectivity_by_family"]["cms"] == s["effectivity"]
+    assert s["effectivity_by_family"]["fcw"]["situations"] == 2
+    rows = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert {r["system"] for r in rows} >= {"fcw-1", "fcw-2"}
+
+
+def test_study_with_an_unknown_system_is_a_usage_error(tmp_path, capsys):
+    code = main(["study", DEFAULT, "--out", str(tmp_path / "r"), "--systems", "cms-1,aeb-2"])
+    assert code == 2 and "unknown system 'aeb-2'" in capsys.readouterr().err
