@@ -48,6 +48,7 @@ from crashviz.motion import (
     SpeedSpec,
     VehicleMotion,
 )
+from crashviz.params import PENETRATION_TIME
 from crashviz.resources import library_dir
 from crashviz.vehicle import Vehicle, outline_world
 
@@ -137,7 +138,7 @@ class Collision(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
     time: float
     first_contact_time: float
-    penetration_time: float = 0.03
+    penetration_time: float = PENETRATION_TIME
     restitution: float
     friction: float
     road_friction: float

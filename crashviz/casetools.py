@@ -34,6 +34,7 @@ from crashviz.contact import (
     outlines_overlap,
 )
 from crashviz.impact import ImpactResult, VehicleState, impact
+from crashviz.params import PENETRATION_TIME
 from crashviz.simulate import first_contact_bracket, params_from_mapping
 from crashviz.units import deg, ms_to_kmh, wrap_angle
 
@@ -226,7 +227,7 @@ GRID_DT = 0.005  # s: frame step of the first-contact search for the case tools
 
 
 def collision_from_motion(
-    vehicles: list[Vehicle], motions, t_end: float, penetration_time: float = 0.03
+    vehicles: list[Vehicle], motions, t_end: float, penetration_time: float = PENETRATION_TIME
 ) -> tuple[float, list[CollisionVehicle]] | None:
     """First contact and the collision configuration from the pre-crash motion, by the forward
     simulation's procedure: :func:`crashviz.simulate.first_contact_bracket` on a 5 ms grid from

@@ -70,8 +70,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-PENETRATION_TIME = 0.03
-"""Penetration time [s] between first contact and the collision configuration (paper: 30 ms)."""
+from crashviz.params import PENETRATION_TIME
+
+# The penetration time [s] between first contact and the collision configuration (paper: 30 ms)
+# is declared once, in crashviz.params.
 
 MAX_VERTICES = 8
 """The overlap of two convex quadrilaterals has at most 8 vertices (and the boundaries at most 8

@@ -48,7 +48,8 @@ def package_dir(package: str) -> Path:
 
 
 def library_dir() -> Path:
-    """The shipped case library (``cases/`` in the repository, ``crashviz/library`` installed)."""
+    """The shipped case library (``cases/`` in the repository; the package ``crashviz.library``
+    when installed)."""
     return package_dir(LIBRARY_PACKAGE)
 
 

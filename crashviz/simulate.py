@@ -46,7 +46,12 @@ from crashviz import params as _params
 from crashviz import systems
 from crashviz.brake import BrakedProfile
 from crashviz.cms import time_to_collision
-from crashviz.contact import advance_pose, geometric_contact, outlines_overlap_batch
+from crashviz.contact import (
+    advance_pose,
+    first_contact_time,
+    geometric_contact,
+    outlines_overlap_batch,
+)
 from crashviz.impact import VehicleState, impact
 from crashviz.params import CMSParams, FCWParams, SensorParams, SimParams
 from crashviz.runout import RunOut
@@ -326,8 +331,6 @@ def _refine_contact(sc, motions, t_lo: float, t_hi: float, tol: float = 1e-10) -
     narrows the bracket, then :func:`crashviz.contact.first_contact_time` (the library's
     bisection) checks it and finishes to ``tol``. Same assumption as bisection: one transition
     from free to overlapping inside the bracket."""
-    from crashviz.contact import first_contact_time
-
     lo, hi = t_lo, t_hi
     frac = np.arange(1, 512) / 512.0
     while hi - lo > tol:

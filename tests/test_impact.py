@@ -319,12 +319,23 @@ def test_results_are_continuous_as_friction_crosses_the_sliding_threshold(scene,
     assume(n_full > 1e-6 and abs(t_full) > 1e-6)
     mu_star = abs(t_full) / n_full
     assume(mu_star < 50)
-    below = impact(v1, v2, **dict(kw, friction=mu_star * (1 - 1e-9)))
-    above = impact(v1, v2, **dict(kw, friction=mu_star * (1 + 1e-9)))
-    assert below.sliding and not above.sliding
-    tol = 1e-5 * (1 + max(below.delta_v_abs))
-    assert np.allclose(below.delta_v, above.delta_v, atol=tol)
-    assert np.allclose(below.delta_omega, above.delta_omega, atol=tol)
+
+    def gap(eps: float) -> float:
+        below = impact(v1, v2, **dict(kw, friction=mu_star * (1 - eps)))
+        above = impact(v1, v2, **dict(kw, friction=mu_star * (1 + eps)))
+        assert below.sliding and not above.sliding
+        return max(
+            float(np.max(np.abs(np.subtract(below.delta_v, above.delta_v)))),
+            float(np.max(np.abs(np.subtract(below.delta_omega, above.delta_omega)))),
+        )
+
+    r = impact(v1, v2, **dict(kw, friction=mu_star))
+    tol = 1e-5 * (1 + max(r.delta_v_abs))
+    # Continuous: the jump across mu* vanishes with the step. Near c2 = sigma mu c3 the sliding
+    # branch is steep (N_C = -v_N / (c2 - sigma mu c3)), so a 1e-9 step can still move delta-v
+    # by more than tol; then a 1000 x smaller step must shrink the jump about 1000 x.
+    g = gap(1e-9)
+    assert g <= tol or gap(1e-12) <= max(1e-2 * g, 1e-3 * tol)
 
 
 @given(scenes(), st.floats(0.0, 2.0 * math.pi))

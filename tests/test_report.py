@@ -181,7 +181,9 @@ def test_case_text_reaches_the_report_only_as_text(tmp_path):
     src.parent.mkdir()
     save_case(hostile, src)
     out = tmp_path / "out <b>dir</b>"
-    run_study([src], out, workers=1, progress=False)
+    from crashviz.report import write_report
+
+    run_study([src], out, workers=1, progress=False, report=write_report)
     page = (out / "report.html").read_text(encoding="utf-8")
 
     for raw in ("<script", "<img", "</td></table>", "<b>dir"):

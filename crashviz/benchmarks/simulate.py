@@ -20,6 +20,7 @@ import numpy as np
 from crashviz.benchmarks import BenchError, median_time
 from crashviz.casetools import load_cases
 from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
+from crashviz.params import PENETRATION_TIME
 from crashviz.sensor import SensorParams, cast_rays
 from crashviz.simulate import (
     Scenario,
@@ -52,7 +53,7 @@ def _scenario():
         0.1,
         0.4,
         0.8,
-        0.03,
+        PENETRATION_TIME,
         4.5,
     )
 

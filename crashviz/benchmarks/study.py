@@ -88,7 +88,7 @@ def run(quick: bool = False) -> dict[str, float]:
                 "parameters": {
                     "ttc_threshold": {"min": 1.0, "max": 2.5},
                     "deceleration": {"min": 4.0, "max": 10.0},
-                    "ray_count": {"min": 30, "max": 145},
+                    "rays": {"min": 30, "max": 145},
                     "speed_scale": {"min": 0.9, "max": 1.1},
                 },
             }
