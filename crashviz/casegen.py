@@ -34,13 +34,16 @@ import argparse
 import csv
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path as FsPath
 from typing import Any
 
 import msgspec
 import numpy as np
 import shapely
+from numpy.random import Generator
 
 from crashviz.case import (
     DEFAULT_CASE_ID,
@@ -500,7 +503,7 @@ class Draft:
     description: str
 
 
-def _draw_common(rng):
+def _draw_common(rng: Generator) -> tuple[float, float, float, float]:
     e = round(float(np.clip(rng.normal(0.1, 0.03), 0.05, 0.2)), 3)  # SAE 931842: about 0.1
     mu = round(float(rng.uniform(0.2, 0.75)), 2)
     mu_road = round(float(rng.uniform(0.65, 0.9)), 2)
@@ -508,11 +511,100 @@ def _draw_common(rng):
     return e, mu, mu_road, t_design
 
 
-def draft_scp(slot: Slot, rng, cat: dict[str, VehicleEntry]) -> Draft | None:
+@dataclass(frozen=True)
+class Meeting:
+    """The design contact, as :func:`design_meeting` solves it: ``moving_point`` of vehicle
+    ``moving`` (searched along its possibly curved path) meets ``line_point`` of the other vehicle
+    (on its straight path). Points are in the vehicle frames [m]; ``s_range`` is the arc-length
+    window searched on the moving path."""
+
+    moving: int  # 0 or 1
+    moving_point: tuple[float, float]
+    line_point: tuple[float, float]
+    s_range: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What a family contributes to a draft: its reference paths, speed profiles, design contact,
+    road and texts. Everything the shared :func:`draft_case` does around it is the same for all
+    families."""
+
+    refs: tuple[RefPath, RefPath]
+    speeds: tuple[SpeedSpec, SpeedSpec]
+    meeting: Meeting
+    crossing_heading: float  # of the junction's crossing road (drawing geometry)
+    title: str
+    description: str
+    notes: dict[str, str]
+    # drawn only after both paths are placed: a failed placement must not consume these draws,
+    # or the library (one sequential generator per slot) would change
+    occluders: Callable[[Generator], list[Occluder]] | None = None
+
+
+FamilyLayout = Callable[[Slot, Generator, list[VehicleEntry], float, float], Layout]
+"""A family's layout, drawn from ``(slot, rng, vehicles, t_design, road_mu)``."""
+
+
+def draft_case(slot: Slot, rng: Generator, cat: dict[str, VehicleEntry]) -> Draft | None:
+    """One attempt at a case of the slot's family: two vehicles and the common parameters, the
+    family's layout (:data:`LAYOUTS`), then both paths trimmed to meet at the design time. None when
+    the design contact has no solution or a path would start outside its lead-in."""
     keys = sorted(cat)
     k1, k2 = rng.choice(keys, size=2, replace=False)
     veh = [cat[str(k1)], cat[str(k2)]]
     e, mu, mu_road, t_design = _draw_common(rng)
+    lay = LAYOUTS[slot.family](slot, rng, veh, t_design, mu_road)
+    paths = _place_paths(lay, t_design)
+    if paths is None:
+        return None
+    return Draft(
+        vehicles=veh,
+        paths=paths,
+        speeds=list(lay.speeds),
+        occluders=lay.occluders(rng) if lay.occluders is not None else [],
+        road=junction_road(lay.crossing_heading),
+        restitution=e,
+        friction=mu,
+        road_friction=mu_road,
+        t_design=t_design,
+        notes=lay.notes,
+        title=lay.title,
+        description=lay.description,
+    )
+
+
+def _place_paths(lay: Layout, t_design: float) -> list[PathSpec] | None:
+    """Both reference paths trimmed so that each vehicle is at its design-contact arc length at
+    ``t_design``; None if the contact has no solution or a start falls outside the lead-in."""
+    m = lay.meeting
+    moving = VehicleMotion.from_specs(lay.refs[m.moving].spec(), lay.speeds[m.moving]).path
+    sol = design_meeting(moving, m.moving_point, lay.refs[1 - m.moving], m.line_point, m.s_range)
+    if sol is None:
+        return None
+    s_design = sol if m.moving == 0 else sol[::-1]
+    paths = []
+    for ref, s_des, spd in zip(lay.refs, s_design, lay.speeds, strict=True):
+        d = float(VehicleMotion.from_specs(ref.spec(), spd).distance_at(t_design))
+        s0 = s_des - d
+        if not 0.0 <= s0 < LEAD_IN:
+            return None
+        paths.append(ref.trimmed(s0))
+    return paths
+
+
+SCP_OBSTRUCTION_TEXT = {
+    "parked": "Two parked vehicles block",
+    "building": "A corner building blocks",
+    "parked+building": "Two parked vehicles and a corner building block",
+}
+
+
+def scp_layout(
+    slot: Slot, rng: Generator, veh: list[VehicleEntry], t_design: float, mu_road: float
+) -> Layout:
+    """Straight crossing paths (Euro NCAP CCCscp): vehicle 2 crosses from the right (nearside) or
+    the left (farside); either vehicle's front strikes the other's side."""
     angle = float(rng.choice([90.0, 90.0, 90.0, 75.0, 80.0, 100.0, 105.0]))
     alpha = rad(angle)
     # target heading: nearside target comes from the ego's right (moves to +y), farside from the left
@@ -525,73 +617,46 @@ def draft_scp(slot: Slot, rng, cat: dict[str, VehicleEntry]) -> Draft | None:
     speed1 = speed_profile(rng, kind1, v1, t_design, mu_road)
     speed2 = speed_profile(rng, kind2, v2, t_design, mu_road)
     ego_striker = bool(rng.random() < 0.7)
-    frac = float(
-        rng.uniform(0.1, 0.75)
-    )  # Euro NCAP: about 1/4 of the struck length behind its front
+    # where on the struck side: Euro NCAP uses about 1/4 of its length behind its front
+    frac = float(rng.uniform(0.1, 0.75))
     lat = float(rng.uniform(-0.35, 0.35))
 
     # lanes: ego eastbound at y = -1.75; target in its right-hand lane of the crossing road
-    ego_lane_pt = np.array([0.0, -LANE / 2.0])
-    tgt_lane_pt = -_left(h2) * (LANE / 2.0)
-    ref1 = straight_ref(ego_lane_pt, 0.0, 0.0)
-    ref2 = straight_ref(tgt_lane_pt, h2, 0.0)
-    a, b = veh
+    refs = (
+        straight_ref(np.array([0.0, -LANE / 2.0]), 0.0, 0.0),
+        straight_ref(-_left(h2) * (LANE / 2.0), h2, 0.0),
+    )
+    headings = (0.0, h2)
     # one set-up for both directions of the strike: the striker's front meets the struck side
-    if ego_striker:
-        k, striker, struck, ref_striker, ref_struck = 1, a, b, ref1, ref2
-        h_striker, h_struck, speed_striker = 0.0, h2, speed1
-    else:
-        k, striker, struck, ref_striker, ref_struck = 2, b, a, ref2, ref1
-        h_striker, h_struck, speed_striker = h2, 0.0, speed2
-    striker_motion = VehicleMotion.from_specs(ref_striker.spec(), speed_striker)
-    striker_local = (striker.vehicle.cog_to_front, lat * striker.vehicle.width)
+    k = 0 if ego_striker else 1  # index of the striker
+    striker, struck = veh[k].vehicle, veh[1 - k].vehicle
     # struck side: the side of the struck vehicle that faces where the striker comes from
-    side = 1.0 if (_left(h_struck) @ _dir(h_striker + math.pi)) > 0 else -1.0
-    struck_local = (
-        struck.vehicle.cog_to_front - frac * struck.vehicle.length,
-        side * struck.vehicle.width / 2.0,
+    side = 1.0 if (_left(headings[1 - k]) @ _dir(headings[k] + math.pi)) > 0 else -1.0
+    meeting = Meeting(
+        moving=k,
+        moving_point=(striker.cog_to_front, lat * striker.width),
+        line_point=(struck.cog_to_front - frac * struck.length, side * struck.width / 2.0),
+        s_range=(LEAD_IN - 30.0, LEAD_IN + 30.0),
     )
-    sol = design_meeting(
-        striker_motion.path, striker_local, ref_struck, struck_local,
-        (LEAD_IN - 30.0, LEAD_IN + 30.0),
-    )  # fmt: skip
-    if sol is None:
-        return None
-    s1, s2 = sol if ego_striker else sol[::-1]
     how = (
-        f"vehicle {k}'s front ({lat:+.2f} of its width off centre) strikes vehicle {3 - k}'s side "
-        f"{frac:.2f} of its length behind its front"
+        f"vehicle {k + 1}'s front ({lat:+.2f} of its width off centre) strikes vehicle {2 - k}'s "
+        f"side {frac:.2f} of its length behind its front"
     )
-    paths = []
-    for ref, s_des, spd in ((ref1, s1, speed1), (ref2, s2, speed2)):
-        d = float(VehicleMotion.from_specs(ref.spec(), spd).distance_at(t_design))
-        s0 = s_des - d
-        if not 0.0 <= s0 < LEAD_IN:
-            return None
-        paths.append(ref.trimmed(s0))
 
-    occluders: list[Occluder] = []
-    if slot.obstruction != "none":
-        occluders = scp_occluders(slot.obstruction, h2, rng)
+    obstructed = slot.obstruction != "none"
     side_txt = (
         "from the right (nearside)" if slot.variant == "nearside" else "from the left (farside)"
     )
     title = f"Straight crossing paths, {angle:.0f} deg, target {side_txt}" + (
-        ", sight obstructed" if occluders else ""
+        ", sight obstructed" if obstructed else ""
     )
     desc = (
-        f"Vehicle 1 ({a.vehicle.name}) goes straight east at {v1:.0f} km/h ({kind1}); vehicle 2 "
-        f"({b.vehicle.name}) crosses {side_txt} at {v2:.0f} km/h ({kind2}) on a road at {angle:.0f} deg. "
+        f"Vehicle 1 ({veh[0].vehicle.name}) goes straight east at {v1:.0f} km/h ({kind1}); vehicle 2 "
+        f"({veh[1].vehicle.name}) crosses {side_txt} at {v2:.0f} km/h ({kind2}) on a road at {angle:.0f} deg. "
         f"Designed contact: {how}."
         + (
-            " "
-            + {
-                "parked": "Two parked vehicles block",
-                "building": "A corner building blocks",
-                "parked+building": "Two parked vehicles and a corner building block",
-            }[slot.obstruction]
-            + " the view between the approaches."
-            if occluders
+            f" {SCP_OBSTRUCTION_TEXT[slot.obstruction]} the view between the approaches."
+            if obstructed
             else ""
         )
     )
@@ -600,27 +665,23 @@ def draft_scp(slot: Slot, rng, cat: dict[str, VehicleEntry]) -> Draft | None:
         "speeds": f"Euro NCAP CCCscp speed grid 20-60 km/h in 10 km/h steps (70 extended): {v1:.0f} and {v2:.0f} km/h before the profile phases",
         "impact_location": "Euro NCAP CCCscp synchronises the ego front centre on the target side about 1/4 of its length behind its front; here varied (fraction and lateral offset drawn)",
     }
-    if occluders:
+    if obstructed:
         notes["occluders"] = (
             "Euro NCAP CCCscp obstructed variant: parked vehicles 4.418 x 1.82 m and 4.316 x 1.79 m; their placement (parking strip beside the target's arm) is ours"
         )
-    return Draft(
-        veh,
-        paths,
-        [speed1, speed2],
-        occluders,
-        junction_road(alpha),
-        e,
-        mu,
-        mu_road,
-        t_design,
-        notes,
-        title,
-        desc,
+    return Layout(
+        refs=refs,
+        speeds=(speed1, speed2),
+        meeting=meeting,
+        crossing_heading=alpha,
+        title=title,
+        description=desc,
+        notes=notes,
+        occluders=partial(scp_occluders, slot.obstruction, h2) if obstructed else None,
     )
 
 
-def scp_occluders(kind: str, h2: float, rng) -> list[Occluder]:
+def scp_occluders(kind: str, h2: float, rng: Generator) -> list[Occluder]:
     """Sight obstructions in the quadrant between vehicle 1's approach (from -x) and vehicle 2's
     approach (heading ``h2``): the two Euro NCAP parked obstruction vehicles in a parking strip
     beside vehicle 2's arm just past the kerb corner, and/or a corner building whose walls are set
@@ -692,14 +753,14 @@ def _signed_area(pts) -> float:
     return 0.5 * a
 
 
-def draft_tap(slot: Slot, rng, cat: dict[str, VehicleEntry]) -> Draft | None:
-    keys = sorted(cat)
-    k1, k2 = rng.choice(keys, size=2, replace=False)
-    veh = [cat[str(k1)], cat[str(k2)]]
-    e, mu, mu_road, t_design = _draw_common(rng)
+def tap_layout(
+    slot: Slot, rng: Generator, veh: list[VehicleEntry], t_design: float, mu_road: float
+) -> Layout:
+    """Turn across path (Euro NCAP CCFtap): vehicle 1 turns left across the path of the oncoming
+    vehicle 2; front to either side, or front to front."""
     v_turn = int(rng.choice(list(TAP_TURNS)))
     v_tgt = float(rng.choice([30, 45, 60, 45, 60, 80]))
-    ref1, x_turn = tap_ref(v_turn)
+    ref1, _ = tap_ref(v_turn)
     # ego: constant turning speed, or slowing from 30-40 km/h for the turn
     if rng.random() < 0.5:
         speed1 = SpeedSpec(initial=float(kmh_to_ms(v_turn)), phases=[])
@@ -710,57 +771,31 @@ def draft_tap(slot: Slot, rng, cat: dict[str, VehicleEntry]) -> Draft | None:
         kind1 = f"slowing from {v_app:.0f} to {v_turn} km/h"
     kind2 = str(rng.choice(["constant", "constant", "late_brake"]))
     speed2 = speed_profile(rng, kind2, v_tgt, t_design, mu_road)
-    h2 = math.pi
-    tgt_lane_pt = np.array([0.0, LANE / 2.0])
-    ref2 = straight_ref(tgt_lane_pt, h2, 0.0)
-    a, b = veh
-    m1 = VehicleMotion.from_specs(ref1.spec(), speed1)
+    ref2 = straight_ref(np.array([0.0, LANE / 2.0]), math.pi, 0.0)
+    a, b = veh[0].vehicle, veh[1].vehicle
     mode = str(rng.choice(["ego_front_to_side", "target_front_to_side", "front_to_front"]))
     frac = float(rng.uniform(0.1, 0.6))
     lat = float(rng.uniform(-0.35, 0.35))
-    s_turn = (LEAD_IN, LEAD_IN + 30.0)
+    # the searched (moving) point is always on vehicle 1: only its path curves
     if mode == "ego_front_to_side":
-        striker_local = (a.vehicle.cog_to_front, lat * a.vehicle.width)
-        struck_local = (
-            b.vehicle.cog_to_front - frac * b.vehicle.length,
-            b.vehicle.width / 2.0,
-        )  # target's left side faces south
-        sol = design_meeting(m1.path, striker_local, ref2, struck_local, s_turn)
-        if sol is None:
-            return None
-        s1, s2 = sol
+        moving_point = (a.cog_to_front, lat * a.width)
+        # the target's left side faces south
+        line_point = (b.cog_to_front - frac * b.length, b.width / 2.0)
         how = f"the turning vehicle 1's front strikes vehicle 2's left side {frac:.2f} of its length behind its front"
     elif mode == "front_to_front":
-        striker_local = (a.vehicle.cog_to_front, lat * a.vehicle.width)
-        struck_local = (b.vehicle.cog_to_front, float(rng.uniform(0.0, 0.45)) * b.vehicle.width)
-        sol = design_meeting(m1.path, striker_local, ref2, struck_local, s_turn)
-        if sol is None:
-            return None
-        s1, s2 = sol
+        moving_point = (a.cog_to_front, lat * a.width)
+        line_point = (b.cog_to_front, float(rng.uniform(0.0, 0.45)) * b.width)
         how = "the turning vehicle 1's front meets vehicle 2's front, offset towards vehicle 2's left front corner"
     else:
         # the straight-going vehicle 2's front strikes the right side of the turning vehicle 1
-        m2_path = VehicleMotion.from_specs(ref2.spec(), speed2).path
-        striker_local = (b.vehicle.cog_to_front, lat * b.vehicle.width)
-        struck_local = (a.vehicle.cog_to_front - frac * a.vehicle.length, -a.vehicle.width / 2.0)
-        # moving point: the struck point on vehicle 1's curved path; line: vehicle 2's straight path
-        sol = design_meeting(m1.path, struck_local, ref2, striker_local, s_turn)
-        if sol is None:
-            return None
-        s1, s2 = sol
-        del m2_path
+        moving_point = (a.cog_to_front - frac * a.length, -a.width / 2.0)
+        line_point = (b.cog_to_front, lat * b.width)
         how = f"vehicle 2's front strikes the turning vehicle 1's right side {frac:.2f} of its length behind its front"
-    paths = []
-    for ref, s_des, spd in ((ref1, s1, speed1), (ref2, s2, speed2)):
-        d = float(VehicleMotion.from_specs(ref.spec(), spd).distance_at(t_design))
-        s0 = s_des - d
-        if not 0.0 <= s0 < LEAD_IN:
-            return None
-        paths.append(ref.trimmed(s0))
+
     title = f"Turn across path: vehicle 1 turns left at {v_turn} km/h, oncoming vehicle 2 at {v_tgt:.0f} km/h"
     desc = (
-        f"Vehicle 1 ({a.vehicle.name}, {kind1}) turns left from the eastbound lane across the path of the oncoming "
-        f"vehicle 2 ({b.vehicle.name}, {v_tgt:.0f} km/h, {kind2}). Designed contact: {how}."
+        f"Vehicle 1 ({a.name}, {kind1}) turns left from the eastbound lane across the path of the oncoming "
+        f"vehicle 2 ({b.name}, {v_tgt:.0f} km/h, {kind2}). Designed contact: {how}."
     )
     r2, clo, arc = TAP_TURNS[v_turn]
     notes = {
@@ -768,20 +803,19 @@ def draft_tap(slot: Slot, rng, cat: dict[str, VehicleEntry]) -> Draft | None:
         "speeds": f"Euro NCAP CCFtap: ego 10/15/20 km/h, target 30/45/60 km/h (80 extended); here ego {v_turn} km/h in the turn, target {v_tgt:.0f} km/h before its profile phases",
         "impact_location": "Euro NCAP synchronises the impact assuming the ego hits the target at about 45 deg; here the contact points are drawn (front-to-side either way, or front-to-front)",
     }
-    return Draft(
-        veh,
-        paths,
-        [speed1, speed2],
-        [],
-        junction_road(math.pi / 2.0),
-        e,
-        mu,
-        mu_road,
-        t_design,
-        notes,
-        title,
-        desc,
+    return Layout(
+        refs=(ref1, ref2),
+        speeds=(speed1, speed2),
+        meeting=Meeting(0, moving_point, line_point, (LEAD_IN, LEAD_IN + 30.0)),
+        crossing_heading=math.pi / 2.0,
+        title=title,
+        description=desc,
+        notes=notes,
     )
+
+
+LAYOUTS: dict[str, FamilyLayout] = {"scp": scp_layout, "tap": tap_layout}
+"""The family layouts :func:`draft_case` dispatches on (``Slot.family``)."""
 
 
 def _plain(case: Case) -> Case:
@@ -799,7 +833,7 @@ def build_case(slot: Slot, cat: dict[str, VehicleEntry], max_draws: int = 600) -
     """Draw until the computed class matches the slot; returns (case, number of draws)."""
     rng = np.random.default_rng([SEED, slot.index])
     for draw in range(1, max_draws + 1):
-        draft = (draft_tap if slot.family == "tap" else draft_scp)(slot, rng, cat)
+        draft = draft_case(slot, rng, cat)
         if draft is None:
             continue
         vehicles = [v.vehicle for v in draft.vehicles]
