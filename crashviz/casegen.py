@@ -76,6 +76,7 @@ from crashviz.motion import (
     SpeedSpec,
     VehicleMotion,
 )
+from crashviz.params import PENETRATION_TIME
 from crashviz.resources import require_source_tree
 from crashviz.units import G, deg, kmh_to_ms, ms_to_kmh, rad, wrap_angle
 from crashviz.vehicle import outline_world
@@ -87,7 +88,7 @@ LANE = 3.5  # m, Euro NCAP CCFtap / CCCscp lane width
 CORNER_RADIUS = (
     8.0  # m, Euro NCAP CCFtap corner radius (also gives the 23 m CCCscp intersection: 7 + 2 x 8)
 )
-PENETRATION = 0.03  # s, paper: penetration depth 30 ms
+PENETRATION = PENETRATION_TIME  # s, paper: penetration depth 30 ms (declared in crashviz.params)
 MIN_DELTA_V = float(kmh_to_ms(10.0))  # m/s: in-depth databases hold injury crashes, not scrapes
 RUN_OUT = 120.0  # m of path after the manoeuvre (>= 60 m beyond the collision)
 
