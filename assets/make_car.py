@@ -12,6 +12,7 @@ from pathlib import Path
 import trimesh
 
 from crashviz.app.carmesh import build_car_parts
+from crashviz.resources import require_source_tree
 
 COLOURS = {
     "body": (170, 170, 180, 255),
@@ -21,10 +22,11 @@ COLOURS = {
 }
 
 
-OUT = Path(__file__).resolve().parent / "car.glb"
-
-
-def main(out: Path = OUT) -> None:
+def main(out: Path | None = None) -> None:
+    """Write the mesh to ``out`` (default: ``assets/car.glb`` of the source tree; an installed
+    package has no source tree, and the shipped mesh is not rewritten)."""
+    if out is None:
+        out = require_source_tree("assets/make_car.py") / "assets" / "car.glb"
     scene = trimesh.Scene()
     for name, mesh in build_car_parts().items():
         mesh.visual.face_colors = COLOURS[name]

@@ -133,3 +133,12 @@ def test_installed_view_serves_the_default_case(installed, browser_context):
         server.stop()
     err = server.proc.stderr.read() if server.proc.stderr else ""
     assert "Traceback" not in err, err
+
+
+def test_installed_generator_says_it_needs_the_source_tree(installed):
+    r = subprocess.run(
+        [installed["python"], "-m", "crashviz.casegen"],
+        capture_output=True, text=True, cwd=installed["work"], env=installed["env"], timeout=300,
+    )  # fmt: skip
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "needs the crashviz source tree" in r.stderr
