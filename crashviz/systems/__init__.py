@@ -5,17 +5,19 @@ people, the vehicle that carries it (0-based, None for the baseline) and three t
 
     sense (ray scan of the equipped vehicle -> detections)
     -> decide (detections and TTC -> the frame the system acts, or none)
-    -> intervene (the equipped vehicle's speed profile -> its new speed profile + events)
+    -> intervene (the equipped vehicle's speed profile -> its new speed profile)
 
 which :func:`crashviz.simulate.simulate_scenario` runs in that order. The CLI (``--system``), the
 study (``--systems``), the sweep, the report and the app take their system names and equipped
-vehicles from here. A new system is one module in this package that calls :func:`register`,
+vehicles from here. A new system is one module in this package that calls :func:`register` (or
+:func:`register_per_vehicle`),
 plus its name in :data:`MODULES`.
 """
 
 from __future__ import annotations
 
 import importlib
+from typing import Any
 
 from crashviz.systems.base import Detections, SenseInput, SystemSpec
 
@@ -31,6 +33,7 @@ __all__ = [
     "names",
     "parse_list",
     "register",
+    "register_per_vehicle",
 ]
 
 _REGISTRY: dict[str, SystemSpec] = {}
@@ -48,6 +51,17 @@ def register(spec: SystemSpec) -> SystemSpec:
         raise ValueError(f"system {spec.name!r} is registered twice")
     _REGISTRY[spec.name] = spec
     return spec
+
+
+def register_per_vehicle(family: str, label: str, **spec: Any) -> tuple[SystemSpec, SystemSpec]:
+    """Register ``family`` in each vehicle: ``<family>-1`` ("<label> in vehicle 1") and
+    ``<family>-2``; ``spec`` holds the remaining :class:`SystemSpec` fields (the stages)."""
+    return (
+        register(SystemSpec(name=f"{family}-1", label=f"{label} in vehicle 1", vehicle=0,
+                            family=family, **spec)),
+        register(SystemSpec(name=f"{family}-2", label=f"{label} in vehicle 2", vehicle=1,
+                            family=family, **spec)),
+    )  # fmt: skip
 
 
 def _load() -> None:

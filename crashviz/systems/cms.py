@@ -8,8 +8,8 @@ from typing import Any
 
 from crashviz.brake import BrakedProfile
 from crashviz.params import SimParams
-from crashviz.systems import register
-from crashviz.systems.base import SystemSpec, ray_sensor, ttc_below
+from crashviz.systems import register_per_vehicle
+from crashviz.systems.base import ray_sensor, ttc_below
 from crashviz.units import G
 
 
@@ -21,19 +21,12 @@ def brake(profile: Any, t_trigger: float, params: SimParams, road_friction: floa
     )
 
 
-CMS = tuple(
-    register(
-        SystemSpec(
-            name=f"cms-{i + 1}",
-            label=f"CMS in vehicle {i + 1}",
-            vehicle=i,
-            family="cms",
-            trigger_event="triggered",
-            sense=ray_sensor,
-            decide=ttc_below(lambda p: p.cms.ttc_threshold),
-            intervene=brake,
-            parameters=("sensor", "cms"),
-        )
-    )
-    for i in range(2)
+CMS = register_per_vehicle(
+    "cms",
+    "CMS",
+    trigger_event="triggered",
+    sense=ray_sensor,
+    decide=ttc_below(lambda p: p.cms.ttc_threshold),
+    intervene=brake,
+    parameters=("sensor", "cms"),
 )

@@ -12,8 +12,8 @@ from typing import Any
 
 from crashviz.brake import BrakedProfile
 from crashviz.params import SimParams
-from crashviz.systems import register
-from crashviz.systems.base import SystemSpec, ray_sensor, ttc_below
+from crashviz.systems import register_per_vehicle
+from crashviz.systems.base import ray_sensor, ttc_below
 from crashviz.units import G
 
 
@@ -31,19 +31,12 @@ def driver_brake(
     )
 
 
-FCW = tuple(
-    register(
-        SystemSpec(
-            name=f"fcw-{i + 1}",
-            label=f"FCW in vehicle {i + 1}",
-            vehicle=i,
-            family="fcw",
-            trigger_event="warning",
-            sense=ray_sensor,
-            decide=ttc_below(lambda p: p.fcw.ttc_threshold),
-            intervene=driver_brake,
-            parameters=("sensor", "fcw"),
-        )
-    )
-    for i in range(2)
+FCW = register_per_vehicle(
+    "fcw",
+    "FCW",
+    trigger_event="warning",
+    sense=ray_sensor,
+    decide=ttc_below(lambda p: p.fcw.ttc_threshold),
+    intervene=driver_brake,
+    parameters=("sensor", "fcw"),
 )
