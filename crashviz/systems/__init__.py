@@ -10,8 +10,7 @@ people, the vehicle that carries it (0-based, None for the baseline) and three t
 which :func:`crashviz.simulate.simulate_scenario` runs in that order. The CLI (``--system``), the
 study (``--systems``), the sweep, the report and the app take their system names and equipped
 vehicles from here. A new system is one module in this package that calls :func:`register` (or
-:func:`register_per_vehicle`),
-plus its name in :data:`MODULES`.
+:func:`register_per_vehicle`), plus its name in :data:`MODULES`.
 """
 
 from __future__ import annotations
