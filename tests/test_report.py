@@ -171,6 +171,7 @@ def test_case_text_reaches_the_report_only_as_text(tmp_path):
     import msgspec
 
     from crashviz.case import default_case_path, load_case, save_case
+    from crashviz.report import write_report
     from crashviz.study import run_study
 
     case = load_case(default_case_path())
@@ -181,7 +182,7 @@ def test_case_text_reaches_the_report_only_as_text(tmp_path):
     src.parent.mkdir()
     save_case(hostile, src)
     out = tmp_path / "out <b>dir</b>"
-    run_study([src], out, workers=1, progress=False)
+    run_study([src], out, workers=1, progress=False, report=write_report)
     page = (out / "report.html").read_text(encoding="utf-8")
 
     for raw in ("<script", "<img", "</td></table>", "<b>dir"):
