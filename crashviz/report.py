@@ -269,30 +269,36 @@ def _findings(summary: Mapping[str, Any]) -> str:
     return Markup("<ul class='findings'>" + "".join(f"<li>{x}</li>" for x in items) + "</ul>")
 
 
-def render_html(
-    summary: Mapping[str, Any],
-    *,
-    figures: Mapping[str, str],
-    case_rows: Sequence[Sequence[Any]],
-    assumptions: Sequence[tuple[str, str]],
-) -> str:
-    """The report page: headline tables next to the paper's numbers, figures, per-case table,
-    assumptions. ``figures``: name -> inline SVG markup (drawn by this module); ``case_rows``
-    and ``assumptions``: cells and texts, escaped as text unless they are :class:`Markup`."""
-    e = summary["effectivity"]
-    m = e["mean_delta_v_kmh"]
-    s = summary["sensitivity"]
-    parts = [
+# The page is a sequence of sections, each a function returning its lines (joined with "\n" by
+# render_html), so a section can be read, tested and changed on its own, and one that has
+# nothing to show returns no lines instead of leaving an empty heading.
+
+
+def _page_head() -> list[str]:
+    """Doctype, title and the inline stylesheet (the page needs no other file)."""
+    return [
         "<!doctype html><html lang='en'><head><meta charset='utf-8'>",
         "<title>crashviz study report</title>",
         f"<style>{_CSS}</style></head><body>",
+    ]
+
+
+def _header(summary: Mapping[str, Any]) -> list[str]:
+    """Title, what was run, and why the paper column is orientation only."""
+    return [
         "<h1>Effectivity and sensitivity study</h1>",
         f"<p class='note'>{esc(summary['cases'])} cases, {esc(summary['situations'])} system situations "
         f"(CMS in vehicle 1 and in vehicle 2 for each case), {esc(summary.get('runs', '?'))} simulation runs"
         f"{' in ' + str(len(summary['sweep'])) + ' sweep variants' if summary.get('sweep') else ''}. "
         "The paper's numbers are from 32 CEDATU accidents reconstructed in PC-Crash; the cases here "
         "are different, so the paper column is for orientation, not a target.</p>",
-        _findings(summary),
+    ]
+
+
+def _headline(e: Mapping[str, Any]) -> list[str]:
+    """The headline effectivity numbers next to the paper's."""
+    m = e["mean_delta_v_kmh"]
+    return [
         "<h2>Effectivity (nominal system)</h2>",
         _table(
             ["metric", "this study", "paper"],
@@ -327,61 +333,82 @@ def render_html(
             ],
         ),
     ]
-    if e.get("by_system"):
-        parts.append(
-            _table(
+
+
+def _by_system(e: Mapping[str, Any]) -> list[str]:
+    """The headline split per equipped vehicle (one row per system of the headline family)."""
+    if not e.get("by_system"):
+        return []
+    return [
+        _table(
+            [
+                "CMS in",
+                "avoided",
+                "sliding remaining",
+                "mean delta-v incl. avoided [km/h]",
+                "reduction [%]",
+            ],
+            [
                 [
-                    "CMS in",
-                    "avoided",
-                    "sliding remaining",
-                    "mean delta-v incl. avoided [km/h]",
-                    "reduction [%]",
-                ],
-                [
-                    [
-                        {"cms-1": "vehicle 1", "cms-2": "vehicle 2"}.get(k, k),
-                        f"{int(v['avoided'])} of {int(v['collisions'])}",
-                        int(v["sliding_remaining"]),
-                        _fmt(v["mean_delta_v_system_incl_avoided_kmh"]),
-                        _fmt(v["reduction_pct"]),
-                    ]
-                    for k, v in e["by_system"].items()
-                ],
-            )
+                    {"cms-1": "vehicle 1", "cms-2": "vehicle 2"}.get(k, k),
+                    f"{int(v['avoided'])} of {int(v['collisions'])}",
+                    int(v["sliding_remaining"]),
+                    _fmt(v["mean_delta_v_system_incl_avoided_kmh"]),
+                    _fmt(v["reduction_pct"]),
+                ]
+                for k, v in e["by_system"].items()
+            ],
         )
+    ]
+
+
+def _casualties(e: Mapping[str, Any]) -> list[str]:
+    """Expected MAIS3+ injured occupants per injury-risk curve, with the curves' sources."""
     cas = e.get("casualties", {})
-    if cas:
-        parts.append("<h3>Expected MAIS3+ injured occupants</h3>")
-        parts.append(
-            "<p class='note'>One occupant per vehicle, summed over the situations; an avoided "
-            "situation contributes 0. Curves are logistic in delta-v [mph]; the side/rear terms of "
-            "Malliaris &ldquo;One&rdquo; use each vehicle's principal direction of force. The NHTSA "
-            "report has no side-impact curve, and junction crashes are mostly side impacts, so the "
-            "spread between curves is part of the answer.</p>"
-        )
-        parts.append(
-            _table(
-                ["curve", "baseline", "with CMS", "reduction [%]", "source"],
+    if not cas:
+        return []
+    return [
+        "<h3>Expected MAIS3+ injured occupants</h3>",
+        "<p class='note'>One occupant per vehicle, summed over the situations; an avoided "
+        "situation contributes 0. Curves are logistic in delta-v [mph]; the side/rear terms of "
+        "Malliaris &ldquo;One&rdquo; use each vehicle's principal direction of force. The NHTSA "
+        "report has no side-impact curve, and junction crashes are mostly side impacts, so the "
+        "spread between curves is part of the answer.</p>",
+        _table(
+            ["curve", "baseline", "with CMS", "reduction [%]", "source"],
+            [
                 [
-                    [
-                        CURVES[k].label,
-                        _fmt(v["baseline"], 2),
-                        _fmt(v["system"], 2),
-                        _fmt(v["reduction_pct"]),
-                        CURVES[k].source,
-                    ]
-                    for k, v in cas.items()
-                ],
-                cls="src",
-            )
+                    CURVES[k].label,
+                    _fmt(v["baseline"], 2),
+                    _fmt(v["system"], 2),
+                    _fmt(v["reduction_pct"]),
+                    CURVES[k].source,
+                ]
+                for k, v in cas.items()
+            ],
+            cls="src",
+        ),
+    ]
+
+
+def _effectivity_figures(figures: Mapping[str, str]) -> list[str]:
+    """The delta-v CDF and the avoided share per scenario family, where drawn."""
+    return [
+        f"<figure>{figures[name]}<figcaption>{caption}</figcaption></figure>"
+        for name, caption in (
+            ("delta_v_cdf", "Delta-v per vehicle, baseline vs with CMS (avoided situations at 0)."),
+            (
+                "avoided_by_family",
+                "Share of situations avoided per scenario family (k/n on the bars).",
+            ),
         )
-    for name, caption in (
-        ("delta_v_cdf", "Delta-v per vehicle, baseline vs with CMS (avoided situations at 0)."),
-        ("avoided_by_family", "Share of situations avoided per scenario family (k/n on the bars)."),
-    ):
-        if name in figures:
-            parts.append(f"<figure>{figures[name]}<figcaption>{caption}</figcaption></figure>")
-    parts += [
+        if name in figures
+    ]
+
+
+def _sensitivity(s: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
+    """Manual vs geometric POI/CP per impact type, next to the paper's, and its Fig. 6."""
+    parts = [
         "<h2>Sensitivity to the point of impact and contact plane</h2>",
         "<p>For each case with a manually placed POI/CP, delta-v with the manual placement "
         "(reference) vs with the geometric rule (test) at the same collision configuration. The "
@@ -422,58 +449,101 @@ def render_html(
             "the distance between the manual and the geometric POI, per case and vehicle (filled: "
             "vehicle 1, open: vehicle 2).</figcaption></figure>"
         )
-    if summary.get("sweep"):
-        parts.append("<h2>Parameter sweep</h2>")
-        if "sweep" in figures:
-            parts.append(
-                f"<figure>{figures['sweep']}<figcaption>Reduction of mean delta-v per variant over each swept parameter.</figcaption></figure>"
-            )
-        names = sorted({k for v in summary["sweep"] for k in v["params"] if k != "seed"})
-        rows = []
-        for v in summary["sweep"][:200]:
-            ev = v["effectivity"]
-            rows.append(
-                [
-                    v["variant"],
-                    *[_fmt(v["params"].get(n), 3) for n in names],
-                    f"{ev['avoided']} of {ev['collisions']}",
-                    _fmt(ev["mean_delta_v_kmh"]["baseline"]),
-                    _fmt(ev["mean_delta_v_kmh"]["system_incl_avoided"]),
-                    _fmt(ev["reduction_pct"]),
-                ]
-            )
+    return parts
+
+
+_SWEEP_ROWS = 200
+"""Variants listed in the sweep table; summary.json has all of them."""
+
+
+def _sweep(summary: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
+    """Reduction per sweep variant (figure and the first variants as a table), if swept."""
+    sweep = summary.get("sweep")
+    if not sweep:
+        return []
+    parts = ["<h2>Parameter sweep</h2>"]
+    if "sweep" in figures:
         parts.append(
-            _table(
-                ["variant", *names, "avoided", "baseline [km/h]", "system [km/h]", "reduction [%]"],
-                rows,
-            )
+            f"<figure>{figures['sweep']}<figcaption>Reduction of mean delta-v per variant over each swept parameter.</figcaption></figure>"
         )
-        if len(summary["sweep"]) > 200:
-            parts.append(
-                f"<p class='note'>First 200 of {len(summary['sweep'])} variants; all are in summary.json.</p>"
-            )
-    parts.append("<h2>Cases</h2>")
+    names = sorted({k for v in sweep for k in v["params"] if k != "seed"})
+    rows = []
+    for v in sweep[:_SWEEP_ROWS]:
+        ev = v["effectivity"]
+        rows.append(
+            [
+                v["variant"],
+                *[_fmt(v["params"].get(n), 3) for n in names],
+                f"{ev['avoided']} of {ev['collisions']}",
+                _fmt(ev["mean_delta_v_kmh"]["baseline"]),
+                _fmt(ev["mean_delta_v_kmh"]["system_incl_avoided"]),
+                _fmt(ev["reduction_pct"]),
+            ]
+        )
     parts.append(
-        "<p class='note'>Delta-v of vehicle 1 / vehicle 2; trigger = time the CMS fired on the case "
-        "time axis (first contact of the reconstructed accident is at 5 s or later).</p>"
+        _table(
+            ["variant", *names, "avoided", "baseline [km/h]", "system [km/h]", "reduction [%]"],
+            rows,
+        )
     )
-    parts.append(
+    if len(sweep) > _SWEEP_ROWS:
+        parts.append(
+            f"<p class='note'>First {_SWEEP_ROWS} of {len(sweep)} variants; all are in summary.json.</p>"
+        )
+    return parts
+
+
+def _cases(case_rows: Sequence[Sequence[Any]]) -> list[str]:
+    """One row per case: baseline delta-v and the outcome of each system run."""
+    return [
+        "<h2>Cases</h2>",
+        "<p class='note'>Delta-v of vehicle 1 / vehicle 2; trigger = time the CMS fired on the case "
+        "time axis (first contact of the reconstructed accident is at 5 s or later).</p>",
         _table(
             ["case", "family", "baseline delta-v [km/h]", "CMS in vehicle 1", "CMS in vehicle 2"],
             case_rows,
             cls="cases",
-        )
-    )
-    parts.append("<h2>Assumptions</h2>")
-    parts.append(
+        ),
+    ]
+
+
+def _assumptions(items: Sequence[tuple[str, str]]) -> list[str]:
+    """The modelling assumptions as a definition list, closing the page."""
+    return [
+        "<h2>Assumptions</h2>",
         "<p class='note'>A round-robin comparison of assessment tools found that the TTC "
         "definition, the brake model and the POI rule cause most of the spread between tools, so "
-        "they are stated here in full.</p><dl class='assume'>"
+        "they are stated here in full.</p><dl class='assume'>",
+        *(f"<dt>{esc(term)}</dt><dd>{esc(text)}</dd>" for term, text in items),
+        "</dl></body></html>",
+    ]
+
+
+def render_html(
+    summary: Mapping[str, Any],
+    *,
+    figures: Mapping[str, str],
+    case_rows: Sequence[Sequence[Any]],
+    assumptions: Sequence[tuple[str, str]],
+) -> str:
+    """The report page: headline tables next to the paper's numbers, figures, per-case table,
+    assumptions. ``figures``: name -> inline SVG markup (drawn by this module); ``case_rows``
+    and ``assumptions``: cells and texts, escaped as text unless they are :class:`Markup`."""
+    e = summary["effectivity"]
+    sections = (
+        _page_head(),
+        _header(summary),
+        [_findings(summary)],
+        _headline(e),
+        _by_system(e),
+        _casualties(e),
+        _effectivity_figures(figures),
+        _sensitivity(summary["sensitivity"], figures),
+        _sweep(summary, figures),
+        _cases(case_rows),
+        _assumptions(assumptions),
     )
-    for term, text in assumptions:
-        parts.append(f"<dt>{esc(term)}</dt><dd>{esc(text)}</dd>")
-    parts.append("</dl></body></html>")
-    return "\n".join(parts)
+    return "\n".join(part for section in sections for part in section)
 
 
 # --- the whole report ---------------------------------------------------------------------------
