@@ -21,11 +21,13 @@ from matplotlib import rc_context
 from matplotlib.figure import Figure
 
 from crashviz import params as params_schema
+from crashviz import systems
 from crashviz.htmltext import Markup, esc
 from crashviz.injury import CURVES
 from crashviz.params import PENETRATION_TIME
 from crashviz.study.executor import write_atomic
 from crashviz.study.metrics import (
+    SYSTEMS,
     SensitivityPoint,
     Situation,
     delta_v_cdfs,
@@ -104,15 +106,16 @@ def figure_sensitivity(points: Sequence[SensitivityPoint]) -> Figure:
     return fig
 
 
-def figure_delta_v_cdf(situations: Sequence[Situation]) -> Figure:
-    """Per-vehicle delta-v CDFs [km/h]: baseline vs system (avoided at 0)."""
+def figure_delta_v_cdf(situations: Sequence[Situation], system: str = "CMS") -> Figure:
+    """Per-vehicle delta-v CDFs [km/h]: baseline vs ``system`` (its name in the legend; avoided
+    at 0)."""
     cdf = delta_v_cdfs(situations)
     fig = _figure()
     ax = fig.subplots()
     top = max([float(cdf[k][0].max()) for k in cdf if cdf[k][0].size] + [1.0]) * 1.05
     for name, color, label in (
         ("baseline", BASE_COLOR, "baseline (accident)"),
-        ("system", SYSTEM_COLOR, "with CMS (avoided = 0)"),
+        ("system", SYSTEM_COLOR, f"with {system} (avoided = 0)"),
     ):
         x, y = cdf[name]
         if x.size:
@@ -239,13 +242,75 @@ table.src td:last-child,table.src th:last-child{text-align:left}
 """
 
 
+# --- the systems of a study, as the registry names them ----------------------------------------
+#
+# The report takes every system name and label from crashviz.systems and the study's
+# summary["systems"], so a study that runs more systems (the FCW) gets their columns and labels
+# without a change here. Registry labels read "<system> in <vehicle>" ("CMS in vehicle 1"); the
+# prose and the per-vehicle table name the system once when the labels share it.
+
+
+def study_systems(summary: Mapping[str, Any]) -> list[str]:
+    """The active systems the study ran (baseline left out), in the study's order; the paper's
+    three when the summary predates ``systems``."""
+    names = summary.get("systems", systems.DEFAULT_STUDY)
+    return [n for n in names if systems.get(n).active]
+
+
+def family_systems(names: Sequence[str]) -> dict[str, list[str]]:
+    """Active ``names`` grouped by system family, families in order of first appearance."""
+    return {
+        fam: [n for n in names if systems.get(n).family == fam]
+        for fam in systems.families(list(names))
+    }
+
+
+def headline_systems(summary: Mapping[str, Any]) -> list[str]:
+    """The systems of the headline ``effectivity``: the study's first family (as the study
+    computes it, falling back to the paper's CMS as it does)."""
+    return next(iter(family_systems(study_systems(summary)).values()), list(SYSTEMS))
+
+
+def _label_parts(name: str) -> tuple[str, str]:
+    """("CMS", "vehicle 1") from the registry label "CMS in vehicle 1"; (label, "") for a label
+    without a place."""
+    what, _, where = systems.get(name).label.partition(" in ")
+    return what, where
+
+
+def _system_word(names: Sequence[str]) -> str:
+    """The one system name that ``names`` share ("CMS"), or "system" when they differ."""
+    whats = {_label_parts(n)[0] for n in names}
+    return whats.pop() if len(whats) == 1 else "system"
+
+
+def _shared_system(names: Sequence[str]) -> str | None:
+    """The system name of ``names`` when all their labels name it and a place ("CMS" for cms-1
+    and cms-2), else None: then each label is written whole."""
+    parts = [_label_parts(n) for n in names]
+    whats = {w for w, _ in parts}
+    return whats.pop() if len(whats) == 1 and all(where for _, where in parts) else None
+
+
+def _labels_phrase(names: Sequence[str]) -> str:
+    """The labels of ``names`` as prose, the system named once when they share it: "CMS in
+    vehicle 1 and in vehicle 2"."""
+    if not names:
+        return "no system"
+    shared = _shared_system(names)
+    if shared is not None:
+        return f"{shared} " + " and ".join(f"in {_label_parts(n)[1]}" for n in names)
+    return " and ".join(systems.get(n).label for n in names)
+
+
 def _findings(summary: Mapping[str, Any]) -> str:
     """Key findings in the paper's own terms, and how far the sensitivity error reaches into them."""
     e = summary["effectivity"]
     m = e["mean_delta_v_kmh"]
     s = summary["sensitivity"]
     items = [
-        f"The CMS avoided {esc(e['avoided'])} of {esc(e['collisions'])} situations and reduced the mean delta-v "
+        f"The {esc(_system_word(headline_systems(summary)))} avoided {esc(e['avoided'])} of "
+        f"{esc(e['collisions'])} situations and reduced the mean delta-v "
         f"from {_fmt(m['baseline'])} km/h to {_fmt(m['system_incl_avoided'])} km/h including avoided "
         f"situations as 0 ({_fmt(e['reduction_pct'], 0)} %), or {_fmt(m['system_excl_avoided'])} km/h over the "
         f"{esc(e['collisions'] - e['avoided'])} remaining collisions, {esc(e['sliding_remaining'])} of which slide "
@@ -288,7 +353,8 @@ def _header(summary: Mapping[str, Any]) -> list[str]:
     return [
         "<h1>Effectivity and sensitivity study</h1>",
         f"<p class='note'>{esc(summary['cases'])} cases, {esc(summary['situations'])} system situations "
-        f"(CMS in vehicle 1 and in vehicle 2 for each case), {esc(summary.get('runs', '?'))} simulation runs"
+        f"({esc(_labels_phrase(headline_systems(summary)))} for each case), "
+        f"{esc(summary.get('runs', '?'))} simulation runs"
         f"{' in ' + str(len(summary['sweep'])) + ' sweep variants' if summary.get('sweep') else ''}. "
         "The paper's numbers are from 32 CEDATU accidents reconstructed in PC-Crash; the cases here "
         "are different, so the paper column is for orientation, not a target.</p>",
@@ -337,12 +403,15 @@ def _headline(e: Mapping[str, Any]) -> list[str]:
 
 def _by_system(e: Mapping[str, Any]) -> list[str]:
     """The headline split per equipped vehicle (one row per system of the headline family)."""
-    if not e.get("by_system"):
+    by = e.get("by_system")
+    if not by:
         return []
+    # "CMS in" | "vehicle 1": the system named once in the head when its runs share it
+    shared = _shared_system(list(by))
     return [
         _table(
             [
-                "CMS in",
+                "system" if shared is None else f"{shared} in",
                 "avoided",
                 "sliding remaining",
                 "mean delta-v incl. avoided [km/h]",
@@ -350,19 +419,19 @@ def _by_system(e: Mapping[str, Any]) -> list[str]:
             ],
             [
                 [
-                    {"cms-1": "vehicle 1", "cms-2": "vehicle 2"}.get(k, k),
+                    systems.get(k).label if shared is None else _label_parts(k)[1],
                     f"{int(v['avoided'])} of {int(v['collisions'])}",
                     int(v["sliding_remaining"]),
                     _fmt(v["mean_delta_v_system_incl_avoided_kmh"]),
                     _fmt(v["reduction_pct"]),
                 ]
-                for k, v in e["by_system"].items()
+                for k, v in by.items()
             ],
         )
     ]
 
 
-def _casualties(e: Mapping[str, Any]) -> list[str]:
+def _casualties(e: Mapping[str, Any], system: str) -> list[str]:
     """Expected MAIS3+ injured occupants per injury-risk curve, with the curves' sources."""
     cas = e.get("casualties", {})
     if not cas:
@@ -375,7 +444,7 @@ def _casualties(e: Mapping[str, Any]) -> list[str]:
         "report has no side-impact curve, and junction crashes are mostly side impacts, so the "
         "spread between curves is part of the answer.</p>",
         _table(
-            ["curve", "baseline", "with CMS", "reduction [%]", "source"],
+            ["curve", "baseline", f"with {system}", "reduction [%]", "source"],
             [
                 [
                     CURVES[k].label,
@@ -391,12 +460,15 @@ def _casualties(e: Mapping[str, Any]) -> list[str]:
     ]
 
 
-def _effectivity_figures(figures: Mapping[str, str]) -> list[str]:
+def _effectivity_figures(figures: Mapping[str, str], system: str) -> list[str]:
     """The delta-v CDF and the avoided share per scenario family, where drawn."""
     return [
         f"<figure>{figures[name]}<figcaption>{caption}</figcaption></figure>"
         for name, caption in (
-            ("delta_v_cdf", "Delta-v per vehicle, baseline vs with CMS (avoided situations at 0)."),
+            (
+                "delta_v_cdf",
+                f"Delta-v per vehicle, baseline vs with {esc(system)} (avoided situations at 0).",
+            ),
             (
                 "avoided_by_family",
                 "Share of situations avoided per scenario family (k/n on the bars).",
@@ -493,14 +565,17 @@ def _sweep(summary: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
     return parts
 
 
-def _cases(case_rows: Sequence[Sequence[Any]]) -> list[str]:
-    """One row per case: baseline delta-v and the outcome of each system run."""
+def _cases(case_rows: Sequence[Sequence[Any]], names: Sequence[str]) -> list[str]:
+    """One row per case: baseline delta-v and the outcome of each system run (``names``, one
+    column each, as :func:`write_report` builds the rows)."""
+    words = " or ".join(_system_word(f) for f in family_systems(names).values()) or "system"
     return [
         "<h2>Cases</h2>",
-        "<p class='note'>Delta-v of vehicle 1 / vehicle 2; trigger = time the CMS fired on the case "
-        "time axis (first contact of the reconstructed accident is at 5 s or later).</p>",
+        "<p class='note'>Delta-v of vehicle 1 / vehicle 2; trigger = time the "
+        f"{esc(words)} fired on the case time axis (first contact of the reconstructed accident "
+        "is at 5 s or later).</p>",
         _table(
-            ["case", "family", "baseline delta-v [km/h]", "CMS in vehicle 1", "CMS in vehicle 2"],
+            ["case", "family", "baseline delta-v [km/h]", *(systems.get(n).label for n in names)],
             case_rows,
             cls="cases",
         ),
@@ -530,17 +605,18 @@ def render_html(
     assumptions. ``figures``: name -> inline SVG markup (drawn by this module); ``case_rows``
     and ``assumptions``: cells and texts, escaped as text unless they are :class:`Markup`."""
     e = summary["effectivity"]
+    system = _system_word(headline_systems(summary))
     sections = (
         _page_head(),
         _header(summary),
         [_findings(summary)],
         _headline(e),
         _by_system(e),
-        _casualties(e),
-        _effectivity_figures(figures),
+        _casualties(e, system),
+        _effectivity_figures(figures, system),
         _sensitivity(summary["sensitivity"], figures),
         _sweep(summary, figures),
-        _cases(case_rows),
+        _cases(case_rows, study_systems(summary)),
         _assumptions(assumptions),
     )
     return "\n".join(part for section in sections for part in section)
@@ -573,10 +649,19 @@ def _outcome(row: Mapping[str, Any] | None) -> Markup | str:
     return Markup(f"{dv} km/h{', sliding' if row.get('sliding') else ''}{esc(t)}")
 
 
-def assumptions(parameters: Mapping[str, Any]) -> list[tuple[str, Markup]]:
-    """The modelling assumptions stated in the report, with the nominal parameter values (the
-    texts are HTML written here; the values in them go through :func:`_fmt` / :func:`esc`)."""
+_COUNT_WORDS = ("no", "one", "two", "three", "four", "five", "six")
+
+
+def assumptions(
+    parameters: Mapping[str, Any], names: Sequence[str] = systems.DEFAULT_STUDY
+) -> list[tuple[str, Markup]]:
+    """The modelling assumptions stated in the report, with the nominal parameter values and the
+    study's systems ``names`` (the texts are HTML written here; the values in them go through
+    :func:`_fmt` / :func:`esc`)."""
     p = parameters
+    active = [n for n in names if systems.get(n).active]
+    n_sits = _COUNT_WORDS[len(active)] if len(active) < len(_COUNT_WORDS) else str(len(active))
+    labels = ", ".join(esc(systems.get(n).label) for n in active)
     cms, sen = p.get("cms", {}), p.get("sensor", {})
     items = [
         (
@@ -627,9 +712,9 @@ def assumptions(parameters: Mapping[str, Any]) -> list[tuple[str, Markup]]:
         ),
         (
             "Situations",
-            "Each case gives two situations (CMS in vehicle 1, CMS in vehicle 2), each compared with the "
-            "same baseline, as in the paper. Situations whose baseline does not collide (possible after "
-            "case variations) are not counted as accidents.",
+            f"Each case gives {n_sits} situation{'' if len(active) == 1 else 's'} ({labels}), "
+            "each compared with the same baseline, as in the paper. Situations whose baseline does "
+            "not collide (possible after case variations) are not counted as accidents.",
         ),
     ]
     return [(term, Markup(text)) for term, text in items]
@@ -645,11 +730,15 @@ def write_report(
     figure names and their SVG paths."""
     out = Path(out_dir)
     fig_dir = out / "figures"
-    sits = pair_situations(rows, variant="nominal")
+    # the figures show the headline systems, the ones the headline effectivity is over
+    headline = headline_systems(summary)
+    sits = pair_situations(rows, variant="nominal", systems=headline)
     pts = sensitivity_points(rows)
     svgs = {
         "sensitivity": save_figure(figure_sensitivity(pts), fig_dir, "fig6_sensitivity"),
-        "delta_v_cdf": save_figure(figure_delta_v_cdf(sits), fig_dir, "delta_v_cdf"),
+        "delta_v_cdf": save_figure(
+            figure_delta_v_cdf(sits, _system_word(headline)), fig_dir, "delta_v_cdf"
+        ),
         "avoided_by_family": save_figure(
             figure_avoided_by_family(summary["effectivity"]["by_family"]),
             fig_dir,
@@ -663,6 +752,7 @@ def write_report(
     by = {
         (r.get("case_id"), r.get("system")): r for r in rows if r and r.get("variant") == "nominal"
     }
+    names = study_systems(summary)
     case_rows = []
     for c in sorted(cases, key=lambda c: c.id):
         b = by.get((c.id, "baseline"))
@@ -679,15 +769,14 @@ def write_report(
                 Markup(f"<span title='{esc(c.title)}'>{esc(c.id)}</span>"),
                 c.family,
                 bdv,
-                _outcome(by.get((c.id, "cms-1"))),
-                _outcome(by.get((c.id, "cms-2"))),
+                *(_outcome(by.get((c.id, n))) for n in names),
             ]
         )
     page = render_html(
         summary,
         figures=svgs,
         case_rows=case_rows,
-        assumptions=assumptions(summary.get("parameters", {})),
+        assumptions=assumptions(summary.get("parameters", {}), names),
     )
     write_atomic(out / "report.html", page)
     return {k: str(fig_dir / k) for k in svgs}
