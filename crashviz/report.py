@@ -478,6 +478,46 @@ def _effectivity_figures(figures: Mapping[str, str], system: str) -> list[str]:
     ]
 
 
+def _effectivity_by_family(summary: Mapping[str, Any]) -> list[str]:
+    """One row per system family (CMS, FCW, ...), each over its own situations and paired with
+    the same baselines; only a study of more than one family has ``effectivity_by_family``."""
+    by = summary.get("effectivity_by_family")
+    if not by:
+        return []
+    fams = family_systems(study_systems(summary))
+    rows = []
+    for fam, v in by.items():
+        m = v["mean_delta_v_kmh"]
+        rows.append(
+            [
+                _labels_phrase(fams[fam]) if fam in fams else fam,
+                f"{v['avoided']} of {v['collisions']}",
+                _fmt(m["baseline"]),
+                _fmt(m["system_incl_avoided"]),
+                _fmt(m["system_excl_avoided"]),
+                _fmt(v["reduction_pct"]),
+            ]
+        )
+    headline = _labels_phrase(headline_systems(summary))
+    return [
+        "<h2>Effectivity by system</h2>",
+        "<p class='note'>Each system family over its own situations (one per equipped vehicle "
+        "and case), paired with the same baselines; the numbers above are those of the "
+        f"{esc(headline)}.</p>",
+        _table(
+            [
+                "system",
+                "avoided",
+                "mean delta-v, baseline [km/h]",
+                "system incl. avoided as 0 [km/h]",
+                "system excl. avoided [km/h]",
+                "reduction [%]",
+            ],
+            rows,
+        ),
+    ]
+
+
 def _sensitivity(s: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
     """Manual vs geometric POI/CP per impact type, next to the paper's, and its Fig. 6."""
     parts = [
@@ -614,6 +654,7 @@ def render_html(
         _by_system(e),
         _casualties(e, system),
         _effectivity_figures(figures, system),
+        _effectivity_by_family(summary),
         _sensitivity(summary["sensitivity"], figures),
         _sweep(summary, figures),
         _cases(case_rows, study_systems(summary)),

@@ -194,3 +194,60 @@ def test_case_text_reaches_the_report_only_as_text(tmp_path):
     # as a browser reads it: the title is the tooltip text of the case cell, verbatim
     assert HOSTILE_TITLE in parsed.attrs
     assert "xss_probe" in "".join(parsed.text)
+
+
+STUDY_CASE = "15_scp_farside_obstructed_slide_manual"
+
+
+def _study_report(out, *systems_arg: str) -> tuple[str, dict]:
+    import json
+
+    from crashviz.cli import main
+
+    code = main(["study", STUDY_CASE, "--out", str(out), "--workers", "1", "--no-progress",
+                 *systems_arg])  # fmt: skip
+    assert code == 0
+    return (out / "report.html").read_text(encoding="utf-8"), json.loads(
+        (out / "summary.json").read_text()
+    )
+
+
+def _rows_of(page: str, heading: str) -> list[list[str]]:
+    """Body cells of the first table after ``heading`` (as text)."""
+    table = page[page.index(heading) :].split("<tbody>", 1)[1].split("</tbody>", 1)[0]
+    return [re.findall(r"<td>(.*?)</td>", tr) for tr in table.split("</tr>") if tr]
+
+
+def test_a_study_with_the_fcw_reports_it_by_system_and_per_case(tmp_path):
+    page, s = _study_report(tmp_path / "fcw", "--systems", "baseline,cms-1,cms-2,fcw-1,fcw-2")
+    # the labels come from the registry: FCW columns in the case table, next to the CMS ones
+    head = re.findall(r"<th>(.*?)</th>", page[page.index("<h2>Cases</h2>") :].split("</thead>")[0])
+    assert head[3:] == [
+        "CMS in vehicle 1",
+        "CMS in vehicle 2",
+        "FCW in vehicle 1",
+        "FCW in vehicle 2",
+    ]
+    assert "Effectivity by system" in page
+    rows = {r[0]: r[1:] for r in _rows_of(page, "<h2>Effectivity by system</h2>")}
+    assert list(rows) == ["CMS in vehicle 1 and in vehicle 2", "FCW in vehicle 1 and in vehicle 2"]
+    for fam, label in (("cms", "CMS"), ("fcw", "FCW")):
+        e = s["effectivity_by_family"][fam]
+        m = e["mean_delta_v_kmh"]
+        assert rows[f"{label} in vehicle 1 and in vehicle 2"] == [
+            f"{e['avoided']} of {e['collisions']}",
+            *(f"{m[k]:.1f}" for k in ("baseline", "system_incl_avoided", "system_excl_avoided")),
+            f"{e['reduction_pct']:.1f}",
+        ]
+    # the headline stays the paper's CMS: its family row repeats the headline numbers
+    assert s["effectivity_by_family"]["cms"] == s["effectivity"]
+    assert "four situations (CMS in vehicle 1, CMS in vehicle 2, FCW in vehicle 1, FCW in" in page
+
+
+def test_the_default_study_has_no_by_system_section(tmp_path):
+    page, s = _study_report(tmp_path / "default")
+    assert "effectivity_by_family" not in s and s["systems"] == ["baseline", "cms-1", "cms-2"]
+    assert "Effectivity by system" not in page and "<th>FCW in vehicle 1</th>" not in page
+    head = re.findall(r"<th>(.*?)</th>", page[page.index("<h2>Cases</h2>") :].split("</thead>")[0])
+    assert head[3:] == ["CMS in vehicle 1", "CMS in vehicle 2"]
+    assert "<th>CMS in</th>" in page  # the per-vehicle split of the headline, as before
