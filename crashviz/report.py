@@ -21,11 +21,13 @@ from matplotlib import rc_context
 from matplotlib.figure import Figure
 
 from crashviz import params as params_schema
+from crashviz import systems
 from crashviz.htmltext import Markup, esc
 from crashviz.injury import CURVES
 from crashviz.params import PENETRATION_TIME
 from crashviz.study.executor import write_atomic
 from crashviz.study.metrics import (
+    SYSTEMS,
     SensitivityPoint,
     Situation,
     delta_v_cdfs,
@@ -104,15 +106,16 @@ def figure_sensitivity(points: Sequence[SensitivityPoint]) -> Figure:
     return fig
 
 
-def figure_delta_v_cdf(situations: Sequence[Situation]) -> Figure:
-    """Per-vehicle delta-v CDFs [km/h]: baseline vs system (avoided at 0)."""
+def figure_delta_v_cdf(situations: Sequence[Situation], system: str = "CMS") -> Figure:
+    """Per-vehicle delta-v CDFs [km/h]: baseline vs ``system`` (its name in the legend; avoided
+    at 0)."""
     cdf = delta_v_cdfs(situations)
     fig = _figure()
     ax = fig.subplots()
     top = max([float(cdf[k][0].max()) for k in cdf if cdf[k][0].size] + [1.0]) * 1.05
     for name, color, label in (
         ("baseline", BASE_COLOR, "baseline (accident)"),
-        ("system", SYSTEM_COLOR, "with CMS (avoided = 0)"),
+        ("system", SYSTEM_COLOR, f"with {system} (avoided = 0)"),
     ):
         x, y = cdf[name]
         if x.size:
@@ -239,13 +242,75 @@ table.src td:last-child,table.src th:last-child{text-align:left}
 """
 
 
+# --- the systems of a study, as the registry names them ----------------------------------------
+#
+# The report takes every system name and label from crashviz.systems and the study's
+# summary["systems"], so a study that runs more systems (the FCW) gets their columns and labels
+# without a change here. Registry labels read "<system> in <vehicle>" ("CMS in vehicle 1"); the
+# prose and the per-vehicle table name the system once when the labels share it.
+
+
+def study_systems(summary: Mapping[str, Any]) -> list[str]:
+    """The active systems the study ran (baseline left out), in the study's order; the paper's
+    three when the summary predates ``systems``."""
+    names = summary.get("systems", systems.DEFAULT_STUDY)
+    return [n for n in names if systems.get(n).active]
+
+
+def family_systems(names: Sequence[str]) -> dict[str, list[str]]:
+    """Active ``names`` grouped by system family, families in order of first appearance."""
+    return {
+        fam: [n for n in names if systems.get(n).family == fam]
+        for fam in systems.families(list(names))
+    }
+
+
+def headline_systems(summary: Mapping[str, Any]) -> list[str]:
+    """The systems of the headline ``effectivity``: the study's first family (as the study
+    computes it, falling back to the paper's CMS as it does)."""
+    return next(iter(family_systems(study_systems(summary)).values()), list(SYSTEMS))
+
+
+def _label_parts(name: str) -> tuple[str, str]:
+    """("CMS", "vehicle 1") from the registry label "CMS in vehicle 1"; (label, "") for a label
+    without a place."""
+    what, _, where = systems.get(name).label.partition(" in ")
+    return what, where
+
+
+def _system_word(names: Sequence[str]) -> str:
+    """The one system name that ``names`` share ("CMS"), or "system" when they differ."""
+    whats = {_label_parts(n)[0] for n in names}
+    return whats.pop() if len(whats) == 1 else "system"
+
+
+def _shared_system(names: Sequence[str]) -> str | None:
+    """The system name of ``names`` when all their labels name it and a place ("CMS" for cms-1
+    and cms-2), else None: then each label is written whole."""
+    parts = [_label_parts(n) for n in names]
+    whats = {w for w, _ in parts}
+    return whats.pop() if len(whats) == 1 and all(where for _, where in parts) else None
+
+
+def _labels_phrase(names: Sequence[str]) -> str:
+    """The labels of ``names`` as prose, the system named once when they share it: "CMS in
+    vehicle 1 and in vehicle 2"."""
+    if not names:
+        return "no system"
+    shared = _shared_system(names)
+    if shared is not None:
+        return f"{shared} " + " and ".join(f"in {_label_parts(n)[1]}" for n in names)
+    return " and ".join(systems.get(n).label for n in names)
+
+
 def _findings(summary: Mapping[str, Any]) -> str:
     """Key findings in the paper's own terms, and how far the sensitivity error reaches into them."""
     e = summary["effectivity"]
     m = e["mean_delta_v_kmh"]
     s = summary["sensitivity"]
     items = [
-        f"The CMS avoided {esc(e['avoided'])} of {esc(e['collisions'])} situations and reduced the mean delta-v "
+        f"The {esc(_system_word(headline_systems(summary)))} avoided {esc(e['avoided'])} of "
+        f"{esc(e['collisions'])} situations and reduced the mean delta-v "
         f"from {_fmt(m['baseline'])} km/h to {_fmt(m['system_incl_avoided'])} km/h including avoided "
         f"situations as 0 ({_fmt(e['reduction_pct'], 0)} %), or {_fmt(m['system_excl_avoided'])} km/h over the "
         f"{esc(e['collisions'] - e['avoided'])} remaining collisions, {esc(e['sliding_remaining'])} of which slide "
@@ -269,30 +334,37 @@ def _findings(summary: Mapping[str, Any]) -> str:
     return Markup("<ul class='findings'>" + "".join(f"<li>{x}</li>" for x in items) + "</ul>")
 
 
-def render_html(
-    summary: Mapping[str, Any],
-    *,
-    figures: Mapping[str, str],
-    case_rows: Sequence[Sequence[Any]],
-    assumptions: Sequence[tuple[str, str]],
-) -> str:
-    """The report page: headline tables next to the paper's numbers, figures, per-case table,
-    assumptions. ``figures``: name -> inline SVG markup (drawn by this module); ``case_rows``
-    and ``assumptions``: cells and texts, escaped as text unless they are :class:`Markup`."""
-    e = summary["effectivity"]
-    m = e["mean_delta_v_kmh"]
-    s = summary["sensitivity"]
-    parts = [
+# The page is a sequence of sections, each a function returning its lines (joined with "\n" by
+# render_html), so a section can be read, tested and changed on its own, and one that has
+# nothing to show returns no lines instead of leaving an empty heading.
+
+
+def _page_head() -> list[str]:
+    """Doctype, title and the inline stylesheet (the page needs no other file)."""
+    return [
         "<!doctype html><html lang='en'><head><meta charset='utf-8'>",
         "<title>crashviz study report</title>",
         f"<style>{_CSS}</style></head><body>",
+    ]
+
+
+def _header(summary: Mapping[str, Any]) -> list[str]:
+    """Title, what was run, and why the paper column is orientation only."""
+    return [
         "<h1>Effectivity and sensitivity study</h1>",
         f"<p class='note'>{esc(summary['cases'])} cases, {esc(summary['situations'])} system situations "
-        f"(CMS in vehicle 1 and in vehicle 2 for each case), {esc(summary.get('runs', '?'))} simulation runs"
+        f"({esc(_labels_phrase(headline_systems(summary)))} for each case), "
+        f"{esc(summary.get('runs', '?'))} simulation runs"
         f"{' in ' + str(len(summary['sweep'])) + ' sweep variants' if summary.get('sweep') else ''}. "
         "The paper's numbers are from 32 CEDATU accidents reconstructed in PC-Crash; the cases here "
         "are different, so the paper column is for orientation, not a target.</p>",
-        _findings(summary),
+    ]
+
+
+def _headline(e: Mapping[str, Any]) -> list[str]:
+    """The headline effectivity numbers next to the paper's."""
+    m = e["mean_delta_v_kmh"]
+    return [
         "<h2>Effectivity (nominal system)</h2>",
         _table(
             ["metric", "this study", "paper"],
@@ -327,61 +399,128 @@ def render_html(
             ],
         ),
     ]
-    if e.get("by_system"):
-        parts.append(
-            _table(
+
+
+def _by_system(e: Mapping[str, Any]) -> list[str]:
+    """The headline split per equipped vehicle (one row per system of the headline family)."""
+    by = e.get("by_system")
+    if not by:
+        return []
+    # "CMS in" | "vehicle 1": the system named once in the head when its runs share it
+    shared = _shared_system(list(by))
+    return [
+        _table(
+            [
+                "system" if shared is None else f"{shared} in",
+                "avoided",
+                "sliding remaining",
+                "mean delta-v incl. avoided [km/h]",
+                "reduction [%]",
+            ],
+            [
                 [
-                    "CMS in",
-                    "avoided",
-                    "sliding remaining",
-                    "mean delta-v incl. avoided [km/h]",
-                    "reduction [%]",
-                ],
-                [
-                    [
-                        {"cms-1": "vehicle 1", "cms-2": "vehicle 2"}.get(k, k),
-                        f"{int(v['avoided'])} of {int(v['collisions'])}",
-                        int(v["sliding_remaining"]),
-                        _fmt(v["mean_delta_v_system_incl_avoided_kmh"]),
-                        _fmt(v["reduction_pct"]),
-                    ]
-                    for k, v in e["by_system"].items()
-                ],
-            )
+                    systems.get(k).label if shared is None else _label_parts(k)[1],
+                    f"{int(v['avoided'])} of {int(v['collisions'])}",
+                    int(v["sliding_remaining"]),
+                    _fmt(v["mean_delta_v_system_incl_avoided_kmh"]),
+                    _fmt(v["reduction_pct"]),
+                ]
+                for k, v in by.items()
+            ],
         )
+    ]
+
+
+def _casualties(e: Mapping[str, Any], system: str) -> list[str]:
+    """Expected MAIS3+ injured occupants per injury-risk curve, with the curves' sources."""
     cas = e.get("casualties", {})
-    if cas:
-        parts.append("<h3>Expected MAIS3+ injured occupants</h3>")
-        parts.append(
-            "<p class='note'>One occupant per vehicle, summed over the situations; an avoided "
-            "situation contributes 0. Curves are logistic in delta-v [mph]; the side/rear terms of "
-            "Malliaris &ldquo;One&rdquo; use each vehicle's principal direction of force. The NHTSA "
-            "report has no side-impact curve, and junction crashes are mostly side impacts, so the "
-            "spread between curves is part of the answer.</p>"
-        )
-        parts.append(
-            _table(
-                ["curve", "baseline", "with CMS", "reduction [%]", "source"],
+    if not cas:
+        return []
+    return [
+        "<h3>Expected MAIS3+ injured occupants</h3>",
+        "<p class='note'>One occupant per vehicle, summed over the situations; an avoided "
+        "situation contributes 0. Curves are logistic in delta-v [mph]; the side/rear terms of "
+        "Malliaris &ldquo;One&rdquo; use each vehicle's principal direction of force. The NHTSA "
+        "report has no side-impact curve, and junction crashes are mostly side impacts, so the "
+        "spread between curves is part of the answer.</p>",
+        _table(
+            ["curve", "baseline", f"with {system}", "reduction [%]", "source"],
+            [
                 [
-                    [
-                        CURVES[k].label,
-                        _fmt(v["baseline"], 2),
-                        _fmt(v["system"], 2),
-                        _fmt(v["reduction_pct"]),
-                        CURVES[k].source,
-                    ]
-                    for k, v in cas.items()
-                ],
-                cls="src",
-            )
+                    CURVES[k].label,
+                    _fmt(v["baseline"], 2),
+                    _fmt(v["system"], 2),
+                    _fmt(v["reduction_pct"]),
+                    CURVES[k].source,
+                ]
+                for k, v in cas.items()
+            ],
+            cls="src",
+        ),
+    ]
+
+
+def _effectivity_figures(figures: Mapping[str, str], system: str) -> list[str]:
+    """The delta-v CDF and the avoided share per scenario family, where drawn."""
+    return [
+        f"<figure>{figures[name]}<figcaption>{caption}</figcaption></figure>"
+        for name, caption in (
+            (
+                "delta_v_cdf",
+                f"Delta-v per vehicle, baseline vs with {esc(system)} (avoided situations at 0).",
+            ),
+            (
+                "avoided_by_family",
+                "Share of situations avoided per scenario family (k/n on the bars).",
+            ),
         )
-    for name, caption in (
-        ("delta_v_cdf", "Delta-v per vehicle, baseline vs with CMS (avoided situations at 0)."),
-        ("avoided_by_family", "Share of situations avoided per scenario family (k/n on the bars)."),
-    ):
-        if name in figures:
-            parts.append(f"<figure>{figures[name]}<figcaption>{caption}</figcaption></figure>")
-    parts += [
+        if name in figures
+    ]
+
+
+def _effectivity_by_family(summary: Mapping[str, Any]) -> list[str]:
+    """One row per system family (CMS, FCW, ...), each over its own situations and paired with
+    the same baselines; only a study of more than one family has ``effectivity_by_family``."""
+    by = summary.get("effectivity_by_family")
+    if not by:
+        return []
+    fams = family_systems(study_systems(summary))
+    rows = []
+    for fam, v in by.items():
+        m = v["mean_delta_v_kmh"]
+        rows.append(
+            [
+                _labels_phrase(fams[fam]) if fam in fams else fam,
+                f"{v['avoided']} of {v['collisions']}",
+                _fmt(m["baseline"]),
+                _fmt(m["system_incl_avoided"]),
+                _fmt(m["system_excl_avoided"]),
+                _fmt(v["reduction_pct"]),
+            ]
+        )
+    headline = _labels_phrase(headline_systems(summary))
+    return [
+        "<h2>Effectivity by system</h2>",
+        "<p class='note'>Each system family over its own situations (one per equipped vehicle "
+        "and case), paired with the same baselines; the numbers above are those of the "
+        f"{esc(headline)}.</p>",
+        _table(
+            [
+                "system",
+                "avoided",
+                "mean delta-v, baseline [km/h]",
+                "system incl. avoided as 0 [km/h]",
+                "system excl. avoided [km/h]",
+                "reduction [%]",
+            ],
+            rows,
+        ),
+    ]
+
+
+def _sensitivity(s: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
+    """Manual vs geometric POI/CP per impact type, next to the paper's, and its Fig. 6."""
+    parts = [
         "<h2>Sensitivity to the point of impact and contact plane</h2>",
         "<p>For each case with a manually placed POI/CP, delta-v with the manual placement "
         "(reference) vs with the geometric rule (test) at the same collision configuration. The "
@@ -422,58 +561,106 @@ def render_html(
             "the distance between the manual and the geometric POI, per case and vehicle (filled: "
             "vehicle 1, open: vehicle 2).</figcaption></figure>"
         )
-    if summary.get("sweep"):
-        parts.append("<h2>Parameter sweep</h2>")
-        if "sweep" in figures:
-            parts.append(
-                f"<figure>{figures['sweep']}<figcaption>Reduction of mean delta-v per variant over each swept parameter.</figcaption></figure>"
-            )
-        names = sorted({k for v in summary["sweep"] for k in v["params"] if k != "seed"})
-        rows = []
-        for v in summary["sweep"][:200]:
-            ev = v["effectivity"]
-            rows.append(
-                [
-                    v["variant"],
-                    *[_fmt(v["params"].get(n), 3) for n in names],
-                    f"{ev['avoided']} of {ev['collisions']}",
-                    _fmt(ev["mean_delta_v_kmh"]["baseline"]),
-                    _fmt(ev["mean_delta_v_kmh"]["system_incl_avoided"]),
-                    _fmt(ev["reduction_pct"]),
-                ]
-            )
+    return parts
+
+
+_SWEEP_ROWS = 200
+"""Variants listed in the sweep table; summary.json has all of them."""
+
+
+def _sweep(summary: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
+    """Reduction per sweep variant (figure and the first variants as a table), if swept."""
+    sweep = summary.get("sweep")
+    if not sweep:
+        return []
+    parts = ["<h2>Parameter sweep</h2>"]
+    if "sweep" in figures:
         parts.append(
-            _table(
-                ["variant", *names, "avoided", "baseline [km/h]", "system [km/h]", "reduction [%]"],
-                rows,
-            )
+            f"<figure>{figures['sweep']}<figcaption>Reduction of mean delta-v per variant over each swept parameter.</figcaption></figure>"
         )
-        if len(summary["sweep"]) > 200:
-            parts.append(
-                f"<p class='note'>First 200 of {len(summary['sweep'])} variants; all are in summary.json.</p>"
-            )
-    parts.append("<h2>Cases</h2>")
-    parts.append(
-        "<p class='note'>Delta-v of vehicle 1 / vehicle 2; trigger = time the CMS fired on the case "
-        "time axis (first contact of the reconstructed accident is at 5 s or later).</p>"
-    )
+    names = sorted({k for v in sweep for k in v["params"] if k != "seed"})
+    rows = []
+    for v in sweep[:_SWEEP_ROWS]:
+        ev = v["effectivity"]
+        rows.append(
+            [
+                v["variant"],
+                *[_fmt(v["params"].get(n), 3) for n in names],
+                f"{ev['avoided']} of {ev['collisions']}",
+                _fmt(ev["mean_delta_v_kmh"]["baseline"]),
+                _fmt(ev["mean_delta_v_kmh"]["system_incl_avoided"]),
+                _fmt(ev["reduction_pct"]),
+            ]
+        )
     parts.append(
         _table(
-            ["case", "family", "baseline delta-v [km/h]", "CMS in vehicle 1", "CMS in vehicle 2"],
-            case_rows,
-            cls="cases",
+            ["variant", *names, "avoided", "baseline [km/h]", "system [km/h]", "reduction [%]"],
+            rows,
         )
     )
-    parts.append("<h2>Assumptions</h2>")
-    parts.append(
+    if len(sweep) > _SWEEP_ROWS:
+        parts.append(
+            f"<p class='note'>First {_SWEEP_ROWS} of {len(sweep)} variants; all are in summary.json.</p>"
+        )
+    return parts
+
+
+def _cases(case_rows: Sequence[Sequence[Any]], names: Sequence[str]) -> list[str]:
+    """One row per case: baseline delta-v and the outcome of each system run (``names``, one
+    column each, as :func:`write_report` builds the rows)."""
+    words = " or ".join(_system_word(f) for f in family_systems(names).values()) or "system"
+    return [
+        "<h2>Cases</h2>",
+        "<p class='note'>Delta-v of vehicle 1 / vehicle 2; trigger = time the "
+        f"{esc(words)} fired on the case time axis (first contact of the reconstructed accident "
+        "is at 5 s or later).</p>",
+        _table(
+            ["case", "family", "baseline delta-v [km/h]", *(systems.get(n).label for n in names)],
+            case_rows,
+            cls="cases",
+        ),
+    ]
+
+
+def _assumptions(items: Sequence[tuple[str, str]]) -> list[str]:
+    """The modelling assumptions as a definition list, closing the page."""
+    return [
+        "<h2>Assumptions</h2>",
         "<p class='note'>A round-robin comparison of assessment tools found that the TTC "
         "definition, the brake model and the POI rule cause most of the spread between tools, so "
-        "they are stated here in full.</p><dl class='assume'>"
+        "they are stated here in full.</p><dl class='assume'>",
+        *(f"<dt>{esc(term)}</dt><dd>{esc(text)}</dd>" for term, text in items),
+        "</dl></body></html>",
+    ]
+
+
+def render_html(
+    summary: Mapping[str, Any],
+    *,
+    figures: Mapping[str, str],
+    case_rows: Sequence[Sequence[Any]],
+    assumptions: Sequence[tuple[str, str]],
+) -> str:
+    """The report page: headline tables next to the paper's numbers, figures, per-case table,
+    assumptions. ``figures``: name -> inline SVG markup (drawn by this module); ``case_rows``
+    and ``assumptions``: cells and texts, escaped as text unless they are :class:`Markup`."""
+    e = summary["effectivity"]
+    system = _system_word(headline_systems(summary))
+    sections = (
+        _page_head(),
+        _header(summary),
+        [_findings(summary)],
+        _headline(e),
+        _by_system(e),
+        _casualties(e, system),
+        _effectivity_figures(figures, system),
+        _effectivity_by_family(summary),
+        _sensitivity(summary["sensitivity"], figures),
+        _sweep(summary, figures),
+        _cases(case_rows, study_systems(summary)),
+        _assumptions(assumptions),
     )
-    for term, text in assumptions:
-        parts.append(f"<dt>{esc(term)}</dt><dd>{esc(text)}</dd>")
-    parts.append("</dl></body></html>")
-    return "\n".join(parts)
+    return "\n".join(part for section in sections for part in section)
 
 
 # --- the whole report ---------------------------------------------------------------------------
@@ -503,10 +690,19 @@ def _outcome(row: Mapping[str, Any] | None) -> Markup | str:
     return Markup(f"{dv} km/h{', sliding' if row.get('sliding') else ''}{esc(t)}")
 
 
-def assumptions(parameters: Mapping[str, Any]) -> list[tuple[str, Markup]]:
-    """The modelling assumptions stated in the report, with the nominal parameter values (the
-    texts are HTML written here; the values in them go through :func:`_fmt` / :func:`esc`)."""
+_COUNT_WORDS = ("no", "one", "two", "three", "four", "five", "six")
+
+
+def assumptions(
+    parameters: Mapping[str, Any], names: Sequence[str] = systems.DEFAULT_STUDY
+) -> list[tuple[str, Markup]]:
+    """The modelling assumptions stated in the report, with the nominal parameter values and the
+    study's systems ``names`` (the texts are HTML written here; the values in them go through
+    :func:`_fmt` / :func:`esc`)."""
     p = parameters
+    active = [n for n in names if systems.get(n).active]
+    n_sits = _COUNT_WORDS[len(active)] if len(active) < len(_COUNT_WORDS) else str(len(active))
+    labels = ", ".join(esc(systems.get(n).label) for n in active)
     cms, sen = p.get("cms", {}), p.get("sensor", {})
     items = [
         (
@@ -557,9 +753,9 @@ def assumptions(parameters: Mapping[str, Any]) -> list[tuple[str, Markup]]:
         ),
         (
             "Situations",
-            "Each case gives two situations (CMS in vehicle 1, CMS in vehicle 2), each compared with the "
-            "same baseline, as in the paper. Situations whose baseline does not collide (possible after "
-            "case variations) are not counted as accidents.",
+            f"Each case gives {n_sits} situation{'' if len(active) == 1 else 's'} ({labels}), "
+            "each compared with the same baseline, as in the paper. Situations whose baseline does "
+            "not collide (possible after case variations) are not counted as accidents.",
         ),
     ]
     return [(term, Markup(text)) for term, text in items]
@@ -575,11 +771,15 @@ def write_report(
     figure names and their SVG paths."""
     out = Path(out_dir)
     fig_dir = out / "figures"
-    sits = pair_situations(rows, variant="nominal")
+    # the figures show the headline systems, the ones the headline effectivity is over
+    headline = headline_systems(summary)
+    sits = pair_situations(rows, variant="nominal", systems=headline)
     pts = sensitivity_points(rows)
     svgs = {
         "sensitivity": save_figure(figure_sensitivity(pts), fig_dir, "fig6_sensitivity"),
-        "delta_v_cdf": save_figure(figure_delta_v_cdf(sits), fig_dir, "delta_v_cdf"),
+        "delta_v_cdf": save_figure(
+            figure_delta_v_cdf(sits, _system_word(headline)), fig_dir, "delta_v_cdf"
+        ),
         "avoided_by_family": save_figure(
             figure_avoided_by_family(summary["effectivity"]["by_family"]),
             fig_dir,
@@ -593,6 +793,7 @@ def write_report(
     by = {
         (r.get("case_id"), r.get("system")): r for r in rows if r and r.get("variant") == "nominal"
     }
+    names = study_systems(summary)
     case_rows = []
     for c in sorted(cases, key=lambda c: c.id):
         b = by.get((c.id, "baseline"))
@@ -609,15 +810,14 @@ def write_report(
                 Markup(f"<span title='{esc(c.title)}'>{esc(c.id)}</span>"),
                 c.family,
                 bdv,
-                _outcome(by.get((c.id, "cms-1"))),
-                _outcome(by.get((c.id, "cms-2"))),
+                *(_outcome(by.get((c.id, n))) for n in names),
             ]
         )
     page = render_html(
         summary,
         figures=svgs,
         case_rows=case_rows,
-        assumptions=assumptions(summary.get("parameters", {})),
+        assumptions=assumptions(summary.get("parameters", {}), names),
     )
     write_atomic(out / "report.html", page)
     return {k: str(fig_dir / k) for k in svgs}
