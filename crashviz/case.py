@@ -28,6 +28,7 @@ table must be one the simulation reads): use those to load a case for analysis.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Callable, Iterable
@@ -377,10 +378,16 @@ def _check_structure(raw: Any, t: mi.Type, path: str, out: list[Problem]) -> Non
         out.append(Problem(where, _expected(t, raw)))
 
 
+@functools.cache
+def _case_type_info() -> Any:
+    """The schema's type information (computed once: msgspec builds it anew on every call)."""
+    return mi.type_info(Case)
+
+
 def structure_problems(raw: dict[str, Any]) -> list[Problem]:
     """Every structural problem of a decoded case file ([] if msgspec can convert it)."""
     out: list[Problem] = []
-    _check_structure(raw, mi.type_info(Case), "", out)
+    _check_structure(raw, _case_type_info(), "", out)
     return out
 
 

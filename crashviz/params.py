@@ -20,6 +20,7 @@ are accepted for one release with a deprecation warning (:data:`DEPRECATED`).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import warnings
 from collections.abc import Mapping
@@ -213,16 +214,22 @@ DEPRECATED: dict[str, str] = {"opening_angle_deg": "opening_deg", "ray_count": "
 # --------------------------------------------------------------------------------------------
 
 
+@functools.cache
 def _fields(cls: type) -> tuple[mi.Field, ...]:
+    # cached: type_info is costly, and every construction checks its fields (studies build
+    # parameter objects per run)
     info = mi.type_info(cls)
     assert isinstance(info, mi.StructType)
     return info.fields
 
 
-def parameters(cls: type[Component]) -> list[mi.Field]:
+@functools.cache
+def parameters(cls: type[Component]) -> tuple[mi.Field, ...]:
     """The user parameters of a component (nested components and internal fields left out)."""
     nested = _NESTED.get(cls, {})
-    return [f for f in _fields(cls) if f.name not in nested and (cls, f.name) not in _INTERNAL]
+    return tuple(
+        f for f in _fields(cls) if f.name not in nested and (cls, f.name) not in _INTERNAL
+    )
 
 
 def _unwrap(t: Any) -> Any:
@@ -382,6 +389,7 @@ def _problems(cls: type[Component], table: Any, where: str, out: list[str]) -> N
 # --------------------------------------------------------------------------------------------
 
 
+@functools.cache
 def sweep_axes() -> dict[str, tuple[type[Component], mi.Field]]:
     """Sweepable scalar parameters by their one name (``prefix + field``): numbers only."""
     axes: dict[str, tuple[type[Component], mi.Field]] = {}
