@@ -78,7 +78,7 @@ class VehicleInfo:
 
 
 @dataclass(frozen=True)
-class Scenario:
+class CollisionSetup:
     """The collision configuration of a case as the explorer uses it (SI units, radians).
 
     ``poi`` / ``contact_plane_angle`` are the reconstruction's own choice (a manual POI in the case
@@ -97,8 +97,8 @@ class Scenario:
     road: Any = None
 
 
-def scenario_from_case(case: Any) -> Scenario:
-    """Build a :class:`Scenario` from a loaded :class:`crashviz.case.Case`."""
+def scenario_from_case(case: Any) -> CollisionSetup:
+    """Build a :class:`CollisionSetup` from a loaded :class:`crashviz.case.Case`."""
     col = case.collision
     vehicles = []
     for i, (veh, st) in enumerate(zip(case.vehicles, col.vehicles, strict=True)):
@@ -116,7 +116,7 @@ def scenario_from_case(case: Any) -> Scenario:
                 np.asarray(occ.polygon, dtype=float),
             )
         )
-    return Scenario(
+    return CollisionSetup(
         case_id=str(getattr(case, "id", "") or "case"),
         title=str(getattr(case, "title", "") or getattr(case, "id", "") or "case"),
         vehicles=(vehicles[0], vehicles[1]),
@@ -203,7 +203,7 @@ class AppState:
     text of every readout, keyed by name) and :attr:`message` (the last error, or "").
     """
 
-    scenario: Scenario | None = None
+    scenario: CollisionSetup | None = None
     case_path: Path | None = None
     case_error: str = ""
     message: str = ""
@@ -227,7 +227,7 @@ class AppState:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_scenario(cls, scenario: Scenario, *, case: Any = None) -> AppState:
+    def from_scenario(cls, scenario: CollisionSetup, *, case: Any = None) -> AppState:
         state = cls()
         state._set_scenario(scenario, case)
         return state
@@ -261,7 +261,7 @@ class AppState:
         self._set_scenario(scenario, case)
         return True
 
-    def _set_scenario(self, scenario: Scenario, case: Any = None) -> None:
+    def _set_scenario(self, scenario: CollisionSetup, case: Any = None) -> None:
         self.scenario = scenario
         self._case_obj = case
         self.case_error = ""
