@@ -4,12 +4,16 @@ A component (sensor, CMS, FCW, simulation) is a :class:`Component` whose fields 
 default, their limits and a description with the unit in ``msgspec.Meta``. Everything else is
 generated from that one declaration, so a parameter has one spelling and one home:
 
-- the case's ``[simulation]`` table (``[simulation.sensor]``, ``[simulation.cms]``,
-  ``[simulation.fcw]``): :func:`from_mapping`, errors as ``where.key: rule``;
+- the case's ``[simulation]`` table (``[simulation.sensor]``, ``[simulation.cms]``, and one
+  sub-table per registered component, e.g. ``[simulation.fcw]``): :func:`from_mapping`, errors
+  as ``where.key: rule``;
 - the sweep axes: :func:`sweep_axes` (``ttc_threshold``, ``opening_deg``, ``fcw_reaction_time``);
 - the command-line flags with their help and default: :func:`add_flags` / :func:`flag_values`
   (``--ttc-threshold``, ``--opening-deg``, ``--fcw-reaction-time``);
 - the report's assumptions text: :func:`describe`, and :func:`nominal` for ``summary.json``.
+
+A system that brings its own parameters (the FCW's driver) declares its component in its own
+module and registers it (:func:`register_component`), so adding a system touches no file here.
 
 The name of a parameter is its field name, prefixed with the component's ``prefix`` where two
 components share a field name (the FCW's ``ttc_threshold`` is ``fcw_ttc_threshold`` on the
@@ -50,10 +54,12 @@ class Component(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields
     """Name of the component: its sub-table in ``[simulation]`` and its word in messages."""
     prefix: ClassVar[str] = ""
     """Prefix of its parameters' names on the command line and in sweeps."""
+    title: ClassVar[str] = ""
+    """Heading of its group of command-line flags (default: ``component``)."""
 
     def __post_init__(self) -> None:
         for f in _fields(type(self)):
-            if f.name in _NESTED.get(type(self), {}):
+            if f.name in _NESTED.get(type(self), {}) or (type(self), f.name) in _INTERNAL:
                 continue
             problem = _check(getattr(self, f.name), f.type)
             if problem is not None:
@@ -121,6 +127,7 @@ class CMSParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
     """
 
     component: ClassVar[str] = "cms"
+    title: ClassVar[str] = "CMS"
 
     ttc_threshold: Annotated[float, Meta(ge=0.0, description="trigger when TTC < this [s]")] = 1.8
     deceleration: Annotated[float, Meta(gt=0.0, description="full brake deceleration [m/s^2]")] = (
@@ -134,41 +141,6 @@ class CMSParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
         return min(self.deceleration, road_friction * G)
 
 
-class FCWParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Forward collision warning: warns when the TTC of a detected object drops below
-    ``ttc_threshold``; the driver reacts after ``reaction_time`` and brakes, building up over
-    ``buildup`` to ``deceleration`` (limited by the road's grip) and holding it to standstill.
-
-    Literature defaults (all configurable):
-    - ``ttc_threshold`` 2.1 s: the warning time NHTSA's NCAP forward collision warning test asks
-      for in its lead-vehicle-stopped scenario (NHTSA, Forward Collision Warning System
-      Confirmation Test, 2013).
-    - ``reaction_time`` 1.25 s: brake reaction time to an unexpected but common signal (M. Green,
-      "How long does it take to stop?", Transportation Human Factors 2(3), 2000: about 0.7 s
-      expected, 1.25 s unexpected, 1.5 s surprise).
-    - ``deceleration`` 6.5 m/s^2 and ``buildup`` 0.4 s: ordinary drivers in an emergency brake
-      well below the grip of a dry road and reach their peak within a few tenths of a second
-      (Kiefer et al., Development and validation of functional definitions and evaluation
-      procedures for collision warning/avoidance systems, CAMP, DOT HS 808 964, 1999).
-    """
-
-    component: ClassVar[str] = "fcw"
-    prefix: ClassVar[str] = "fcw_"
-
-    ttc_threshold: Annotated[float, Meta(ge=0.0, description="warn when TTC < this [s]")] = 2.1
-    reaction_time: Annotated[
-        float, Meta(ge=0.0, description="warning to the driver's brake onset [s]")
-    ] = 1.25
-    buildup: Annotated[float, Meta(ge=0.0, description="driver's brake build-up time [s]")] = 0.4
-    deceleration: Annotated[
-        float, Meta(gt=0.0, description="driver's full brake deceleration [m/s^2]")
-    ] = 6.5
-
-    def full_deceleration(self, road_friction: float) -> float:
-        """Reachable full deceleration [m/s^2]: the driver's request limited by the road."""
-        return min(self.deceleration, road_friction * G)
-
-
 class SimParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Forward-simulation settings (SI) with the system components.
 
@@ -176,7 +148,9 @@ class SimParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
     simulation on the case time axis; None means the case's collision time plus ``extra_time``
     (a braked vehicle reaches the conflict zone later, so we look past the original crash).
     ``runout_limit``: longest post-crash run-out. ``record``: build the replay time series (off
-    for studies, where only the result matters; not a user parameter).
+    for studies, where only the result matters; not a user parameter). ``plugged``: the values of
+    components that system modules register (:func:`register_component`), read with
+    :meth:`part`; only the ones a run sets are stored.
     """
 
     component: ClassVar[str] = "simulation"
@@ -193,17 +167,56 @@ class SimParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
     )
     sensor: SensorParams = msgspec.field(default_factory=SensorParams)
     cms: CMSParams = msgspec.field(default_factory=CMSParams)
-    fcw: FCWParams = msgspec.field(default_factory=FCWParams)
+    plugged: dict[str, Any] = msgspec.field(default_factory=dict)
     record: bool = True
 
+    def part(self, name: str) -> Any:
+        """Component ``name``: ``sensor``, ``cms`` or one a system module registered
+        (:func:`register_component`; its defaults unless this run sets it)."""
+        if name in _NESTED[SimParams]:
+            return getattr(self, name)
+        found = self.plugged.get(name)
+        return found if found is not None else _PLUGGED[name]()
 
-COMPONENTS: tuple[type[Component], ...] = (SimParams, SensorParams, CMSParams, FCWParams)
-"""Every component, in the order flags, axes and assumptions are listed."""
 
 _NESTED: dict[type, dict[str, type[Component]]] = {
-    SimParams: {"sensor": SensorParams, "cms": CMSParams, "fcw": FCWParams}
+    SimParams: {"sensor": SensorParams, "cms": CMSParams}
 }
-_INTERNAL = {(SimParams, "record")}  # fields that are not user parameters
+_INTERNAL = {(SimParams, "record"), (SimParams, "plugged")}  # fields that are not parameters
+_PLUGGED: dict[str, type[Component]] = {}
+
+
+def register_component(cls: type[Component]) -> type[Component]:
+    """Make a system's own component (e.g. the FCW's) part of the schema: its sub-table of
+    ``[simulation]``, its flags, sweep axes and assumptions text, like the built-in ones."""
+    name = cls.component
+    if not name or name in _NESTED[SimParams] or name in _PLUGGED or name in ("simulation",):
+        raise ValueError(f"parameter component {name!r} is registered twice or has no name")
+    _PLUGGED[name] = cls
+    sweep_axes.cache_clear()
+    return cls
+
+
+def components() -> tuple[type[Component], ...]:
+    """Every component, in the order flags, axes and assumptions are listed (the registered
+    ones after the built-in ones; import :mod:`crashviz.systems` to have them all)."""
+    return (SimParams, SensorParams, CMSParams, *_PLUGGED.values())
+
+
+def with_part(params: SimParams, part: Component) -> SimParams:
+    """``params`` with component ``part`` (built-in or registered) replaced."""
+    name = part.component
+    if name in _NESTED[SimParams]:
+        return msgspec.structs.replace(params, **{name: part})
+    return msgspec.structs.replace(params, plugged={**params.plugged, name: part})
+
+
+def _sub(cls: type[Component]) -> dict[str, type[Component]]:
+    """Sub-components of ``cls`` by name (the built-in ones and, for the simulation, the
+    registered ones)."""
+    nested = _NESTED.get(cls, {})
+    return {**nested, **_PLUGGED} if cls is SimParams else nested
+
 
 DEPRECATED: dict[str, str] = {"opening_angle_deg": "opening_deg", "ray_count": "rays"}
 """Old sweep-axis spellings -> their one name (accepted for one release, with a warning)."""
@@ -227,9 +240,7 @@ def _fields(cls: type) -> tuple[mi.Field, ...]:
 def parameters(cls: type[Component]) -> tuple[mi.Field, ...]:
     """The user parameters of a component (nested components and internal fields left out)."""
     nested = _NESTED.get(cls, {})
-    return tuple(
-        f for f in _fields(cls) if f.name not in nested and (cls, f.name) not in _INTERNAL
-    )
+    return tuple(f for f in _fields(cls) if f.name not in nested and (cls, f.name) not in _INTERNAL)
 
 
 def _unwrap(t: Any) -> Any:
@@ -341,13 +352,18 @@ def from_mapping(
 def _overlay(cls: type[Component], base: Component, table: Mapping[str, Any], where: str) -> Any:
     if not isinstance(table, Mapping):
         raise ValueError(f"{where}: must be a table")
-    nested = _NESTED.get(cls, {})
+    nested = _sub(cls)
     fields = {f.name: f for f in parameters(cls)}
     known = sorted([*fields, *nested])
     changes: dict[str, Any] = {}
     for key, value in table.items():
         if key in nested:
-            changes[key] = _overlay(nested[key], getattr(base, key), value, f"{where}.{key}")
+            assert isinstance(base, SimParams)
+            part = _overlay(nested[key], base.part(key), value, f"{where}.{key}")
+            if key in _PLUGGED:
+                changes["plugged"] = {**changes.get("plugged", base.plugged), key: part}
+            else:
+                changes[key] = part
             continue
         f = fields.get(key)
         if f is None:
@@ -370,7 +386,7 @@ def _problems(cls: type[Component], table: Any, where: str, out: list[str]) -> N
     if not isinstance(table, Mapping):
         out.append(f"{where}: must be a table")
         return
-    nested = _NESTED.get(cls, {})
+    nested = _sub(cls)
     fields = {f.name: f for f in parameters(cls)}
     known = sorted([*fields, *nested])
     for key, value in table.items():
@@ -393,7 +409,7 @@ def _problems(cls: type[Component], table: Any, where: str, out: list[str]) -> N
 def sweep_axes() -> dict[str, tuple[type[Component], mi.Field]]:
     """Sweepable scalar parameters by their one name (``prefix + field``): numbers only."""
     axes: dict[str, tuple[type[Component], mi.Field]] = {}
-    for cls in (SensorParams, CMSParams, FCWParams):
+    for cls in components()[1:]:
         for f in parameters(cls):
             if isinstance(_unwrap(f.type), mi.IntType | mi.FloatType):
                 axes[cls.prefix + f.name] = (cls, f)
@@ -433,11 +449,9 @@ def with_axes(base: SimParams, values: Mapping[str, Any]) -> SimParams:
         if name in axes:
             cls, f = axes[name]
             by_component.setdefault(cls, {})[f.name] = _coerce(value, f.type)
-    changes = {
-        cls.component: msgspec.structs.replace(getattr(base, cls.component), **kw)
-        for cls, kw in by_component.items()
-    }
-    return msgspec.structs.replace(base, **changes)
+    for cls, kw in by_component.items():
+        base = with_part(base, msgspec.structs.replace(base.part(cls.component), **kw))
+    return base
 
 
 # --------------------------------------------------------------------------------------------
@@ -451,9 +465,8 @@ def _flag(cls: type[Component], f: mi.Field) -> str:
 
 def add_flags(parser: argparse.ArgumentParser) -> None:
     """One argument group per component, one flag per parameter, help with the default."""
-    titles = {SimParams: "simulation", SensorParams: "sensor", CMSParams: "CMS", FCWParams: "FCW"}
-    for cls in COMPONENTS:
-        g = parser.add_argument_group(titles[cls])
+    for cls in components():
+        g = parser.add_argument_group(cls.title or cls.component)
         for f in parameters(cls):
             t = _unwrap(f.type)
             dest = cls.component + "." + f.name
@@ -480,7 +493,7 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
 def flag_values(args: argparse.Namespace, base: SimParams) -> SimParams:
     """``base`` with every flag of :func:`add_flags` that was given; ValueError names the flag."""
     changes: dict[str, dict[str, Any]] = {}
-    for cls in COMPONENTS:
+    for cls in components():
         for f in parameters(cls):
             value = getattr(args, cls.component + "." + f.name, None)
             if value is None:
@@ -489,11 +502,10 @@ def flag_values(args: argparse.Namespace, base: SimParams) -> SimParams:
             if problem is not None:
                 raise ValueError(f"{_flag(cls, f)}: {problem}")
             changes.setdefault(cls.component, {})[f.name] = _coerce(value, f.type)
-    top = changes.pop("simulation", {})
-    nested = {
-        name: msgspec.structs.replace(getattr(base, name), **kw) for name, kw in changes.items()
-    }
-    return msgspec.structs.replace(base, **top, **nested)
+    out = msgspec.structs.replace(base, **changes.pop("simulation", {}))
+    for name, kw in changes.items():
+        out = with_part(out, msgspec.structs.replace(out.part(name), **kw))
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -505,8 +517,8 @@ def nominal(params: SimParams | None = None) -> dict[str, dict[str, Any]]:
     """Every parameter's value by component (the defaults unless ``params`` is given)."""
     params = SimParams() if params is None else params
     out: dict[str, dict[str, Any]] = {}
-    for cls in COMPONENTS:
-        obj = params if cls is SimParams else getattr(params, cls.component)
+    for cls in components():
+        obj = params if cls is SimParams else params.part(cls.component)
         out[cls.component] = {f.name: getattr(obj, f.name) for f in parameters(cls)}
     out["collision"] = {"penetration_time": PENETRATION_TIME}
     return out
@@ -516,7 +528,7 @@ def describe(params: SimParams | None = None) -> list[tuple[str, str, str]]:
     """(component, parameter name, "value - description") rows for the report's assumptions."""
     rows = []
     for comp, values in nominal(params).items():
-        cls = next((c for c in COMPONENTS if c.component == comp), None)
+        cls = next((c for c in components() if c.component == comp), None)
         fields = {f.name: f for f in parameters(cls)} if cls is not None else {}
         for name, value in values.items():
             text = description(fields[name]) if name in fields else "penetration time [s]"

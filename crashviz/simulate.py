@@ -53,7 +53,7 @@ from crashviz.contact import (
     outlines_overlap_batch,
 )
 from crashviz.impact import VehicleState, impact
-from crashviz.params import CMSParams, FCWParams, SensorParams, SimParams
+from crashviz.params import CMSParams, SensorParams, SimParams
 from crashviz.runout import RunOut
 from crashviz.sensor import Scan
 from crashviz.systems import SenseInput, SystemSpec
@@ -65,7 +65,6 @@ __all__ = [
     "BrakedProfile",
     "CMSParams",
     "Event",
-    "FCWParams",
     "Scenario",
     "SensorParams",
     "SimParams",
@@ -83,13 +82,14 @@ SYSTEMS: tuple[str, ...] = systems.names()
 """Every registered system (:mod:`crashviz.systems`), baseline first."""
 EVENT_KINDS = (
     "detected",
-    "warning",
-    "triggered",
+    *systems.trigger_events(),
     "brake_start",
     "brake_full",
     "collision",
     "rest",
 )
+"""Event kinds in the order events at equal times are listed (the systems' decision events come
+from the registry)."""
 _CHUNK = 128  # frames scanned per sensor batch while a system is armed
 
 

@@ -198,10 +198,12 @@ def test_sweep_axes_are_the_case_keys_and_the_flags():
     flags = {o for a in sim._actions for o in a.option_strings}
     for name, (cls, f) in params.sweep_axes().items():
         assert "--" + name.replace("_", "-") in flags, name
-        table = {
-            cls.component: {f.name: getattr(getattr(params.SimParams(), cls.component), f.name)}
-        }
-        assert params.from_mapping(table) == params.SimParams()
+        default = getattr(params.SimParams().part(cls.component), f.name)
+        value = default + 1 if isinstance(default, int) else default * 0.5 + 0.25
+        via_table = params.from_mapping({cls.component: {f.name: value}}).part(cls.component)
+        via_axis = params.with_axes(params.SimParams(), {name: value}).part(cls.component)
+        # the sweep axis and the [simulation] key set the same field of the same component
+        assert via_table == via_axis != cls() and getattr(via_axis, f.name) == value
 
 
 def test_position_jitter_gets_a_distinct_seed_per_repeat():

@@ -8,9 +8,10 @@ import pytest
 from crashviz import systems
 from crashviz.casetools import load_case
 from crashviz.cli import main
-from crashviz.params import FCWParams, SimParams
+from crashviz.params import SimParams, with_part
 from crashviz.resources import library_dir
 from crashviz.simulate import simulate
+from crashviz.systems.fcw import FCWParams
 
 DEFAULT = "15_scp_farside_obstructed_slide_manual"
 
@@ -42,7 +43,7 @@ def test_fcw_with_the_cms_timing_reproduces_the_cms_run(case, vehicle):
     c = base.cms
     fcw = FCWParams(ttc_threshold=c.ttc_threshold, reaction_time=c.latency, buildup=c.lag,
                     deceleration=c.deceleration)  # fmt: skip
-    p = msgspec.structs.replace(base, fcw=fcw, record=False)
+    p = msgspec.structs.replace(with_part(base, fcw), record=False)
     a = simulate(case, f"cms-{vehicle}", p)
     b = simulate(case, f"fcw-{vehicle}", p)
     assert a.trigger_time == b.trigger_time and a.collision == b.collision
@@ -53,17 +54,16 @@ def test_fcw_with_the_cms_timing_reproduces_the_cms_run(case, vehicle):
 
 
 def test_fcw_warns_then_the_driver_brakes_after_the_reaction_time(case):
-    p = msgspec.structs.replace(
-        SimParams(), fcw=FCWParams(ttc_threshold=4.0, reaction_time=0.8, buildup=0.3), record=False
-    )
+    fcw = FCWParams(ttc_threshold=4.0, reaction_time=0.8, buildup=0.3)
+    p = msgspec.structs.replace(with_part(SimParams(), fcw), record=False)
     r = simulate(case, "fcw-1", p)
     kinds = {e.kind: e.t for e in r.events if e.vehicle == 1}
     assert "warning" in kinds and "triggered" not in kinds
     assert kinds["warning"] == r.trigger_time
     assert kinds["brake_start"] == pytest.approx(kinds["warning"] + 0.8, abs=1e-12)
     assert kinds["brake_full"] == pytest.approx(kinds["brake_start"] + 0.3, abs=1e-12)
-    # a later driver (longer reaction) can only be worse off: never earlier at rest
-    later = simulate(case, "fcw-1", msgspec.structs.replace(p, fcw=FCWParams(
+    # the warning is the system's, not the driver's: a slower driver is warned at the same time
+    later = simulate(case, "fcw-1", with_part(p, FCWParams(
         ttc_threshold=4.0, reaction_time=1.6, buildup=0.3)))  # fmt: skip
     assert later.trigger_time == r.trigger_time
 
@@ -101,3 +101,47 @@ def test_app_replay_offers_and_plays_the_fcw():
     s.set_time(run.trigger_time + 0.05)
     text = s.replay_readouts["cms"]
     assert text.startswith("FCW in ") and f"warned at {run.trigger_time:.2f} s" in text
+
+
+PLUGIN = """
+from typing import Annotated, ClassVar
+from msgspec import Meta
+from crashviz.brake import BrakedProfile
+from crashviz.params import Component, register_component
+from crashviz.systems import register_per_vehicle
+from crashviz.systems.base import ray_sensor, ttc_below
+from crashviz.units import G
+
+class LateParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    component: ClassVar[str] = "late"
+    prefix: ClassVar[str] = "late_"
+    delay: Annotated[float, Meta(ge=0.0, description="trigger to brake [s]")] = 0.5
+
+register_component(LateParams)
+
+def brake(profile, t, params, mu):
+    return BrakedProfile(profile, t + params.part("late").delay, 0.2, 8.0, mu * G)
+
+register_per_vehicle("late", "Late brake", trigger_event="triggered", sense=ray_sensor,
+                     decide=ttc_below(lambda p: p.cms.ttc_threshold), intervene=brake)
+
+import sys
+from crashviz.cli import main
+sys.exit(main(["simulate", "%s", "--system", "late-1", "--late-delay", "0.7", "--json"]))
+"""
+
+
+def test_a_new_system_is_one_module_the_cli_learns_it_with_its_flags(tmp_path):
+    # a toy system written as a user would: one module, registered, and nothing else edited
+    import json
+    import subprocess
+    import sys
+
+    script = tmp_path / "late_brake.py"
+    script.write_text(PLUGIN % DEFAULT)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    kinds = {e["kind"]: e["t"] for e in out["events"] if e["vehicle"] == 1}
+    assert out["system"] == "late-1"
+    assert kinds["brake_start"] == pytest.approx(kinds["triggered"] + 0.7, abs=1e-9)

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+import crashviz.systems  # noqa: F401  (registers the systems and their parameter components)
 from crashviz import params as params_schema
 from crashviz.errors import InputError
 from crashviz.formats import read_table

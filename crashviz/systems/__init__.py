@@ -33,6 +33,7 @@ __all__ = [
     "parse_list",
     "register",
     "register_per_vehicle",
+    "trigger_events",
 ]
 
 _REGISTRY: dict[str, SystemSpec] = {}
@@ -63,21 +64,13 @@ def register_per_vehicle(family: str, label: str, **spec: Any) -> tuple[SystemSp
     )  # fmt: skip
 
 
-def _load() -> None:
-    if not _REGISTRY:
-        for m in MODULES:
-            importlib.import_module(f"crashviz.systems.{m}")
-
-
 def names() -> tuple[str, ...]:
     """Every registered system name, baseline first, in registration order."""
-    _load()
     return tuple(_REGISTRY)
 
 
 def get(name: str) -> SystemSpec:
     """The system called ``name``; ValueError listing the known names otherwise."""
-    _load()
     try:
         return _REGISTRY[name]
     except KeyError:
@@ -111,3 +104,14 @@ def parse_list(text: str, where: str = "--systems") -> tuple[str, ...]:
 def equipped(name: str) -> int | None:
     """0-based index of the vehicle that carries system ``name`` (None for the baseline)."""
     return get(name).vehicle
+
+
+def trigger_events() -> tuple[str, ...]:
+    """The events the systems' decisions log (``triggered``, ``warning``), in registry order."""
+    return tuple(dict.fromkeys(s.trigger_event for s in _REGISTRY.values() if s.active))
+
+
+# Importing the package registers every system (and the parameter components they bring), so
+# whoever imports crashviz.systems sees them all: the CLI, the study, the sweep, the app.
+for _module in MODULES:
+    importlib.import_module(f"crashviz.systems.{_module}")
