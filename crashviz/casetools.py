@@ -26,6 +26,7 @@ import numpy as np
 import shapely
 
 from crashviz import case as schema
+from crashviz import params as params_schema
 from crashviz.case import Case, CaseError, CollisionVehicle, Problem, Vehicle, convert_case
 from crashviz.contact import (
     advance_pose,
@@ -35,7 +36,7 @@ from crashviz.contact import (
 )
 from crashviz.impact import ImpactResult, VehicleState, impact
 from crashviz.params import PENETRATION_TIME
-from crashviz.simulate import first_contact_bracket, params_from_mapping
+from crashviz.simulate import first_contact_bracket
 from crashviz.units import deg, ms_to_kmh, wrap_angle
 
 __all__ = [
@@ -110,13 +111,9 @@ def load_cases(directory: FsPath | str | None = None) -> list[Case]:
 
 
 def _simulation_problems(table: dict[str, Any]) -> list[Problem]:
-    """The ``[simulation]`` table is read by the forward simulation; ask it what it rejects."""
-    try:
-        params_from_mapping(table)
-    except ValueError as exc:
-        path, _, rule = str(exc).partition(": ")  # the simulation's own "field: rule" message
-        return [Problem(path, rule)]
-    return []
+    """Every problem of the ``[simulation]`` table, by the rules the parameter schema declares
+    (the ones the forward simulation reads it with)."""
+    return [Problem(path, rule) for path, rule in params_schema.problems(table)]
 
 
 def _consistency_problems(case: Case) -> list[Problem]:

@@ -375,16 +375,17 @@ def _overlay(cls: type[Component], base: Component, table: Mapping[str, Any], wh
     return msgspec.structs.replace(base, **changes)
 
 
-def problems(table: Any, where: str = "simulation") -> list[str]:
-    """Every problem of a ``[simulation]`` table (for case validation: all, not the first)."""
-    out: list[str] = []
+def problems(table: Any, where: str = "simulation") -> list[tuple[str, str]]:
+    """Every problem of a ``[simulation]`` table as (field path, rule) pairs, all of them, not
+    the first (for case validation)."""
+    out: list[tuple[str, str]] = []
     _problems(SimParams, table, where, out)
     return out
 
 
-def _problems(cls: type[Component], table: Any, where: str, out: list[str]) -> None:
+def _problems(cls: type[Component], table: Any, where: str, out: list[tuple[str, str]]) -> None:
     if not isinstance(table, Mapping):
-        out.append(f"{where}: must be a table")
+        out.append((where, "must be a table"))
         return
     nested = _sub(cls)
     fields = {f.name: f for f in parameters(cls)}
@@ -393,11 +394,11 @@ def _problems(cls: type[Component], table: Any, where: str, out: list[str]) -> N
         if key in nested:
             _problems(nested[key], value, f"{where}.{key}", out)
         elif key not in fields:
-            out.append(f"{where}.{key}: unknown key (known: {', '.join(known)})")
+            out.append((f"{where}.{key}", f"unknown key (known: {', '.join(known)})"))
         else:
             problem = _check(value, fields[key].type)
             if problem is not None:
-                out.append(f"{where}.{key}: {problem}")
+                out.append((f"{where}.{key}", problem))
 
 
 # --------------------------------------------------------------------------------------------
