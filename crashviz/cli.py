@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 
 from crashviz import __version__
+from crashviz.case import case_files
+from crashviz.formats import FORMATS
 from crashviz.resources import library_dir
 
 COMMANDS = ("impact", "bench", "validate", "cases", "simulate", "study", "view")
@@ -29,21 +31,21 @@ class UsageError(Exception):
 # Arguments every command checks the same way (one line, exit 2, naming the flag or file)
 # --------------------------------------------------------------------------------------------
 
-CASE_SUFFIXES = (".toml", ".json")
+
+def library_files() -> dict[str, Path]:
+    """The shipped library's case files by id (file stem), sorted (:func:`case_files` decides
+    which files of the folder are cases)."""
+    return {p.stem: p for p in case_files([library_dir()])}
 
 
 def library_ids() -> list[str]:
-    """Ids (file stems) of the shipped library's cases, sorted."""
-    return sorted(p.stem for p in library_dir().iterdir() if p.suffix in CASE_SUFFIXES)
+    """Ids of the shipped library's cases, sorted."""
+    return list(library_files())
 
 
 def library_case(case_id: str) -> Path | None:
     """The library file of ``case_id`` or None."""
-    for ext in CASE_SUFFIXES:
-        cand = library_dir() / f"{case_id}{ext}"
-        if cand.is_file():
-            return cand
-    return None
+    return library_files().get(case_id)
 
 
 def _suggest(word: str, choices: list[str]) -> str:
@@ -70,7 +72,7 @@ def case_argument(arg: str, flag: str = "CASE") -> Path:
     found = library_case(arg) if p.suffix == "" and p.name == arg else None
     if found is not None:
         return found
-    if p.suffix in CASE_SUFFIXES or p.name != arg:
+    if p.suffix.lower() in FORMATS or p.name != arg:
         raise UsageError(f"{arg}: no such case file")
     raise UsageError(f"{arg}: no such case file or library case id{_suggest(arg, library_ids())}")
 

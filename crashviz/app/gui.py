@@ -22,8 +22,9 @@ from pathlib import Path
 from crashviz.app.replay import ReplayPanel
 from crashviz.app.scene import ExplorerScene, legend_html, wxyz_yaw
 from crashviz.app.state import AppState
-from crashviz.case import library_dir
+from crashviz.case import case_files, library_dir
 from crashviz.htmltext import esc
+from crashviz.resources import MissingResource
 from crashviz.units import deg
 
 READOUT_ROWS = (
@@ -44,13 +45,13 @@ class AppConfig:
 
 
 def library_cases() -> dict[str, Path]:
-    """Case files in ``cases/`` keyed by file name (empty if the case library is unavailable)."""
+    """Case files of the shipped library keyed by file name (empty if the install lacks it: the
+    dropdown is optional, the app is not)."""
     try:
-        d = Path(library_dir())
-    except Exception:  # noqa: BLE001 - the dropdown is optional, the app is not
+        d = library_dir()
+    except MissingResource:
         return {}
-    files = sorted(p for p in d.glob("*") if p.suffix in (".toml", ".json") and p.is_file())
-    return {p.name: p for p in files}
+    return {p.name: p for p in case_files([d]) if p.is_file()}
 
 
 def page_title(state: AppState) -> str:
