@@ -18,6 +18,17 @@ def wait_text(page, text: str, timeout: float = 15_000) -> None:
     page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, timeout=timeout)
 
 
+def open_case_file(page, path) -> None:
+    """Type ``path`` into *Case file* and press *Open case file*, as a user does."""
+    # viser's text input label does not point at its input, so find the input by its row.
+    row = page.locator("div.mantine-Flex-root", has=page.locator("label:text-is('Case file')"))
+    box = row.locator("input").first
+    box.fill(str(path))
+    box.press("Tab")
+    page.wait_for_timeout(500)  # let the typed path reach the server before the click
+    page.get_by_role("button", name="Open case file").click()
+
+
 def set_number(page, label: str, value: float) -> None:
     box = page.get_by_label(label, exact=True)
     box.fill(f"{value}")
@@ -88,13 +99,7 @@ def test_two_tabs_work_independently_and_a_broken_case_is_shown(open_tab, tmp_pa
     # A broken case file opened in tab b shows its validation error; the server keeps serving a.
     bad = tmp_path / "broken_case.toml"
     bad.write_text(default_case_path().read_text().replace("mass = ", "mass = -", 1))
-    # viser's text input label does not point at its input, so find the input by its row.
-    row = b.locator("div.mantine-Flex-root", has=b.locator("label:text-is('Case file')"))
-    box = row.locator("input").first
-    box.fill(str(bad))
-    box.press("Tab")
-    b.wait_for_timeout(500)  # let the typed path reach the server before the click
-    b.get_by_role("button", name="Open case file").click()
+    open_case_file(b, bad)
     wait_text(b, "Case error")
     assert "broken_case.toml" in b.inner_text("body") and "mass" in b.inner_text("body")
     x = round(poi[0] + 0.3, 2)
@@ -112,12 +117,7 @@ def test_the_page_title_names_crashviz_and_follows_the_open_case(open_tab):
         p for p in default_case_path().parent.glob("*.toml") if p != default_case_path()
     )[0]
     other_id = load_case(other).id
-    row = page.locator("div.mantine-Flex-root", has=page.locator("label:text-is('Case file')"))
-    box = row.locator("input").first
-    box.fill(str(other))
-    box.press("Tab")
-    page.wait_for_timeout(500)  # let the typed path reach the server before the click
-    page.get_by_role("button", name="Open case file").click()
+    open_case_file(page, other)
     page.wait_for_function("id => document.title.includes(id)", arg=other_id)
     assert "crashviz" in page.title() and default_id not in page.title()
 
