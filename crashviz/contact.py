@@ -15,6 +15,13 @@ All lengths are metres, areas m^2, angles radians in the ground frame (counter-c
 The contact-plane angle is the direction of the tangent t, normalised to (-pi/2, pi/2]; the
 impact model does not depend on t versus -t.
 
+Static obstacles (library buildings are convex 12-gons, parked vehicles quadrilaterals) use the
+same rule: every kernel takes convex polygons (n, 2) with any n >= 3 vertices, the counts coming
+from the array shapes. :func:`geometric_contact` and :func:`outlines_overlap` accept them from
+Python; :func:`contact_convex` and :func:`overlap_convex` are the ``@njit`` entry points for other
+numba code (a post-crash run-out). The batch API stays quadrilateral-only. For two quadrilaterals
+every path gives bit-identical results (same floating-point operations in the same order).
+
 Degenerate configurations (documented in ``docs/contact.md`` and tested in
 ``tests/test_contact.py``) are resolved by the first rule of this list that applies; the rule used
 is reported as ``case``:
@@ -77,7 +84,8 @@ from crashviz.params import PENETRATION_TIME
 
 MAX_VERTICES = 8
 """The overlap of two convex quadrilaterals has at most 8 vertices (and the boundaries at most 8
-crossing points)."""
+crossing points); in general the overlap of convex polygons with nA and nB vertices has at most
+nA + nB (:func:`max_vertices`)."""
 
 REL_TOL = 1e-9
 """Geometric tolerance relative to the longest outline edge (see module docstring)."""
@@ -97,9 +105,25 @@ CASE_NAMES = (
 _NONE, _CROSSINGS, _SHARED, _SINGLE, _CONTAINED, _OVERLAP_AXIS, _CENTRE_LINE, _OUTLINE1 = range(8)
 
 # Clipping a convex n-gon by a half-plane yields at most n + 1 vertices; even in floating-point
-# degenerate cases every input vertex emits at most two, so 4 -> 8 -> 16 -> 32 -> 64 bounds it.
+# degenerate cases every input vertex emits at most two, so for two quadrilaterals
+# 4 -> 8 -> 16 -> 32 -> 64 bounds it. For other polygons that doubling bound (nA * 2**nB) is too
+# large to allocate; the clip buffers then hold _buf_size(nA, nB) rows and _clip guards its
+# writes (exact clipping never produces more than nA + nB vertices, so the guard can only drop
+# rounding duplicates, never happens for quadrilaterals, and never writes out of bounds).
 _BUF = 64
 _ISOTROPY = 1e-6  # relative eigenvalue gap below which a scatter has no direction
+
+
+@njit(cache=True)
+def max_vertices(n_a: int, n_b: int) -> int:
+    """Most vertices of the overlap of convex polygons with n_a and n_b vertices (8 for quads)."""
+    return n_a + n_b
+
+
+@njit(cache=True)
+def _buf_size(n_a, n_b):
+    """Rows of the clip/work buffers: _BUF (exact bound) for quadrilaterals, else bounded."""
+    return max(_BUF, 8 * (n_a + n_b))
 
 
 # --------------------------------------------------------------------------------------------
@@ -125,12 +149,11 @@ def _seg_dist(px, py, ax, ay, bx, by):
     return math.sqrt(ex * ex + ey * ey)
 
 
-@njit(cache=True)
-def _boundary_dist(px, py, Q):
-    """Distance [m] from a point to the boundary of quadrilateral Q (4, 2)."""
+@njit(cache=True, inline="always")
+def _boundary_dist_n(px, py, Q, n):
     m = np.inf
-    for k in range(4):
-        j = (k + 1) % 4
+    for k in range(n):
+        j = (k + 1) % n
         d = _seg_dist(px, py, Q[k, 0], Q[k, 1], Q[j, 0], Q[j, 1])
         if d < m:
             m = d
@@ -138,11 +161,20 @@ def _boundary_dist(px, py, Q):
 
 
 @njit(cache=True)
+def _boundary_dist(px, py, Q):
+    """Distance [m] from a point to the boundary of convex polygon Q (n, 2)."""
+    if Q.shape[0] == 4:
+        return _boundary_dist_n(px, py, Q, 4)
+    return _boundary_dist_n(px, py, Q, Q.shape[0])
+
+
+@njit(cache=True)
 def _edge_interior(px, py, Q, tol, out):
     """If p lies inside an edge of Q (on it, away from both corners), write its direction into
     ``out`` and return True."""
-    for k in range(4):
-        j = (k + 1) % 4
+    n = Q.shape[0]
+    for k in range(n):
+        j = k + 1 if k + 1 < n else 0
         if _seg_dist(px, py, Q[k, 0], Q[k, 1], Q[j, 0], Q[j, 1]) <= tol:
             dk = math.hypot(px - Q[k, 0], py - Q[k, 1])
             dj = math.hypot(px - Q[j, 0], py - Q[j, 1])
@@ -155,13 +187,15 @@ def _edge_interior(px, py, Q, tol, out):
 
 @njit(cache=True)
 def _inside_all(P, Q, tol):
-    """True when every corner of P lies inside or within tol of convex CCW quadrilateral Q."""
-    for k in range(4):
-        j = (k + 1) % 4
+    """True when every corner of P lies inside or within tol of convex CCW polygon Q."""
+    nq = Q.shape[0]
+    npt = P.shape[0]
+    for k in range(nq):
+        j = k + 1 if k + 1 < nq else 0
         ex = Q[j, 0] - Q[k, 0]
         ey = Q[j, 1] - Q[k, 1]
         L = math.hypot(ex, ey)
-        for i in range(4):
+        for i in range(npt):
             d = (ex * (P[i, 1] - Q[k, 1]) - ey * (P[i, 0] - Q[k, 0])) / L
             if d < -tol:
                 return False
@@ -181,18 +215,19 @@ def _nearest_edge(px, py, Q, tol, out):
     Returns False when a non-parallel edge is as near (within tol): the nearest side is then
     ambiguous, and picking one would make the result depend on the orientation of the scene.
     """
-    dist = np.empty(4)
-    for k in range(4):
-        j = (k + 1) % 4
+    n = Q.shape[0]
+    dist = np.empty(n)
+    for k in range(n):
+        j = (k + 1) % n
         ex = Q[j, 0] - Q[k, 0]
         ey = Q[j, 1] - Q[k, 1]
         dist[k] = abs(ex * (py - Q[k, 1]) - ey * (px - Q[k, 0])) / math.hypot(ex, ey)
     kb = int(np.argmin(dist))
-    bx = Q[(kb + 1) % 4, 0] - Q[kb, 0]
-    by = Q[(kb + 1) % 4, 1] - Q[kb, 1]
-    for k in range(4):
+    bx = Q[(kb + 1) % n, 0] - Q[kb, 0]
+    by = Q[(kb + 1) % n, 1] - Q[kb, 1]
+    for k in range(n):
         if k != kb and dist[k] <= dist[kb] + tol:
-            if not _parallel(Q[(k + 1) % 4, 0] - Q[k, 0], Q[(k + 1) % 4, 1] - Q[k, 1], bx, by):
+            if not _parallel(Q[(k + 1) % n, 0] - Q[k, 0], Q[(k + 1) % n, 1] - Q[k, 1], bx, by):
                 return False
     out[0] = bx
     out[1] = by
@@ -200,14 +235,14 @@ def _nearest_edge(px, py, Q, tol, out):
 
 
 @njit(cache=True)
-def _load_ccw(src, dst, rx, ry):
-    """Copy a quadrilateral into dst relative to (rx, ry), counter-clockwise."""
+def _load_ccw(src, dst, rx, ry, n):
+    """Copy a convex polygon src (n, 2) into dst (n, 2) relative to (rx, ry), counter-clockwise."""
     s = 0.0
-    for i in range(4):
-        j = (i + 1) % 4
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
         s += src[i, 0] * src[j, 1] - src[j, 0] * src[i, 1]
-    for i in range(4):
-        k = i if s >= 0.0 else 3 - i
+    for i in range(n):
+        k = i if s >= 0.0 else n - 1 - i
         dst[i, 0] = src[k, 0] - rx
         dst[i, 1] = src[k, 1] - ry
 
@@ -218,20 +253,28 @@ def _clip(A, B, tol, buf1, buf2):
 
     A vertex within ``tol`` outside an edge counts as inside, so touching outlines give a
     degenerate (zero-area) polygon instead of nothing. Returns (vertex count, buffer holding them).
+    Every input vertex emits at most two, so a pass whose input has more than half the buffer's
+    rows first drops its trailing vertices (see _BUF): nothing is written out of bounds. For two
+    quadrilaterals with buffers of _BUF rows that cannot happen.
     """
+    na = A.shape[0]
+    nb = B.shape[0]
+    cap = min(buf1.shape[0], buf2.shape[0])
     src = buf1
     dst = buf2
-    for i in range(4):
+    for i in range(na):
         src[i, 0] = A[i, 0]
         src[i, 1] = A[i, 1]
-    n = 4
-    for k in range(4):
-        j = (k + 1) % 4
+    n = na
+    for k in range(nb):
+        j = k + 1 if k + 1 < nb else 0
         x0 = B[k, 0]
         y0 = B[k, 1]
         ex = B[j, 0] - x0
         ey = B[j, 1] - y0
         L = math.hypot(ex, ey)
+        if 2 * n > cap:
+            n = cap // 2
         m = 0
         px = src[n - 1, 0]
         py = src[n - 1, 1]
@@ -359,12 +402,77 @@ def _normalise_angle(dx, dy):
 
 
 @njit(cache=True)
+def _vertex_mean(P):
+    """Mean of the vertices of P (n, 2): summed in order, times 1/n (for n = 4 this is exactly
+    0.25 * (p0 + p1 + p2 + p3), as 1/4 is exact)."""
+    n = P.shape[0]
+    sx = P[0, 0]
+    sy = P[0, 1]
+    for i in range(1, n):
+        sx += P[i, 0]
+        sy += P[i, 1]
+    w = 1.0 / n
+    return w * sx, w * sy
+
+
+@njit(cache=True, inline="always")
+def _reference(o1, o2, n1, n2):
+    """Mean of all vertices of both outlines, symmetric in the two (bit for bit: the sums pair
+    o1[i] + o2[i], then the rest of the longer one). For two quadrilaterals 1/8 is exact."""
+    m = min(n1, n2)
+    rx = 0.0
+    ry = 0.0
+    for i in range(m):
+        rx += o1[i, 0] + o2[i, 0]
+        ry += o1[i, 1] + o2[i, 1]
+    for i in range(m, n1):
+        rx += o1[i, 0]
+        ry += o1[i, 1]
+    for i in range(m, n2):
+        rx += o2[i, 0]
+        ry += o2[i, 1]
+    w = 1.0 / (n1 + n2)
+    return rx * w, ry * w
+
+
+@njit(cache=True, inline="always")
+def _longest_edge(A, B, na, nb):
+    """Longest edge of either polygon (max is exact, so the order of the edges does not matter)."""
+    s = 0.0
+    i = na - 1
+    for j in range(na):
+        s = max(s, math.hypot(A[j, 0] - A[i, 0], A[j, 1] - A[i, 1]))
+        i = j
+    i = nb - 1
+    for j in range(nb):
+        s = max(s, math.hypot(B[j, 0] - B[i, 0], B[j, 1] - B[i, 1]))
+        i = j
+    return s
+
+
+@njit(cache=True, inline="always")
+def _prepare_n(o1, o2, A, B, na, nb):
+    rx, ry = _reference(o1, o2, na, nb)
+    _load_ccw(o1, A, rx, ry, na)
+    _load_ccw(o2, B, rx, ry, nb)
+    return rx, ry, REL_TOL * _longest_edge(A, B, na, nb)
+
+
+@njit(cache=True, inline="always")
+def _prepare(o1, o2, A, B):
+    """Load o1, o2 (nA, 2), (nB, 2) counter-clockwise into A, B relative to the reference point
+    (rx, ry) of :func:`_reference`; return (rx, ry, tol) with tol = REL_TOL * longest edge."""
+    if A.shape[0] == 4 and B.shape[0] == 4:
+        # constant vertex counts let the compiler unroll the loops as in quadrilateral-only code
+        return _prepare_n(o1, o2, A, B, 4, 4)
+    return _prepare_n(o1, o2, A, B, A.shape[0], B.shape[0])
+
+
+@njit(cache=True)
 def _fallback_centres(A, B, tol, d):
     """Rules centre_line / outline1_axis; returns the case index and writes the direction."""
-    ax = 0.25 * (A[0, 0] + A[1, 0] + A[2, 0] + A[3, 0])
-    ay = 0.25 * (A[0, 1] + A[1, 1] + A[2, 1] + A[3, 1])
-    bx = 0.25 * (B[0, 0] + B[1, 0] + B[2, 0] + B[3, 0])
-    by = 0.25 * (B[0, 1] + B[1, 1] + B[2, 1] + B[3, 1])
+    ax, ay = _vertex_mean(A)
+    bx, by = _vertex_mean(B)
     if math.hypot(bx - ax, by - ay) > tol:
         d[0] = -(by - ay)
         d[1] = bx - ax
@@ -379,31 +487,21 @@ def _fallback_centres(A, B, tol, d):
 def _contact_pair(
     o1, o2, A, B, buf1, buf2, clean, pts, runs, flags, d, poly_out, cross_out, fout, iout
 ):
-    """The geometric rule for one pair of outlines; see the module docstring.
+    """The geometric rule for one pair of convex outlines o1 (nA, 2), o2 (nB, 2); see the module
+    docstring.
 
-    Writes poly_out (8, 2), cross_out (8, 2), fout = [poi_x, poi_y, angle, area] and
-    iout = [contact, case, n_poly, n_cross].
+    A (nA, 2) and B (nB, 2) are work arrays for the CCW copies; buf1, buf2, clean, pts (R, 2),
+    runs (R, 3) and flags (R, 2) are work buffers with R >= _buf_size(nA, nB) rows (exactly _BUF
+    for quadrilaterals). Writes poly_out and cross_out (at least nA + nB rows each),
+    fout = [poi_x, poi_y, angle, area] and iout = [contact, case, n_poly, n_cross].
     """
     for i in range(4):
         fout[i] = 0.0
         iout[i] = 0
     # Work relative to a point symmetric in the two outlines: precision does not depend on where
     # the scene is, and swapping the outlines does not change the reference.
-    rx = 0.0
-    ry = 0.0
-    for i in range(4):
-        rx += o1[i, 0] + o2[i, 0]
-        ry += o1[i, 1] + o2[i, 1]
-    rx *= 0.125
-    ry *= 0.125
-    _load_ccw(o1, A, rx, ry)
-    _load_ccw(o2, B, rx, ry)
-    s = 0.0
-    for i in range(4):
-        j = (i + 1) % 4
-        s = max(s, math.hypot(A[j, 0] - A[i, 0], A[j, 1] - A[i, 1]))
-        s = max(s, math.hypot(B[j, 0] - B[i, 0], B[j, 1] - B[i, 1]))
-    tol = REL_TOL * s
+    rx, ry, tol = _prepare(o1, o2, A, B)
+    maxv = A.shape[0] + B.shape[0]
 
     # The overlap comes from exact clipping (inside means not outside at all), so the tolerance
     # never enlarges it; only when that leaves no area does the tolerant clip decide whether the
@@ -478,9 +576,10 @@ def _contact_pair(
         iout[3] = npoly
         return
 
-    # A valid convex overlap has at most 8 vertices; near-degenerate rounding could add
-    # collinear extras, which are dropped (smallest triangle first) without changing the shape.
-    while k > MAX_VERTICES:
+    # A valid convex overlap has at most nA + nB vertices (8 for quadrilaterals); near-degenerate
+    # rounding could add collinear extras, which are dropped (smallest triangle first) without
+    # changing the shape.
+    while k > maxv:
         bi = 0
         best = np.inf
         for i in range(k):
@@ -652,14 +751,18 @@ def _contact_pair(
 
 @njit(cache=True)
 def _contact_kernel(o1, o2, poly, cross, fout, iout):
-    A = np.empty((4, 2))
-    B = np.empty((4, 2))
-    buf1 = np.empty((_BUF, 2))
-    buf2 = np.empty((_BUF, 2))
-    clean = np.empty((_BUF, 2))
-    pts = np.empty((_BUF, 2))
-    runs = np.empty((_BUF, 3))
-    flags = np.zeros((_BUF, 2), dtype=np.bool_)
+    """The rule for a batch: o1 (B, nA, 2), o2 (B, nB, 2); poly, cross (B, >= nA + nB, 2)."""
+    na = o1.shape[1]
+    nb = o2.shape[1]
+    A = np.empty((na, 2))
+    B = np.empty((nb, 2))
+    rows = _buf_size(na, nb)
+    buf1 = np.empty((rows, 2))
+    buf2 = np.empty((rows, 2))
+    clean = np.empty((rows, 2))
+    pts = np.empty((rows, 2))
+    runs = np.empty((rows, 3))
+    flags = np.zeros((rows, 2), dtype=np.bool_)
     d = np.zeros(2)
     for b in range(o1.shape[0]):
         _contact_pair(
@@ -682,39 +785,90 @@ def _contact_kernel(o1, o2, poly, cross, fout, iout):
 
 
 @njit(cache=True)
-def _overlap_kernel(o1, o2, out):
-    """Separating-axis test on the edge normals of both convex quadrilaterals."""
-    A = np.empty((4, 2))
-    B = np.empty((4, 2))
-    for b in range(o1.shape[0]):
-        rx = 0.0
-        ry = 0.0
-        for i in range(4):
-            rx += o1[b, i, 0] + o2[b, i, 0]
-            ry += o1[b, i, 1] + o2[b, i, 1]
-        rx *= 0.125
-        ry *= 0.125
-        _load_ccw(o1[b], A, rx, ry)
-        _load_ccw(o2[b], B, rx, ry)
-        s = 0.0
-        for i in range(4):
-            j = (i + 1) % 4
-            s = max(s, math.hypot(A[j, 0] - A[i, 0], A[j, 1] - A[i, 1]))
-            s = max(s, math.hypot(B[j, 0] - B[i, 0], B[j, 1] - B[i, 1]))
-        tol = REL_TOL * s
-        out[b] = not (_separated(A, B, tol) or _separated(B, A, tol))
+def _contact_single(o1, o2, poly, cross, fout, iout):
+    """The rule for one pair of convex polygons o1 (nA, 2), o2 (nB, 2), workspace allocated here;
+    poly and cross need nA + nB rows."""
+    na = o1.shape[0]
+    nb = o2.shape[0]
+    rows = _buf_size(na, nb)
+    _contact_pair(
+        o1,
+        o2,
+        np.empty((na, 2)),
+        np.empty((nb, 2)),
+        np.empty((rows, 2)),
+        np.empty((rows, 2)),
+        np.empty((rows, 2)),
+        np.empty((rows, 2)),
+        np.empty((rows, 3)),
+        np.zeros((rows, 2), dtype=np.bool_),
+        np.zeros(2),
+        poly,
+        cross,
+        fout,
+        iout,
+    )
 
 
 @njit(cache=True)
+def contact_convex(A, B, fout, iout):
+    """The geometric rule for one pair of convex polygons, callable from other ``@njit`` code.
+
+    ``A`` (nA, 2) and ``B`` (nB, 2) [m] are convex polygons with nA, nB >= 3 vertices in either
+    orbit direction (e.g. a vehicle outline and a static obstacle); they are not validated here
+    (use :func:`geometric_contact` from Python for checked input). Writes
+    ``fout[0:4] = [poi_x, poi_y, angle, area]`` (float64) and ``iout[0:4] = [contact, case,
+    n_poly, n_cross]`` (integer; ``case`` indexes :data:`CASE_NAMES`), exactly as one entry of
+    :func:`geometric_contact_batch` (all zero without contact). For two quadrilaterals the result
+    is bit-identical to the batch kernel's. Allocates its workspace on every call.
+    """
+    m = max_vertices(A.shape[0], B.shape[0])
+    poly = np.empty((m, 2))
+    cross = np.empty((m, 2))
+    _contact_single(A, B, poly, cross, fout, iout)
+
+
+@njit(cache=True, inline="always")
+def _overlap_pair(o1, o2, A, B):
+    """Separating-axis test for one pair; A (nA, 2), B (nB, 2) are work arrays."""
+    rx, ry, tol = _prepare(o1, o2, A, B)
+    return not (_separated(A, B, tol) or _separated(B, A, tol))
+
+
+@njit(cache=True)
+def _overlap_kernel(o1, o2, out):
+    """Separating-axis test on the edge normals of both convex outlines, (B, nA, 2), (B, nB, 2)."""
+    A = np.empty((4, 2))
+    B = np.empty((4, 2))
+    for b in range(o1.shape[0]):
+        out[b] = _overlap_pair(o1[b], o2[b], A, B)
+
+
+@njit(cache=True)
+def overlap_convex(A, B):
+    """True when convex polygons ``A`` (nA, 2) and ``B`` (nB, 2) [m] overlap or touch.
+
+    Callable from other ``@njit`` code. Separating-axis test on the edge normals of both
+    polygons, with the tolerance of the geometric rule (``REL_TOL`` times the longest edge of
+    either polygon, computed on counter-clockwise copies relative to the mean of all vertices);
+    for two quadrilaterals the same answer as :func:`outlines_overlap_batch`. Input is not
+    validated (nA, nB >= 3, convex, either orbit direction).
+    """
+    return _overlap_pair(A, B, np.empty((A.shape[0], 2)), np.empty((B.shape[0], 2)))
+
+
+@njit(cache=True, inline="always")
 def _separated(P, Q, tol):
     """True when all corners of Q lie more than tol outside one edge of CCW P."""
-    for k in range(4):
-        j = (k + 1) % 4
+    npp = P.shape[0]
+    nq = Q.shape[0]
+    for k in range(npp):
+        j = k + 1 if k + 1 < npp else 0
         ex = P[j, 0] - P[k, 0]
         ey = P[j, 1] - P[k, 1]
         L = math.hypot(ex, ey)
         far = True
-        for i in range(4):
+        for i in range(nq):
             if (ex * (Q[i, 1] - P[k, 1]) - ey * (Q[i, 0] - P[k, 0])) / L >= -tol:
                 far = False
                 break
@@ -730,20 +884,30 @@ def _separated(P, Q, tol):
 
 @njit(cache=True)
 def _check_outlines(o):
-    """(index, reason) of the first invalid outline, (-1, 0) if all are valid.
+    """(index, reason) of the first invalid outline in o (B, n, 2), (-1, 0) if all are valid.
 
     reason 1: a coordinate is not finite; 2: not convex or zero area (cross products of
-    consecutive edges must share one sign, up to rounding, and not all vanish); 3: an edge of
-    zero length (a repeated corner), which leaves an edge direction undefined.
+    consecutive edges must share one sign, up to rounding, and not all vanish; for n > 4 the
+    boundary must also turn once around, no more, and never double back, which rules out star
+    polygons; with n <= 4 vertices same-sign turns already imply that); 3: an edge of zero length
+    (a repeated corner), which leaves an edge direction undefined.
     """
+    if o.shape[1] == 4:
+        # a constant vertex count lets the compiler unroll the loops (the batch hot path)
+        return _check_outlines_n(o, 4)
+    return _check_outlines_n(o, o.shape[1])
+
+
+@njit(cache=True, inline="always")
+def _check_outlines_n(o, n):
     for b in range(o.shape[0]):
-        for i in range(4):
+        for i in range(n):
             if not (math.isfinite(o[b, i, 0]) and math.isfinite(o[b, i, 1])):
                 return b, 1
         longest = 0.0
         shortest = np.inf
-        for i in range(4):
-            j = (i + 1) % 4
+        for i in range(n):
+            j = (i + 1) % n
             e = math.hypot(o[b, j, 0] - o[b, i, 0], o[b, j, 1] - o[b, i, 1])
             longest = max(longest, e)
             shortest = min(shortest, e)
@@ -752,9 +916,9 @@ def _check_outlines(o):
         big = 0.0
         lo = np.inf
         hi = -np.inf
-        for i in range(4):
-            j = (i + 1) % 4
-            k = (i + 2) % 4
+        for i in range(n):
+            j = (i + 1) % n
+            k = (i + 2) % n
             e0x = o[b, j, 0] - o[b, i, 0]
             e0y = o[b, j, 1] - o[b, i, 1]
             e1x = o[b, k, 0] - o[b, j, 0]
@@ -766,6 +930,22 @@ def _check_outlines(o):
         slack = 1e-12 * big
         if not (big > 0.0 and (lo >= -slack or hi <= slack)):
             return b, 2
+        if n > 4:
+            turn = 0.0
+            for i in range(n):
+                j = (i + 1) % n
+                k = (i + 2) % n
+                e0x = o[b, j, 0] - o[b, i, 0]
+                e0y = o[b, j, 1] - o[b, i, 1]
+                e1x = o[b, k, 0] - o[b, j, 0]
+                e1y = o[b, k, 1] - o[b, j, 1]
+                cr = e0x * e1y - e0y * e1x
+                dot = e0x * e1x + e0y * e1y
+                if dot < 0.0 and abs(cr) <= slack:
+                    return b, 2  # the boundary doubles back on itself
+                turn += math.atan2(cr, dot)
+            if abs(abs(turn) - 2.0 * math.pi) > 1e-6:
+                return b, 2
     return -1, 0
 
 
@@ -776,14 +956,17 @@ def _as_outlines(o, name: str) -> np.ndarray:
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1:] != (4, 2):
         raise ValueError(f"{name}: expected shape (B, 4, 2) or (4, 2), got {np.shape(o)}")
-    arr = np.ascontiguousarray(arr)
+    return _validated(np.ascontiguousarray(arr), name)
+
+
+def _validated(arr: np.ndarray, name: str) -> np.ndarray:
+    """Check outlines arr (B, n, 2) with _check_outlines; ValueError naming argument and index."""
     bad, reason = _check_outlines(arr)
     if reason == 1:
         raise ValueError(f"{name}[{bad}]: corner coordinates must be finite")
     if reason == 2:
-        raise ValueError(
-            f"{name}[{bad}]: outline must be a convex quadrilateral with positive area"
-        )
+        what = "quadrilateral" if arr.shape[1] == 4 else "polygon"
+        raise ValueError(f"{name}[{bad}]: outline must be a convex {what} with positive area")
     if reason == 3:
         raise ValueError(f"{name}[{bad}]: outline has two coincident corners (an edge of length 0)")
     return arr
@@ -912,25 +1095,34 @@ def geometric_contact_batch(outlines1, outlines2) -> ContactBatch:
 
 
 def geometric_contact(outline1, outline2) -> ContactResult:
-    """The geometric rule for one pair of outlines (4, 2) [m]: POI, contact plane, overlap."""
-    o1 = _as_outlines(_as_single(outline1, "outline1"), "outline1")
-    o2 = _as_outlines(_as_single(outline2, "outline2"), "outline2")
-    poly = np.zeros((1, MAX_VERTICES, 2))
-    cross = np.zeros((1, MAX_VERTICES, 2))
-    fout = np.zeros((1, 4))
-    iout = np.zeros((1, 4), dtype=np.int64)
-    _contact_kernel(o1, o2, poly, cross, fout, iout)
-    f, k = fout[0], iout[0]
+    """The geometric rule for one pair of outlines [m]: POI, contact plane, overlap.
+
+    Each outline is a convex polygon (n, 2) with n >= 3 vertices in either orbit direction: a
+    vehicle outline (4, 2) or, e.g., a static obstacle. Raises ValueError naming the argument for
+    a wrong shape, non-finite, non-convex or zero-area polygons and repeated corners. Same rule,
+    tolerance and result as :func:`contact_convex` (and, for two quadrilaterals, bit for bit as
+    :func:`geometric_contact_batch`).
+    """
+    o1 = _as_single(outline1, "outline1")
+    o2 = _as_single(outline2, "outline2")
+    m = max_vertices(o1.shape[0], o2.shape[0])
+    poly = np.zeros((m, 2))
+    cross = np.zeros((m, 2))
+    fout = np.zeros(4)
+    iout = np.zeros(4, dtype=np.int64)
+    _contact_single(o1, o2, poly, cross, fout, iout)
+    f, k = fout, iout
     return _result(
-        bool(k[0]), int(k[1]), f[:2], float(f[2]), float(f[3]), poly[0, : k[2]], cross[0, : k[3]]
+        bool(k[0]), int(k[1]), f[:2], float(f[2]), float(f[3]), poly[: k[2]], cross[: k[3]]
     )
 
 
 def _as_single(o, name: str) -> np.ndarray:
+    """Validate one outline: a convex polygon (n, 2), n >= 3; returns it C-contiguous (n, 2)."""
     arr = np.asarray(o, dtype=float)
-    if arr.shape != (4, 2):
-        raise ValueError(f"{name}: expected shape (4, 2), got {arr.shape}")
-    return arr
+    if arr.ndim != 2 or arr.shape[0] < 3 or arr.shape[1] != 2:
+        raise ValueError(f"{name}: expected shape (n, 2) with n >= 3 vertices, got {arr.shape}")
+    return _validated(np.ascontiguousarray(arr)[None], name)[0]
 
 
 def outlines_overlap_batch(outlines1, outlines2) -> np.ndarray:
@@ -944,10 +1136,15 @@ def outlines_overlap_batch(outlines1, outlines2) -> np.ndarray:
 
 
 def outlines_overlap(outline1, outline2) -> bool:
-    """True when two outlines (4, 2) [m] overlap or touch (touching counts as overlap)."""
+    """True when two outlines [m] overlap or touch (touching counts as overlap).
+
+    Each outline is a convex polygon (n, 2), n >= 3 (validated as in :func:`geometric_contact`);
+    the test is :func:`overlap_convex`, for two quadrilaterals the same as
+    :func:`outlines_overlap_batch`.
+    """
     o1 = _as_single(outline1, "outline1")
     o2 = _as_single(outline2, "outline2")
-    return bool(outlines_overlap_batch(o1, o2)[0])
+    return bool(overlap_convex(o1, o2))
 
 
 def advance_pose(x, y, heading, vx, vy, yaw_rate, dt=PENETRATION_TIME):

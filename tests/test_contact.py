@@ -506,7 +506,7 @@ def test_concentric_isotropic_overlap_falls_back_to_vehicle_1_axis(motion):
 
 def test_shapes_that_are_not_convex_outlines_are_rejected_with_the_argument_named():
     with pytest.raises(ValueError, match=r"outline1: expected shape"):
-        geometric_contact(np.zeros((3, 2)), A)
+        geometric_contact(np.zeros((2, 2)), A)
     with pytest.raises(ValueError, match=r"outline2\[0\]: corner coordinates must be finite"):
         geometric_contact(A, np.full((4, 2), np.nan))
     with pytest.raises(ValueError, match=r"outline1\[0\]: outline has two coincident corners"):
