@@ -129,6 +129,22 @@ class Contact(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     contact_plane_angle: float | None = None
 
 
+WheelName = Literal["locked", "rolling", "braked"]
+
+
+class RunOutSetting(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The wheels of one vehicle after the impact (``[[collision.runout]]``, one per vehicle).
+
+    ``wheels``: ``"pre-crash"`` (default: braked at the deceleration the driver or the system
+    commanded at the impact, else rolling), one state for all four wheels, or a list of four
+    ``[front-left, front-right, rear-left, rear-right]`` (:mod:`crashviz.runout`).
+    ``deceleration`` [m/s^2]: what braked wheels ask for (required with ``"braked"``).
+    """
+
+    wheels: Literal["pre-crash", "locked", "rolling", "braked"] | list[WheelName] = "pre-crash"
+    deceleration: float | None = None
+
+
 class Collision(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """The collision configuration (first contact + penetration) and the impact parameters.
 
@@ -145,6 +161,7 @@ class Collision(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     road_friction: float
     contact: Contact
     vehicles: list[CollisionVehicle]
+    runout: list[RunOutSetting] | None = None
 
 
 class Precrash(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -457,6 +474,28 @@ def _vehicle_problems(case: Case, out: list[Problem]) -> None:
             out.append(Problem(f"{p}.cog_to_front", f"must be < length ({v.length} m)"))
         if v.length > 0 and v.wheelbase >= v.length:
             out.append(Problem(f"{p}.wheelbase", f"must be < length ({v.length} m)"))
+        if v.track is not None and not 0.0 < v.track <= v.width:
+            out.append(Problem(f"{p}.track", f"must be > 0 and <= width ({v.width} m)"))
+        if v.wheelbase > 0 and v.length > v.wheelbase and 0 < v.cog_to_front < v.length:
+            axle = v.cog_to_front_axle
+            if axle is None:
+                default = v.cog_to_front - 0.5 * (v.length - v.wheelbase)
+                if not 0.0 < default < v.wheelbase:
+                    out.append(
+                        Problem(
+                            f"{p}.cog_to_front_axle",
+                            f"required: the default (wheelbase centred in the outline) puts "
+                            f"the front axle {default:.3f} m ahead of the CoG, outside the "
+                            f"wheelbase",
+                        )
+                    )
+            elif not 0.0 < axle < min(v.wheelbase, v.cog_to_front):
+                out.append(
+                    Problem(
+                        f"{p}.cog_to_front_axle",
+                        f"must be > 0 and < wheelbase ({v.wheelbase} m) and < cog_to_front",
+                    )
+                )
 
 
 def _collision_problems(case: Case, out: list[Problem]) -> None:
@@ -486,10 +525,27 @@ def _collision_problems(case: Case, out: list[Problem]) -> None:
     if not 0.0 < c.road_friction <= 1.5:
         out.append(Problem("collision.road_friction", "must be in (0, 1.5]"))
     _contact_problems(c.contact, out)
+    _runout_problems(c.runout, out)
     if len(c.vehicles) != 2:
         out.append(
             Problem("collision.vehicles", f"must list exactly 2 vehicles, got {len(c.vehicles)}")
         )
+
+
+def _runout_problems(runout: list[RunOutSetting] | None, out: list[Problem]) -> None:
+    if runout is None:
+        return
+    if len(runout) != 2:
+        out.append(Problem("collision.runout", f"must list exactly 2 vehicles, got {len(runout)}"))
+    for i, r in enumerate(runout):
+        p = f"collision.runout[{i}]"
+        if isinstance(r.wheels, list) and len(r.wheels) != 4:
+            out.append(Problem(f"{p}.wheels", "must be one state or a list of 4 (FL, FR, RL, RR)"))
+        braked = r.wheels == "braked" or (isinstance(r.wheels, list) and "braked" in r.wheels)
+        if r.deceleration is not None and not 0.0 <= r.deceleration <= 15.0:
+            out.append(Problem(f"{p}.deceleration", "must be in [0, 15] m/s^2"))
+        elif braked and r.deceleration is None:
+            out.append(Problem(f"{p}.deceleration", "required for braked wheels"))
 
 
 def _contact_problems(ct: Contact, out: list[Problem]) -> None:

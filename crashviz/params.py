@@ -28,7 +28,7 @@ import functools
 import math
 import warnings
 from collections.abc import Mapping
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import msgspec
 import numpy as np
@@ -141,6 +141,66 @@ class CMSParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
         return min(self.deceleration, road_friction * G)
 
 
+WHEEL_CHOICES = ("case", "locked", "rolling", "braked")
+"""Per-run wheel settings of the run-out: ``case`` keeps the case's ``[[collision.runout]]`` (or
+the default from the pre-crash state), the others set all four wheels of that vehicle."""
+
+
+class RunOutParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Post-crash run-out on four tyres (:mod:`crashviz.runout` documents the model).
+
+    Sources: rolling resistance 0.015, the upper end of passenger-car tyres on asphalt
+    (0.010-0.015; Wong, Theory of Ground Vehicles, 4th ed., ch. 1); cornering stiffness per unit
+    load 11.5 per rad, i.e. 0.2 per degree, the typical cornering coefficient of passenger-car
+    tyres (Gillespie, Fundamentals of Vehicle Dynamics, 1992, ch. 6). Step, rest thresholds and
+    the approach-speed threshold are numerical choices of ours (docs/simulation.md).
+    """
+
+    component: ClassVar[str] = "runout"
+    prefix: ClassVar[str] = "runout_"
+    title: ClassVar[str] = "run-out"
+
+    step: Annotated[
+        float, Meta(gt=0.0, le=0.05, description="run-out step near contacts and rest [s]")
+    ] = 0.002
+    coarse_step: Annotated[
+        float,
+        Meta(gt=0.0, le=0.1, description="run-out step far from contacts and from rest [s]"),
+    ] = 0.01
+    rolling_resistance: Annotated[
+        float, Meta(ge=0.0, le=0.5, description="rolling resistance coefficient of a rolling wheel")
+    ] = 0.015
+    cornering_stiffness: Annotated[
+        float, Meta(gt=0.0, description="tyre cornering stiffness per unit load [1/rad]")
+    ] = 11.5
+    rest_speed: Annotated[float, Meta(gt=0.0, description="at rest below this CoG speed [m/s]")] = (
+        0.05
+    )
+    rest_yaw_rate: Annotated[
+        float, Meta(gt=0.0, description="at rest below this yaw rate [rad/s]")
+    ] = 0.02
+    min_approach_speed: Annotated[
+        float,
+        Meta(ge=0.0, description="slower contacts are persistent contacts, not impacts [m/s]"),
+    ] = 0.5
+    wheels1: Annotated[
+        Literal["case", "locked", "rolling", "braked"],
+        Meta(description="vehicle 1 wheels: case, locked, rolling or braked"),
+    ] = "case"
+    wheels2: Annotated[
+        Literal["case", "locked", "rolling", "braked"],
+        Meta(description="vehicle 2 wheels: case, locked, rolling or braked"),
+    ] = "case"
+    deceleration1: (
+        Annotated[float, Meta(ge=0.0, description="vehicle 1 braked-wheel deceleration [m/s^2]")]
+        | None
+    ) = None
+    deceleration2: (
+        Annotated[float, Meta(ge=0.0, description="vehicle 2 braked-wheel deceleration [m/s^2]")]
+        | None
+    ) = None
+
+
 class SimParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Forward-simulation settings (SI) with the system components.
 
@@ -167,6 +227,7 @@ class SimParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
     )
     sensor: SensorParams = msgspec.field(default_factory=SensorParams)
     cms: CMSParams = msgspec.field(default_factory=CMSParams)
+    runout: RunOutParams = msgspec.field(default_factory=RunOutParams)
     plugged: dict[str, Any] = msgspec.field(default_factory=dict)
     record: bool = True
 
@@ -180,7 +241,7 @@ class SimParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
 
 
 _NESTED: dict[type, dict[str, type[Component]]] = {
-    SimParams: {"sensor": SensorParams, "cms": CMSParams}
+    SimParams: {"sensor": SensorParams, "cms": CMSParams, "runout": RunOutParams}
 }
 _INTERNAL = {(SimParams, "record"), (SimParams, "plugged")}  # fields that are not parameters
 _PLUGGED: dict[str, type[Component]] = {}
@@ -200,7 +261,7 @@ def register_component(cls: type[Component]) -> type[Component]:
 def components() -> tuple[type[Component], ...]:
     """Every component, in the order flags, axes and assumptions are listed (the registered
     ones after the built-in ones; import :mod:`crashviz.systems` to have them all)."""
-    return (SimParams, SensorParams, CMSParams, *_PLUGGED.values())
+    return (SimParams, SensorParams, CMSParams, RunOutParams, *_PLUGGED.values())
 
 
 def with_part(params: SimParams, part: Component) -> SimParams:
@@ -274,6 +335,8 @@ def _check(value: Any, t: Any) -> str | None:
     t = _unwrap(t)
     if isinstance(t, mi.BoolType):
         return None if isinstance(value, bool) else "must be true or false"
+    if isinstance(t, mi.LiteralType):
+        return None if value in t.values else "must be one of " + ", ".join(map(str, t.values))
     if isinstance(t, mi.IntType):
         if isinstance(value, bool) or not isinstance(value, int):
             return "must be an integer"
@@ -474,8 +537,16 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
             default = f.default if f.default is not msgspec.NODEFAULT else None
             text = description(f)
             if default is not None and "(default" not in text:
-                text += f" (default {default:g})"
-            if isinstance(t, mi.TupleType):
+                shown = f"{default:g}" if isinstance(default, int | float) else str(default)
+                text += f" (default {shown})"
+            if isinstance(t, mi.LiteralType):
+                g.add_argument(
+                    _flag(cls, f),
+                    dest=dest,
+                    choices=list(t.values),
+                    help=text,
+                )
+            elif isinstance(t, mi.TupleType):
                 g.add_argument(
                     _flag(cls, f),
                     dest=dest,

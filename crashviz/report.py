@@ -396,8 +396,35 @@ def _headline(e: Mapping[str, Any]) -> list[str]:
                     f"{e.get('separating_remaining', 0)} of {e['collisions'] - e['avoided']}",
                     DASH,
                 ],
+                *_total_rows(e),
             ],
         ),
+        "<p class='note'>Delta-v above is the first impact's, as in the paper. The rows marked "
+        "<em>all impacts</em> use each vehicle's total delta-v (the vector sum over the first "
+        "impact and the secondary impacts of the post-crash phase); they depend on the post-crash "
+        "assumptions (wheel states, obstacles).</p>",
+    ]
+
+
+def _total_rows(e: Mapping[str, Any]) -> list[list[Any]]:
+    """Rows for the total delta-v over all impacts, next to the first-impact rows."""
+    t = e.get("mean_delta_v_total_kmh") or {}
+    if not t:
+        return []
+    remaining = e["collisions"] - e["avoided"]
+    return [
+        ["mean delta-v, baseline, all impacts [km/h]", _fmt(t.get("baseline")), DASH],
+        [
+            "mean delta-v, system incl. avoided as 0, all impacts [km/h]",
+            _fmt(t.get("system_incl_avoided")),
+            DASH,
+        ],
+        ["reduction of mean delta-v, all impacts [%]", _fmt(e.get("reduction_total_pct")), DASH],
+        [
+            "remaining collisions with more than one impact",
+            f"{e.get('multi_impact_remaining', 0)} of {remaining}",
+            DASH,
+        ],
     ]
 
 

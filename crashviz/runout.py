@@ -1,114 +1,845 @@
-"""Post-crash run-out: each vehicle slides to rest as a planar rigid body (closed form).
+"""Post-crash phase: both vehicles run out to rest on four tyres, and every further contact is an
+impact of its own.
 
-Friction model (documented choice; the paper's PC-Crash runs resolve tyres, we do not):
+Vehicle model (documented choices; docs/simulation.md has the sketch):
 
-- Translation: Coulomb friction ``mu_road * m * G`` acts on the CoG against its velocity. The force
-  is antiparallel to the velocity, so the CoG moves on a straight line along its post-crash
-  velocity and its speed falls linearly at ``mu_road * G`` until it stops. This treats the wheels
-  as fully sliding after the impact (an upper bound of the deceleration; wheels that keep rolling
-  would travel further).
-- Rotation: a friction torque ``M = mu_road * m * G * wheelbase / 4`` opposes the yaw rate. This is
-  the torque of Coulomb friction on a vehicle whose weight is spread uniformly along its wheelbase
-  and which spins about its middle: ``M = mu (m G / L) * integral_{-L/2}^{L/2} |x| dx = mu m G L/4``.
-  The yaw rate falls linearly at ``M / I_z`` until it stops.
+- Each vehicle is a planar rigid body (mass, yaw inertia about the CoG) on four tyre contacts
+  at the wheel centres: front axle ``a = cog_to_front_axle`` ahead of the CoG, rear axle
+  ``b = wheelbase - a`` behind it, each wheel ``track / 2`` to the side. The static load split
+  follows from the CoG position, ``N_front = m G b / (2 L)`` per front wheel and
+  ``N_rear = m G a / (2 L)`` per rear wheel; no load transfer. Wheels are not steered after the
+  impact (each wheel's longitudinal axis is the vehicle's heading).
+- A wheel is in one of three states (:data:`WHEEL_STATES`):
 
-Both motions are decoupled (the torque does not depend on the CoG speed, the CoG deceleration does
-not depend on the yaw rate), so position, heading and rest time are closed-form: no time stepping.
-A second impact between the vehicles during the run-out is not modelled.
+  ``locked``
+      Coulomb friction ``mu_road N`` against the wheel's sliding velocity (any direction).
+  ``rolling``
+      Longitudinal rolling resistance ``c_rr N`` (:attr:`RunOutParams.rolling_resistance`); a
+      lateral force from the slip angle ``alpha ~ v_lat / |v_long|`` with a linear cornering
+      stiffness per unit load (:attr:`RunOutParams.cornering_stiffness`) up to ``mu_road N``;
+      longitudinal and lateral force together never leave the friction circle ``mu_road N``.
+  ``braked``
+      A rolling wheel with a longitudinal brake force ``N d / G`` for the vehicle deceleration
+      ``d`` (so four braked wheels decelerate the vehicle at ``d``, an ABS-like brake that keeps
+      lateral grip), again inside the friction circle.
+
+- Integration: linearly implicit (semi-implicit) Euler at a fine step
+  (:attr:`RunOutParams.step`, 2 ms) while a contact is ongoing or within reach of a longer
+  step, and while a vehicle is slower than :data:`SLOW` (the last instants before rest), else at
+  a coarse step (:attr:`RunOutParams.coarse_step`, 10 ms: sliding or rolling far from anything). Every tyre force is written as ``-d v_wheel`` with a
+  non-negative damping ``d`` taken from the velocity at the start of the step (``d = mu N / |v|``
+  for Coulomb friction, regularised below :data:`SLIP_SPEED`), and the new velocity solves
+  ``(M + h K) v' = M v`` with ``K = sum J^T D J`` symmetric positive semi-definite. So a force
+  can never reverse a motion within a step (no chattering around standstill), and the kinetic
+  energy of each vehicle never increases between impacts (``v'^T M v' <= v^T M v`` exactly for
+  PSD ``K``). Positions then move with the new velocities. A vehicle is at rest once its CoG
+  speed is below :attr:`RunOutParams.rest_speed` and its yaw rate below
+  :attr:`RunOutParams.rest_yaw_rate`; it stays there until something hits it. The run-out ends
+  when both rest or at the limit (``SimParams.runout_limit``).
+
+Secondary impacts: after every step the outlines of the two vehicles, and of each vehicle and
+each static obstacle (a case's occluders: buildings, parked vehicles, walls, all convex), are
+tested for overlap. A new contact (the bodies were apart one step earlier) is handled like the
+first impact of the simulation: the first touch is found by bisection inside the step, the
+touching bodies move on for the penetration time at constant velocity and yaw rate (the other
+vehicle keeps running out), the geometric rule gives POI and contact plane, and the impact model
+exchanges the impulse with the case's restitution and inter-vehicle friction (the fixed-obstacle
+branch, infinite mass, for an obstacle). While two bodies stay overlapping, the rule is applied
+again at every step; a contact whose POIs separate exchanges nothing.
+
+Guard against chattering: a contact whose normal approach speed at the POI is below
+:attr:`RunOutParams.min_approach_speed` (0.5 m/s) is a persistent contact, not an impact: it
+is resolved by the same impact model, perfectly plastic (restitution 0, same friction), so the
+bodies cannot move into each other, but it is not listed as an impact. Two vehicles resting,
+pushing or grinding against each other therefore exchange contact impulses step by step
+(counted, and their delta-v summed, in :attr:`RunOut.persistent_delta_v`), never an impact per
+step. Ongoing contacts are resolved on the velocities the tyres have just produced, before the
+poses move, so pushing vehicles do not sink into each other. An impact is a
+listed entry only when the approach speed reaches the threshold, at a new contact or within an
+ongoing one (e.g. the rears swinging in while the fronts still touch).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
+from crashviz.contact import contact_convex, overlap_convex
+from crashviz.impact import _COL, _solve
+from crashviz.params import RunOutParams
 from crashviz.units import G
+from crashviz.vehicle import outline_local
+
+__all__ = [
+    "LOCKED",
+    "ROLLING",
+    "BRAKED",
+    "WHEEL_STATES",
+    "SLIP_SPEED",
+    "TRACK_RATIO",
+    "Impact",
+    "RunOut",
+    "WheelSetting",
+    "run_out",
+    "wheel_layout",
+]
+
+LOCKED, ROLLING, BRAKED = 0, 1, 2
+WHEEL_STATES = ("locked", "rolling", "braked")
+"""Names of the wheel states, indexed by :data:`LOCKED`, :data:`ROLLING`, :data:`BRAKED`."""
+
+SLIP_SPEED = 0.01
+"""Sliding speed [m/s] below which Coulomb friction is regularised to a linear law (a numerical
+guard only: it is below the rest speed, so a vehicle stops before the regularisation matters)."""
+
+TRACK_RATIO = 0.85
+"""Default track width as a fraction of the outline width when a vehicle gives none (our
+estimate: passenger cars have a track of about 85 % of their body width, e.g. 1.53 m on 1.80 m)."""
+
+FRONT_OVERHANG_SHARE = 0.5
+"""Default share of (length - wheelbase) ahead of the front axle when a vehicle gives no
+``cog_to_front_axle``: the wheelbase centred in the outline (the passenger cars of the case
+library's vehicle table have a mean share of 0.487)."""
+
+SLOW = 2.0
+"""Speed [m/s] (CoG speed plus yaw rate times the outline radius) below which a vehicle runs at
+the fine step: the last instants before rest, where Coulomb friction changes fastest."""
+
+MAX_IMPACTS = 64
+"""Most listed impacts one run-out holds; more stop the run-out with a warning flag."""
+
+# Output layout of one listed impact (rows of the kernel's impact buffer)
+_I_FIELDS = (
+    "t", "kind", "i", "j", "poi_x", "poi_y", "angle", "sliding",
+    "dvx_i", "dvy_i", "dvx_j", "dvy_j", "dw_i", "dw_j", "area", "approach", "case",
+)  # fmt: skip
+_IC = {name: k for k, name in enumerate(_I_FIELDS)}
+_NI = len(_I_FIELDS)
+
+_SEP = _COL["separating"]
+_SLID = _COL["sliding"]
+_VN = _COL["vN"]
+_DVX1 = _COL["dvx1"]
+_DVY1 = _COL["dvy1"]
+_DVX2 = _COL["dvx2"]
+_DVY2 = _COL["dvy2"]
+_DW1 = _COL["dw1"]
+_DW2 = _COL["dw2"]
+
+
+# --------------------------------------------------------------------------------------------
+# Vehicle layout and wheel settings
+# --------------------------------------------------------------------------------------------
+
+
+def wheel_layout(vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel centres in the vehicle frame (4, 2) [m], order front-left, front-right, rear-left,
+    rear-right, and their static loads (4,) [N] from the CoG position (no load transfer)."""
+    a = getattr(vehicle, "cog_to_front_axle", None)
+    if a is None:
+        a = vehicle.cog_to_front - FRONT_OVERHANG_SHARE * (vehicle.length - vehicle.wheelbase)
+    track = getattr(vehicle, "track", None)
+    if track is None:
+        track = TRACK_RATIO * vehicle.width
+    L = float(vehicle.wheelbase)
+    a = float(a)
+    b = L - a
+    if not (0.0 < a < L):
+        raise ValueError(
+            f"{vehicle.name}: CoG-to-front-axle {a:.3f} m must lie inside the wheelbase {L} m"
+        )
+    half = 0.5 * float(track)
+    pos = np.array([[a, half], [a, -half], [-b, half], [-b, -half]])
+    w = float(vehicle.mass) * G
+    load = np.array([w * b / (2 * L), w * b / (2 * L), w * a / (2 * L), w * a / (2 * L)])
+    return pos, load
 
 
 @dataclass(frozen=True)
-class RunOut:
-    """Closed-form run-out of N bodies from their post-crash state at time ``t0`` [s].
+class WheelSetting:
+    """The state of each wheel of one vehicle during the run-out: ``states`` (4,) names from
+    :data:`WHEEL_STATES` (front-left, front-right, rear-left, rear-right) and the vehicle
+    deceleration [m/s^2] that braked wheels ask for."""
 
-    Arrays with a leading axis N: ``position`` (N, 2) [m], ``heading`` (N,) [rad], ``velocity``
-    (N, 2) [m/s], ``yaw_rate`` (N,) [rad/s], ``deceleration`` (N,) [m/s^2] of the CoG,
-    ``yaw_deceleration`` (N,) [rad/s^2].
+    states: tuple[str, str, str, str]
+    deceleration: float = 0.0
+
+    @classmethod
+    def uniform(cls, state: str, deceleration: float = 0.0) -> WheelSetting:
+        return cls((state, state, state, state), float(deceleration))
+
+    def codes(self) -> np.ndarray:
+        return np.array([WHEEL_STATES.index(s) for s in self.states], dtype=np.int64)
+
+    def describe(self) -> str:
+        first = self.states[0]
+        text = first if all(s == first for s in self.states) else "/".join(self.states)
+        if "braked" in self.states:
+            text += f" at {self.deceleration:g} m/s^2"
+        return text
+
+
+# --------------------------------------------------------------------------------------------
+# numba kernels
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _solve_velocity(psi, vx, vy, w, ux0, uy0, w0, h, m, inertia, wp, load, mode, dec, mu, crr, kc):
+    """New velocity (vx', vy', w') from ``(M + h K) v' = M v0`` with the tyre damping K taken at
+    the velocity (vx, vy, w) and heading psi, and whether any wheel slides (locked, or its force
+    at the friction limit)."""
+    c = math.cos(psi)
+    s = math.sin(psi)
+    k00 = 0.0
+    k01 = 0.0
+    k02 = 0.0
+    k11 = 0.0
+    k12 = 0.0
+    k22 = 0.0
+    sliding = False
+    for i in range(4):
+        rx = c * wp[i, 0] - s * wp[i, 1]
+        ry = s * wp[i, 0] + c * wp[i, 1]
+        ux = vx - w * ry
+        uy = vy + w * rx
+        u = c * ux + s * uy  # longitudinal wheel velocity
+        lat = -s * ux + c * uy  # lateral wheel velocity
+        n = load[i]
+        fmax = mu * n
+        if mode[i] == 0:  # locked: isotropic Coulomb friction
+            dl = fmax / max(math.hypot(u, lat), SLIP_SPEED)
+            dt = dl
+            sliding = True
+        else:
+            au = max(abs(u), SLIP_SPEED)
+            if mode[i] == 2:
+                fx = min(dec[i] * n / G, fmax)
+                sliding = True  # a constant brake force is Coulomb-like: predictor needed
+            else:
+                fx = crr * n
+            dl = fx / au
+            dt = kc * n / au
+            sat = fmax / max(abs(lat), SLIP_SPEED)
+            if sat < dt:
+                dt = sat
+                sliding = True
+            fl = dl * abs(u)
+            ft = dt * abs(lat)
+            f2 = fl * fl + ft * ft
+            if f2 > fmax * fmax:
+                sc = fmax / math.sqrt(f2)
+                dl *= sc
+                dt *= sc
+                sliding = True
+        # Jacobian rows of the wheel point's long/lat velocity w.r.t. (vx, vy, w)
+        jl0 = c
+        jl1 = s
+        jl2 = -c * ry + s * rx
+        jt0 = -s
+        jt1 = c
+        jt2 = s * ry + c * rx
+        k00 += dl * jl0 * jl0 + dt * jt0 * jt0
+        k01 += dl * jl0 * jl1 + dt * jt0 * jt1
+        k02 += dl * jl0 * jl2 + dt * jt0 * jt2
+        k11 += dl * jl1 * jl1 + dt * jt1 * jt1
+        k12 += dl * jl1 * jl2 + dt * jt1 * jt2
+        k22 += dl * jl2 * jl2 + dt * jt2 * jt2
+    a00 = m + h * k00
+    a01 = h * k01
+    a02 = h * k02
+    a11 = m + h * k11
+    a12 = h * k12
+    a22 = inertia + h * k22
+    b0 = m * ux0
+    b1 = m * uy0
+    b2 = inertia * w0
+    # symmetric 3x3 solve (Cramer's rule on the cofactors)
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    return (
+        (c00 * b0 + c01 * b1 + c02 * b2) / det,
+        (c01 * b0 + c11 * b1 + c12 * b2) / det,
+        (c02 * b0 + c12 * b1 + c22 * b2) / det,
+        sliding,
+    )
+
+
+@njit(cache=True, inline="always")
+def _step(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc, move):
+    """One step of one vehicle: ``src`` -> ``dst`` (x, y, psi, vx, vy, w).
+
+    Velocities: linearly implicit Euler with the tyre forces as ``-d v``. Where a wheel slides
+    (Coulomb friction, ``d = mu N / |v|``) the damping is taken at a predicted end-of-step
+    velocity (a first solve with the start velocity's damping), so sliding decelerates at
+    ``mu G`` instead of ``mu G |v'| / |v|``; rolling wheels below the friction limit need no
+    second solve (their damping hardly changes within a step). Returns whether a wheel slides.
+    Poses: the mean of the start and end velocities (exact for constant deceleration). With
+    ``move`` False only the velocities are stepped: contacts are resolved on them first, then
+    :func:`_move` moves the pose."""
+    vx = src[3]
+    vy = src[4]
+    w = src[5]
+    nvx, nvy, nw, sliding = _solve_velocity(src[2], vx, vy, w, vx, vy, w, h, m, inertia, wp,
+                                            load, mode, dec, mu, crr, kc)  # fmt: skip
+    if sliding:
+        nvx, nvy, nw, _ = _solve_velocity(src[2], nvx, nvy, nw, vx, vy, w, h, m, inertia, wp,
+                                          load, mode, dec, mu, crr, kc)  # fmt: skip
+    dst[0] = src[0]
+    dst[1] = src[1]
+    dst[2] = src[2]
+    dst[3] = nvx
+    dst[4] = nvy
+    dst[5] = nw
+    if move:
+        _move(src, dst, h)
+    return sliding
+
+
+@njit(cache=True, inline="always")
+def _move(src, dst, h):
+    """Pose of ``dst`` from the pose of ``src`` moved by ``h`` at the mean of both velocities."""
+    dst[0] = src[0] + 0.5 * h * (src[3] + dst[3])
+    dst[1] = src[1] + 0.5 * h * (src[4] + dst[4])
+    dst[2] = src[2] + 0.5 * h * (src[5] + dst[5])
+
+
+@njit(cache=True)
+def _place(local, st, out):
+    """World outline (4, 2) of a vehicle frame outline ``local`` at state ``st``."""
+    c = math.cos(st[2])
+    s = math.sin(st[2])
+    for k in range(4):
+        out[k, 0] = st[0] + c * local[k, 0] - s * local[k, 1]
+        out[k, 1] = st[1] + s * local[k, 0] + c * local[k, 1]
+
+
+@njit(cache=True)
+def _advance(st, step_of, i, h, m, inertia, wp, load, mode, dec, mu, crr, kc, tmp):
+    """Move vehicle i's state ``st[i]`` on by ``step_of`` seconds of run-out (steps <= h)."""
+    left = step_of
+    while left > 1e-15:
+        hh = min(h, left)
+        tmp[:] = st[i]
+        _step(tmp, st[i], hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu, crr, kc, True)
+        left -= hh
+
+
+@njit(cache=True)
+def _record(rec, n_rec, t, st):
+    if n_rec < rec.shape[0]:
+        rec[n_rec, 0] = t
+        for q in range(2):
+            rec[n_rec, 1 + 3 * q] = st[q, 0]
+            rec[n_rec, 2 + 3 * q] = st[q, 1]
+            rec[n_rec, 3 + 3 * q] = st[q, 2]
+            rec[n_rec, 7 + q] = math.hypot(st[q, 3], st[q, 4])
+            rec[n_rec, 9 + q] = st[q, 5]
+        return n_rec + 1
+    return n_rec
+
+
+@njit(cache=True)
+def _pair_bodies(p, n_obs):
+    """(vehicle i, vehicle 1 or obstacle index j, is_vehicle_pair) of pair p."""
+    if p == 0:
+        return 0, 1, True
+    return (p - 1) // n_obs, (p - 1) % n_obs, False
+
+
+@njit(cache=True)
+def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout,
+             resting, rest_t, imp, n_imp, persistent_dv):  # fmt: skip
+    """The geometric rule and the impact model for pair p at the current configuration.
+
+    Returns (code, n_imp): code 0 nothing exchanged (no contact or separating), 1 a persistent
+    contact impulse (approach below ``v_min``: plastic), 2 a listed impact, 3 the impact buffer
+    is full."""
+    i, j, vv = _pair_bodies(p, obs.shape[0])
+    _place(local[i], st[i], A)
+    if vv:
+        _place(local[1], st[1], B)
+        contact_convex(A, B, fout, iout)
+    else:
+        contact_convex(A, obs[j, : obs_n[j]], fout, iout)
+    if iout[0] == 0:
+        return 0, n_imp
+    px = fout[0]
+    py = fout[1]
+    th = fout[2]
+    if vv:
+        m2, i2 = m[1], inertia[1]
+        x2, y2, vx2, vy2, w2 = st[1, 0], st[1, 1], st[1, 3], st[1, 4], st[1, 5]
+    else:
+        m2, i2 = np.inf, np.inf
+        x2, y2, vx2, vy2, w2 = obs_c[j, 0], obs_c[j, 1], 0.0, 0.0, 0.0
+    r = _solve(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
+               m2, i2, x2, y2, vx2, vy2, w2, px, py, th, e, mu_ic)  # fmt: skip
+    if r[_SEP] != 0.0:
+        return 0, n_imp
+    approach = -r[_VN]
+    listed = approach >= v_min
+    if listed and n_imp >= imp.shape[0]:
+        return 3, n_imp
+    if not listed:
+        r = _solve(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
+                   m2, i2, x2, y2, vx2, vy2, w2, px, py, th, 0.0, mu_ic)  # fmt: skip
+    st[i, 3] += r[_DVX1]
+    st[i, 4] += r[_DVY1]
+    st[i, 5] += r[_DW1]
+    resting[i] = False
+    rest_t[i] = np.nan
+    if vv:
+        st[1, 3] += r[_DVX2]
+        st[1, 4] += r[_DVY2]
+        st[1, 5] += r[_DW2]
+        resting[1] = False
+        rest_t[1] = np.nan
+    if not listed:
+        persistent_dv[i, 0] += r[_DVX1]
+        persistent_dv[i, 1] += r[_DVY1]
+        if vv:
+            persistent_dv[1, 0] += r[_DVX2]
+            persistent_dv[1, 1] += r[_DVY2]
+        return 1, n_imp
+    row = imp[n_imp]
+    row[0] = t
+    row[1] = 0.0 if vv else 1.0
+    row[2] = i
+    row[3] = j
+    row[4] = px
+    row[5] = py
+    row[6] = th
+    row[7] = r[_SLID]
+    row[8] = r[_DVX1]
+    row[9] = r[_DVY1]
+    row[10] = r[_DVX2] if vv else 0.0
+    row[11] = r[_DVY2] if vv else 0.0
+    row[12] = r[_DW1]
+    row[13] = r[_DW2] if vv else 0.0
+    row[14] = fout[3]
+    row[15] = approach
+    row[16] = iout[1]
+    return 2, n_imp + 1
+
+
+@njit(cache=True)
+def _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B):
+    """Whether the bodies of pair p overlap (bounding circles first)."""
+    i, j, vv = _pair_bodies(p, obs.shape[0])
+    if vv:
+        dx = st[0, 0] - st[1, 0]
+        dy = st[0, 1] - st[1, 1]
+        if dx * dx + dy * dy > (radius[0] + radius[1] + 1e-3) ** 2:
+            return False
+        _place(local[0], st[0], A)
+        _place(local[1], st[1], B)
+        return overlap_convex(A, B)
+    dx = st[i, 0] - obs_c[j, 0]
+    dy = st[i, 1] - obs_c[j, 1]
+    if dx * dx + dy * dy > (radius[i] + obs_r[j] + 1e-3) ** 2:
+        return False
+    _place(local[i], st[i], A)
+    return overlap_convex(A, obs[j, : obs_n[j]])
+
+
+@njit(cache=True)
+def _kernel(
+    st, t0, t_end, m, inertia, wp, load, mode, dec, local, radius,
+    obs, obs_n, obs_c, obs_r, mu, e, mu_ic, pen, h, h_coarse, crr, kc, v_rest, w_rest, v_min,
+    contact0, record, rec, imp, persistent_dv, counts, rest_t,
+):  # fmt: skip
+    """The run-out loop. ``st`` (2, 6) is updated in place to the final state.
+
+    Per step: tyre forces give the new velocities; every ongoing contact (the pair overlapped at
+    the end of the last step) is resolved on them; the poses move; vehicles below the rest
+    thresholds stop; new contacts are found (first touch by bisection, penetration, impact).
+
+    Writes ``rec`` rows ``[t, x1, y1, psi1, x2, y2, psi2, speed1, speed2, w1, w2]`` (when
+    ``record``),
+    ``imp`` rows in the layout of ``_I_FIELDS``, ``persistent_dv`` (2, 2) summed persistent-contact
+    delta-v, ``counts = [n_rec, n_imp, n_persistent, status]`` (status 1: impact buffer full)
+    and ``rest_t`` (2,) the time each vehicle came to rest (NaN: not at rest at the end).
+    """
+    n_obs = obs.shape[0]
+    n_pairs = 1 + 2 * n_obs
+    ep = np.zeros(n_pairs, dtype=np.bool_)
+    resting = np.zeros(2, dtype=np.bool_)
+    moved = np.zeros(2, dtype=np.bool_)
+    fresh = np.zeros(n_pairs, dtype=np.bool_)
+    prev = np.empty((2, 6))
+    tmp = np.empty(6)
+    A = np.empty((4, 2))
+    B = np.empty((4, 2))
+    fout = np.zeros(4)
+    iout = np.zeros(4, dtype=np.int64)
+    n_rec = 0
+    n_imp = 0
+    n_pers = 0
+    status = 0
+    rest_t[0] = np.nan
+    rest_t[1] = np.nan
+    t = t0
+    if record:
+        n_rec = _record(rec, n_rec, t, st)
+    for i in range(2):
+        if math.hypot(st[i, 3], st[i, 4]) < v_rest and abs(st[i, 5]) < w_rest:
+            resting[i] = True
+            st[i, 3] = 0.0
+            st[i, 4] = 0.0
+            st[i, 5] = 0.0
+            rest_t[i] = t
+    for p in range(n_pairs):
+        # the two vehicles right after their first impact, or anything touching at the start:
+        # ongoing contacts, not new ones
+        if p == 0:
+            ep[p] = contact0 or _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B)
+        else:
+            ep[p] = _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B)
+
+    sliding = np.zeros(2, dtype=np.bool_)
+    while t < t_end - 1e-12 and not (resting[0] and resting[1]) and status == 0:
+        # fine step near rest, while a contact is ongoing, or where one is within reach
+        coarse = True
+        for i in range(2):
+            if not resting[i] and (
+                math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i] < SLOW
+            ):
+                coarse = False
+        if coarse:
+            for p in range(n_pairs):
+                if ep[p] or not coarse:
+                    coarse = False
+                    break
+                i, j, vv = _pair_bodies(p, n_obs)
+                if vv:
+                    dx = st[0, 0] - st[1, 0]
+                    dy = st[0, 1] - st[1, 1]
+                    reach = radius[0] + radius[1]
+                    sweep = (math.hypot(st[0, 3], st[0, 4]) + abs(st[0, 5]) * radius[0]
+                             + math.hypot(st[1, 3], st[1, 4]) + abs(st[1, 5]) * radius[1])  # fmt: skip
+                else:
+                    dx = st[i, 0] - obs_c[j, 0]
+                    dy = st[i, 1] - obs_c[j, 1]
+                    reach = radius[i] + obs_r[j]
+                    sweep = math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i]
+                reach += sweep * h_coarse + 0.05
+                if dx * dx + dy * dy < reach * reach:
+                    coarse = False
+        hh = min(h_coarse if coarse else h, t_end - t)
+        # 1. tyre forces: new velocities (poses still at the start of the step)
+        for i in range(2):
+            prev[i, :] = st[i]
+            moved[i] = not resting[i]
+            sliding[i] = False
+            if moved[i]:
+                sliding[i] = _step(prev[i], st[i], hh, m[i], inertia[i], wp[i], load[i],
+                                   mode[i], dec[i], mu, crr, kc, False)  # fmt: skip
+        # 2. ongoing contacts on the new velocities
+        for p in range(n_pairs):
+            if ep[p]:
+                code, n_imp = _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic,
+                                       v_min, A, B, fout, iout, resting, rest_t, imp, n_imp,
+                                       persistent_dv)  # fmt: skip
+                if code == 1:
+                    n_pers += 1
+                elif code == 3:
+                    status = 1
+        # 3. poses move; 4. rest
+        t_prev = t
+        t += hh
+        for i in range(2):
+            if not resting[i]:
+                moved[i] = True
+                _move(prev[i], st[i], hh)
+                if math.hypot(st[i, 3], st[i, 4]) < v_rest and abs(st[i, 5]) < w_rest:
+                    resting[i] = True
+                    st[i, 3] = 0.0
+                    st[i, 4] = 0.0
+                    st[i, 5] = 0.0
+                    rest_t[i] = t
+        # 5. overlap tests: ongoing contacts that ended, new ones
+        any_fresh = False
+        for p in range(n_pairs):
+            fresh[p] = False
+            i, j, vv = _pair_bodies(p, n_obs)
+            if (vv and resting[0] and resting[1] and not moved[0] and not moved[1]) or (
+                not vv and not moved[i]
+            ):
+                continue
+            ov = _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B)
+            if not ov:
+                ep[p] = False
+            elif not ep[p]:
+                fresh[p] = True
+                any_fresh = True
+        if any_fresh:
+            # the earliest new contact: first touch by bisection inside the step (the sub-step
+            # from the start state, as the step itself but without the step's contact impulses)
+            best = -1
+            best_s = hh
+            for p in range(n_pairs):
+                if not fresh[p]:
+                    continue
+                i, j, vv = _pair_bodies(p, n_obs)
+                lo = 0.0
+                hi = hh
+                for _ in range(60):
+                    if hi - lo <= 1e-10:
+                        break
+                    mid = 0.5 * (lo + hi)
+                    for q in range(2):
+                        if not moved[q]:
+                            tmp[:] = prev[q]
+                        else:
+                            _step(prev[q], tmp, mid, m[q], inertia[q], wp[q], load[q], mode[q],
+                                  dec[q], mu, crr, kc, True)  # fmt: skip
+                        if vv:
+                            _place(local[q], tmp, A if q == 0 else B)
+                        elif q == i:
+                            _place(local[q], tmp, A)
+                    hit = overlap_convex(A, B) if vv else overlap_convex(A, obs[j, : obs_n[j]])
+                    if hit:
+                        hi = mid
+                    else:
+                        lo = mid
+                if best < 0 or hi < best_s:
+                    best = p
+                    best_s = hi
+            # everything back to the first touch
+            for q in range(2):
+                if moved[q]:
+                    _step(prev[q], st[q], best_s, m[q], inertia[q], wp[q], load[q], mode[q],
+                          dec[q], mu, crr, kc, True)  # fmt: skip
+                    resting[q] = False  # had it come to rest in this step, not any more
+                    rest_t[q] = np.nan
+            t = t_prev + best_s
+            # penetration: the touching bodies at constant velocity, the other one runs out
+            i, j, vv = _pair_bodies(best, n_obs)
+            for q in range(2):
+                if q == i or vv:
+                    st[q, 0] += st[q, 3] * pen
+                    st[q, 1] += st[q, 4] * pen
+                    st[q, 2] += st[q, 5] * pen
+                elif not resting[q]:
+                    _advance(st, pen, q, h, m, inertia, wp, load, mode, dec, mu, crr, kc, tmp)
+            t += pen
+            ep[best] = True
+            code, n_imp = _resolve(best, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic,
+                                   v_min, A, B, fout, iout, resting, rest_t, imp, n_imp,
+                                   persistent_dv)  # fmt: skip
+            if code == 1:
+                n_pers += 1
+            elif code == 3:
+                status = 1
+        if record:
+            n_rec = _record(rec, n_rec, t, st)
+    counts[0] = n_rec
+    counts[1] = n_imp
+    counts[2] = n_pers
+    counts[3] = status
+    return t
+
+
+# --------------------------------------------------------------------------------------------
+# Python API
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Impact:
+    """One listed impact of the run-out (a secondary impact).
+
+    ``kind`` ``"vehicle"`` (``vehicles`` = (0, 1)) or ``"obstacle"`` (``vehicles`` = (i,),
+    ``obstacle`` the occluder's index); ``poi`` [m], ``contact_plane_angle`` [rad]; ``delta_v``
+    one (dvx, dvy) [m/s] per involved vehicle, ``delta_yaw_rate`` likewise [rad/s];
+    ``approach_speed`` [m/s] the normal approach speed at the POI; ``overlap_area`` [m^2] at the
+    impact configuration; ``rule`` the index of the contact-plane rule
+    (:data:`crashviz.contact.CASE_NAMES`)."""
+
+    t: float
+    kind: str
+    vehicles: tuple[int, ...]
+    obstacle: int | None
+    poi: tuple[float, float]
+    contact_plane_angle: float
+    sliding: bool
+    delta_v: tuple[tuple[float, float], ...]
+    delta_yaw_rate: tuple[float, ...]
+    approach_speed: float
+    overlap_area: float
+    rule: int
+
+
+@dataclass(frozen=True, eq=False)
+class RunOut:
+    """The post-crash phase of both vehicles from ``t0`` and state ``start`` (2, 6).
+
+    ``rest`` (2, 3) final poses ``[x, y, heading]`` (at rest, or at the limit), ``rest_time``
+    (2,) when each came to rest (NaN: still moving at the limit), ``impacts`` the listed impacts
+    in time order, ``persistent_contacts`` how many persistent-contact impulses were exchanged and
+    ``persistent_delta_v`` (2, 2) their summed delta-v per vehicle [m/s]; ``t_end`` the end of the
+    run-out; ``truncated`` True when more than :data:`MAX_IMPACTS` impacts stopped it. With
+    recording: ``t`` (T,), ``pose`` (T, 2, 3), ``speed`` (T, 2), ``yaw_rate`` (T, 2) at every
+    integration step (and at the configuration of every new contact).
     """
 
     t0: float
-    position: np.ndarray
-    heading: np.ndarray
-    velocity: np.ndarray
-    yaw_rate: np.ndarray
-    deceleration: np.ndarray
-    yaw_deceleration: np.ndarray
+    start: np.ndarray
+    t_end: float
+    rest: np.ndarray
+    rest_time: np.ndarray
+    impacts: tuple[Impact, ...]
+    persistent_contacts: int
+    persistent_delta_v: np.ndarray
+    truncated: bool
+    t: np.ndarray | None = None
+    pose: np.ndarray | None = None
+    speed: np.ndarray | None = None
+    yaw_rate: np.ndarray | None = None
 
-    @classmethod
-    def start(
-        cls, t0, position, heading, velocity, yaw_rate, mass, yaw_inertia, wheelbase, road_friction
-    ) -> RunOut:
-        """Run-out under the module's friction model. ``mass`` [kg], ``yaw_inertia`` [kg m^2],
-        ``wheelbase`` [m] per body; ``road_friction`` (mu_road) scalar or per body."""
-        mass = np.asarray(mass, dtype=float)
-        mu = np.broadcast_to(np.asarray(road_friction, dtype=float), mass.shape)
-        decel = mu * G
-        # M / I = mu m G (L / 4) / I
-        yaw_decel = (
-            mu
-            * mass
-            * G
-            * 0.25
-            * np.asarray(wheelbase, dtype=float)
-            / np.asarray(yaw_inertia, dtype=float)
+    @property
+    def at_rest(self) -> tuple[bool, bool]:
+        return (bool(np.isfinite(self.rest_time[0])), bool(np.isfinite(self.rest_time[1])))
+
+    def state_at(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(position (T, 2, 2), heading (T, 2), speed (T, 2))`` at times ``t`` by linear
+        interpolation of the recorded steps (requires a recorded run-out)."""
+        if self.t is None or self.pose is None or self.speed is None:
+            raise ValueError("run-out: not recorded")
+        tq = np.atleast_1d(np.asarray(t, dtype=float))
+        pose = np.empty((len(tq), 2, 3))
+        speed = np.empty((len(tq), 2))
+        for i in range(2):
+            for k in range(3):
+                pose[:, i, k] = np.interp(tq, self.t, self.pose[:, i, k])
+            speed[:, i] = np.interp(tq, self.t, self.speed[:, i])
+        return pose[:, :, :2], pose[:, :, 2], speed
+
+
+def run_out(
+    vehicles,
+    state,
+    t0: float,
+    *,
+    wheels: tuple[WheelSetting, WheelSetting],
+    road_friction: float,
+    restitution: float,
+    friction: float,
+    penetration_time: float,
+    obstacles=(),
+    limit: float = 10.0,
+    params: RunOutParams | None = None,
+    in_contact: bool = True,
+    record: bool = False,
+) -> RunOut:
+    """Run both vehicles out from ``state`` (2, 6) ``[x, y, heading, vx, vy, yaw_rate]`` at time
+    ``t0`` [s] for at most ``limit`` seconds. ``vehicles``: two objects with the
+    :class:`crashviz.vehicle.Vehicle` fields; ``obstacles``: convex polygons (n, 2) [m];
+    ``in_contact``: the vehicles start in contact (right after their first impact), so their
+    overlap is an ongoing contact, not a new one."""
+    p = RunOutParams() if params is None else params
+    st = np.array(state, dtype=float).reshape(2, 6)
+    start = st.copy()
+    layouts = [wheel_layout(v) for v in vehicles]
+    wp = np.ascontiguousarray(np.stack([lay[0] for lay in layouts]))
+    load = np.ascontiguousarray(np.stack([lay[1] for lay in layouts]))
+    mode = np.stack([w.codes() for w in wheels])
+    dec = np.array([[w.deceleration] * 4 for w in wheels], dtype=float)
+    local = np.ascontiguousarray(
+        np.stack([outline_local(v.length, v.width, v.cog_to_front) for v in vehicles])
+    )
+    radius = np.sqrt((local**2).sum(axis=-1)).max(axis=-1)
+    polys = [np.asarray(o, dtype=float).reshape(-1, 2) for o in obstacles]
+    vmax = max([len(o) for o in polys], default=3)
+    obs = np.zeros((len(polys), vmax, 2))
+    obs_n = np.zeros(len(polys), dtype=np.int64)
+    obs_c = np.zeros((len(polys), 2))
+    obs_r = np.zeros(len(polys))
+    for k, o in enumerate(polys):
+        obs[k, : len(o)] = o
+        obs_n[k] = len(o)
+        obs_c[k] = o.mean(axis=0)
+        obs_r[k] = float(np.sqrt(((o - obs_c[k]) ** 2).sum(axis=1)).max())
+    n_steps = int(math.ceil(limit / p.step)) + 2
+    rec = np.zeros((n_steps + 2 * MAX_IMPACTS + 2048 if record else 1, 11))
+    imp = np.zeros((MAX_IMPACTS, _NI))
+    persistent_dv = np.zeros((2, 2))
+    counts = np.zeros(4, dtype=np.int64)
+    rest_t = np.zeros(2)
+    mass = np.array([float(v.mass) for v in vehicles])
+    inertia = np.array([float(v.yaw_inertia) for v in vehicles])
+    t_end = _kernel(
+        st, float(t0), float(t0) + float(limit), mass, inertia, wp, load, mode, dec, local,
+        radius, obs, obs_n, obs_c, obs_r, float(road_friction), float(restitution),
+        float(friction), float(penetration_time), p.step, max(p.coarse_step, p.step),
+        p.rolling_resistance,
+        p.cornering_stiffness, p.rest_speed, p.rest_yaw_rate, p.min_approach_speed,
+        bool(in_contact), bool(record), rec, imp, persistent_dv, counts, rest_t,
+    )  # fmt: skip
+    impacts = tuple(_impact(row) for row in imp[: counts[1]])
+    t = pose = speed = yaw_rate = None
+    if record:
+        rows = rec[: counts[0]]
+        t = rows[:, 0].copy()
+        pose = np.stack([rows[:, 1:4], rows[:, 4:7]], axis=1)
+        speed = rows[:, 7:9].copy()
+        yaw_rate = rows[:, 9:11].copy()
+    return RunOut(
+        t0=float(t0),
+        start=start,
+        t_end=float(t_end),
+        rest=st[:, :3].copy(),
+        rest_time=rest_t.copy(),
+        impacts=impacts,
+        persistent_contacts=int(counts[2]),
+        persistent_delta_v=persistent_dv,
+        truncated=bool(counts[3]),
+        t=t,
+        pose=pose,
+        speed=speed,
+        yaw_rate=yaw_rate,
+    )
+
+
+def _impact(row: np.ndarray) -> Impact:
+    vehicle = row[1] == 0.0
+    i = int(row[2])
+    dvi = (float(row[8]), float(row[9]))
+    if vehicle:
+        return Impact(
+            t=float(row[0]),
+            kind="vehicle",
+            vehicles=(0, 1),
+            obstacle=None,
+            poi=(float(row[4]), float(row[5])),
+            contact_plane_angle=float(row[6]),
+            sliding=bool(row[7]),
+            delta_v=(dvi, (float(row[10]), float(row[11]))),
+            delta_yaw_rate=(float(row[12]), float(row[13])),
+            approach_speed=float(row[15]),
+            overlap_area=float(row[14]),
+            rule=int(row[16]),
         )
-        return cls(
-            t0=float(t0),
-            position=np.asarray(position, dtype=float).reshape(-1, 2),
-            heading=np.asarray(heading, dtype=float).reshape(-1),
-            velocity=np.asarray(velocity, dtype=float).reshape(-1, 2),
-            yaw_rate=np.asarray(yaw_rate, dtype=float).reshape(-1),
-            deceleration=decel.reshape(-1),
-            yaw_deceleration=yaw_decel.reshape(-1),
-        )
-
-    def stop_times(self) -> tuple[np.ndarray, np.ndarray]:
-        """Durations [s] after ``t0`` until the CoG stops and until the yaw rate reaches zero."""
-        speed = np.hypot(self.velocity[:, 0], self.velocity[:, 1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_v = np.where(speed > 0.0, speed / self.deceleration, 0.0)
-            t_w = np.where(self.yaw_rate != 0.0, np.abs(self.yaw_rate) / self.yaw_deceleration, 0.0)
-        return t_v, t_w
-
-    def rest_time(self) -> np.ndarray:
-        """Absolute time [s] at which each body comes to rest (translation and rotation)."""
-        t_v, t_w = self.stop_times()
-        return self.t0 + np.maximum(t_v, t_w)
-
-    def state_at(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(position (T, N, 2), heading (T, N), velocity (T, N, 2), yaw_rate (T, N), speed (T, N))``
-        at absolute times ``t`` (T,) [s]; times before ``t0`` are clamped to ``t0``."""
-        tau = np.maximum(np.atleast_1d(np.asarray(t, dtype=float)) - self.t0, 0.0)[:, None]
-        t_v, t_w = self.stop_times()
-        speed0 = np.hypot(self.velocity[:, 0], self.velocity[:, 1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            unit = np.where(speed0[:, None] > 0.0, self.velocity / speed0[:, None], 0.0)
-        tv = np.minimum(tau, t_v)
-        dist = speed0 * tv - 0.5 * self.deceleration * tv * tv
-        speed = np.maximum(speed0 - self.deceleration * tau, 0.0)
-        tw = np.minimum(tau, t_w)
-        w0 = np.abs(self.yaw_rate)
-        sign = np.sign(self.yaw_rate)
-        turn = sign * (w0 * tw - 0.5 * self.yaw_deceleration * tw * tw)
-        w = sign * np.maximum(w0 - self.yaw_deceleration * tau, 0.0)
-        pos = self.position + dist[..., None] * unit
-        return pos, self.heading + turn, speed[..., None] * unit, w, speed
-
-    def rest_pose(self, t_limit: float = np.inf) -> np.ndarray:
-        """(N, 3) pose ``[x, y, heading]`` at rest, or at ``t_limit`` [s] if that comes first."""
-        t = np.minimum(self.rest_time(), t_limit)
-        out = np.empty((len(self.heading), 3))
-        for i, ti in enumerate(t):
-            pos, h, _, _, _ = self.state_at(np.array([ti]))
-            out[i, :2] = pos[0, i]
-            out[i, 2] = h[0, i]
-        return out
+    return Impact(
+        t=float(row[0]),
+        kind="obstacle",
+        vehicles=(i,),
+        obstacle=int(row[3]),
+        poi=(float(row[4]), float(row[5])),
+        contact_plane_angle=float(row[6]),
+        sliding=bool(row[7]),
+        delta_v=(dvi,),
+        delta_yaw_rate=(float(row[12]),),
+        approach_speed=float(row[15]),
+        overlap_area=float(row[14]),
+        rule=int(row[16]),
+    )

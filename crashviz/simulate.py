@@ -54,7 +54,7 @@ from crashviz.contact import (
 )
 from crashviz.impact import VehicleState, impact
 from crashviz.params import CMSParams, SensorParams, SimParams
-from crashviz.runout import RunOut
+from crashviz.runout import Impact, RunOut, WheelSetting, run_out
 from crashviz.sensor import Scan
 from crashviz.systems import SenseInput, SystemSpec
 from crashviz.vehicle import Vehicle
@@ -114,6 +114,7 @@ class Scenario:
     road_friction: float
     penetration_time: float
     collision_time: float  # the case's own collision time [s], for the default horizon
+    runout: tuple[Any, Any] | None = None  # the case's [[collision.runout]] (RunOutSetting)
 
 
 def scenario(case) -> Scenario:
@@ -129,6 +130,7 @@ def scenario(case) -> Scenario:
         road_friction=float(c.road_friction),
         penetration_time=float(c.penetration_time),
         collision_time=float(c.time),
+        runout=None if c.runout is None else (c.runout[0], c.runout[1]),
     )
 
 
@@ -200,9 +202,12 @@ class SimResult:
     """Outcome of one forward simulation (SI, case time axis).
 
     ``time``: the impact instant (first contact + penetration), None when avoided.
-    ``impact``: :class:`crashviz.impact.ImpactResult` or None; ``contact``: the geometric rule's
-    :class:`crashviz.contact.ContactResult` at the collision configuration.
-    ``rest`` (2, 3): rest poses after the run-out, or the poses at the horizon when avoided.
+    ``impact``: :class:`crashviz.impact.ImpactResult` of the first impact or None; ``contact``:
+    the geometric rule's :class:`crashviz.contact.ContactResult` at the collision configuration.
+    ``runout``: the post-crash phase (:class:`crashviz.runout.RunOut`: its secondary impacts,
+    persistent contacts and rest times) or None when avoided; ``wheels`` the wheel settings it ran
+    with. ``rest`` (2, 3): rest poses after the run-out (or the poses at the run-out limit for a
+    vehicle still moving, see ``runout.at_rest``), or the poses at the horizon when avoided.
     """
 
     case: str
@@ -218,6 +223,67 @@ class SimResult:
     trigger_time: float | None
     horizon: float
     trajectory: Trajectory | None = None
+    runout: RunOut | None = None
+    wheels: tuple[WheelSetting, WheelSetting] | None = None
+
+    @property
+    def secondary(self) -> tuple[Impact, ...]:
+        """The impacts after the first one, in time order."""
+        return () if self.runout is None else self.runout.impacts
+
+    def impacts(self) -> list[dict[str, Any]]:
+        """Every impact in time order (the first one, then the run-out's), as in the JSON
+        contract: ``t``, ``kind``, ``vehicles`` (1 and/or 2), ``poi``, ``contact_plane_angle``,
+        ``sliding``, ``delta_v`` (m/s per involved vehicle)."""
+        out: list[dict[str, Any]] = []
+        if self.impact is not None and self.time is not None:
+            r = self.impact
+            out.append(
+                {
+                    "t": float(self.time),
+                    "kind": "vehicle",
+                    "vehicles": [1, 2],
+                    "poi": [float(self.contact.poi[0]), float(self.contact.poi[1])],
+                    "contact_plane_angle": float(self.contact.contact_plane_angle),
+                    "sliding": bool(r.sliding),
+                    "delta_v": [float(r.delta_v_abs[0]), float(r.delta_v_abs[1])],
+                    "delta_v_vector": [[float(a) for a in r.delta_v[i]] for i in range(2)],
+                    "approach_speed": float(-r.rel_velocity_pre_tn[1]),
+                    "overlap_area": float(self.contact.overlap_area),
+                }
+            )
+        for imp in self.secondary:
+            entry: dict[str, Any] = {
+                "t": imp.t,
+                "kind": imp.kind,
+                "vehicles": [i + 1 for i in imp.vehicles],
+                "poi": [imp.poi[0], imp.poi[1]],
+                "contact_plane_angle": imp.contact_plane_angle,
+                "sliding": imp.sliding,
+                "delta_v": [math.hypot(*dv) for dv in imp.delta_v],
+                "delta_v_vector": [[dv[0], dv[1]] for dv in imp.delta_v],
+                "approach_speed": imp.approach_speed,
+                "overlap_area": imp.overlap_area,
+            }
+            if imp.obstacle is not None:
+                entry["obstacle"] = imp.obstacle
+            out.append(entry)
+        return out
+
+    def delta_v_total_vector(self) -> np.ndarray:
+        """(2, 2) vector sum [m/s] of each vehicle's delta-v over all its impacts."""
+        total = np.zeros((2, 2))
+        if self.impact is not None:
+            total += np.asarray(self.impact.delta_v, dtype=float)
+        for imp in self.secondary:
+            for i, dv in zip(imp.vehicles, imp.delta_v, strict=True):
+                total[i] += dv
+        return total
+
+    def delta_v_total(self) -> tuple[float, float]:
+        """|sum of delta-v vectors| [m/s] over all impacts of each vehicle (0, 0 when avoided)."""
+        t = self.delta_v_total_vector()
+        return (float(math.hypot(*t[0])), float(math.hypot(*t[1])))
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON contract of ``crashviz simulate --json``."""
@@ -228,6 +294,7 @@ class SimResult:
             imp["contact_plane_angle"] = float(self.contact.contact_plane_angle)
             imp["overlap_area"] = float(self.contact.overlap_area)
             imp["contact_rule_case"] = self.contact.case
+        ro = self.runout
         return {
             "case": self.case,
             "system": self.system,
@@ -238,12 +305,23 @@ class SimResult:
             "horizon": self.horizon,
             "impact": imp,
             "impact_speeds": None if self.impact_speeds is None else list(self.impact_speeds),
+            "impacts": self.impacts(),
+            "delta_v_total": list(self.delta_v_total()),
+            "persistent_contact": None
+            if ro is None
+            else {
+                "count": ro.persistent_contacts,
+                "delta_v": [float(math.hypot(*ro.persistent_delta_v[i])) for i in range(2)],
+            },
+            "wheels": None if self.wheels is None else [w.describe() for w in self.wheels],
+            "at_rest": None if ro is None else list(ro.at_rest),
             "events": [e.to_dict() for e in self.events],
             "rest": [[float(v) for v in row] for row in self.rest],
         }
 
     def delta_v(self) -> tuple[float, float]:
-        """|delta-v| [m/s] of both vehicles (0, 0 when avoided): what studies average."""
+        """|delta-v| [m/s] of both vehicles in the first impact (0, 0 when avoided): what the
+        effectivity numbers average (docs/study.md says why)."""
         if self.impact is None:
             return (0.0, 0.0)
         return self.impact.delta_v_abs
@@ -498,29 +576,89 @@ def _system_events(spec: SystemSpec, run: _Run, t_end_pre: float) -> list[Event]
     return events
 
 
-def _run_out(sc: Scenario, col: _Collision, params: SimParams) -> tuple[RunOut, list[Event]]:
-    """Stage 6 (run-out): both vehicles from the impact to rest; their ``rest`` events."""
+def _precrash_wheels(sc: Scenario, run: _Run, spec: SystemSpec, i: int, t: float) -> WheelSetting:
+    """Default wheels of vehicle i from its state at the impact: a system that acted keeps
+    braking (it never releases; its full deceleration, or the driver's if harder), a driver who
+    brakes at the impact keeps braking at that deceleration, otherwise the wheels roll."""
+    motion = sc.motions[i]
+    acc = getattr(getattr(motion, "profile", None), "acceleration_at", None)
+    driver = 0.0 if acc is None else max(-float(np.asarray(acc(np.array([t])))[0]), 0.0)
+    if spec.vehicle == i and run.braked is not None and run.braked.full > 0.0:
+        return WheelSetting.uniform("braked", max(run.braked.full, driver))
+    if driver > 1e-9:
+        return WheelSetting.uniform("braked", driver)
+    return WheelSetting.uniform("rolling")
+
+
+def _wheels(
+    sc: Scenario, run: _Run, spec: SystemSpec, t: float, params: SimParams
+) -> tuple[WheelSetting, WheelSetting]:
+    """Wheel settings of both vehicles: per run (``params.runout``) over the case's
+    ``[[collision.runout]]`` over the default from the pre-crash state."""
+    out = []
+    rp = params.runout
+    for i in range(2):
+        setting = _precrash_wheels(sc, run, spec, i, t)
+        own = None if sc.runout is None else sc.runout[i]
+        if own is not None and own.wheels != "pre-crash":
+            states = (own.wheels,) * 4 if isinstance(own.wheels, str) else tuple(own.wheels)
+            dec = own.deceleration if own.deceleration is not None else setting.deceleration
+            setting = WheelSetting(states, float(dec))  # type: ignore[arg-type]
+        per_run = rp.wheels1 if i == 0 else rp.wheels2
+        dec_run = rp.deceleration1 if i == 0 else rp.deceleration2
+        if per_run != "case":
+            setting = WheelSetting.uniform(per_run, setting.deceleration)
+        if dec_run is not None:
+            setting = WheelSetting(setting.states, float(dec_run))
+        if "braked" in setting.states and setting.deceleration <= 0.0:
+            raise ValueError(
+                f"runout.deceleration{i + 1}: braked wheels of vehicle {i + 1} need a "
+                "deceleration > 0 (the pre-crash state gives none)"
+            )
+        out.append(setting)
+    return out[0], out[1]
+
+
+def _run_out(
+    sc: Scenario, col: _Collision, params: SimParams, wheels: tuple[WheelSetting, WheelSetting]
+) -> tuple[RunOut, list[Event]]:
+    """Stage 6 (post-crash): both vehicles from the impact to rest on their tyres, with every
+    further contact resolved (:mod:`crashviz.runout`); their ``rest`` events."""
     res, cfg = col.result, col.cfg
     if res is not None:
         vpost, wpost = res.velocity_post, res.yaw_rate_post
     else:  # touching without overlap after the penetration time: no impulse exchanged
         vpost = ((cfg[0][3], cfg[0][4]), (cfg[1][3], cfg[1][4]))
         wpost = (cfg[0][5], cfg[1][5])
-    v = sc.vehicles
-    runout = RunOut.start(
+    state = [[*cfg[i][:3], vpost[i][0], vpost[i][1], wpost[i]] for i in range(2)]
+    runout = run_out(
+        sc.vehicles,
+        state,
         col.t_imp,
-        [cfg[0][:2], cfg[1][:2]],
-        [cfg[0][2], cfg[1][2]],
-        vpost,
-        wpost,
-        [v[0].mass, v[1].mass],
-        [v[0].yaw_inertia, v[1].yaw_inertia],
-        [v[0].wheelbase, v[1].wheelbase],
-        sc.road_friction,
+        wheels=wheels,
+        road_friction=sc.road_friction,
+        restitution=sc.restitution,
+        friction=sc.friction,
+        penetration_time=sc.penetration_time,
+        obstacles=sc.occluders,
+        limit=params.runout_limit,
+        params=params.runout,
+        in_contact=True,
+        record=params.record,
     )
-    t_limit = col.t_imp + params.runout_limit
-    rest_t = runout.rest_time()
-    events = [Event(float(rest_t[i]), "rest", i + 1) for i in range(2) if rest_t[i] <= t_limit]
+    events = [
+        Event(float(runout.rest_time[i]), "rest", i + 1)
+        for i in range(2)
+        if math.isfinite(runout.rest_time[i])
+    ]
+    events.extend(
+        Event(imp.t, "collision", None) for imp in runout.impacts if imp.kind == "vehicle"
+    )
+    events.extend(
+        Event(imp.t, "collision", imp.vehicles[0] + 1)
+        for imp in runout.impacts
+        if imp.kind == "obstacle"
+    )
     return runout, events
 
 
@@ -551,11 +689,13 @@ def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None
     col = _collide(sc, run)
     events = _system_events(spec, run, col.t_fc if col is not None else horizon)
     runout = None
+    wheels = None
     if col is not None:
         events.append(Event(float(col.t_imp), "collision", None))
-        runout, rest_events = _run_out(sc, col, params)
+        wheels = _wheels(sc, run, spec, col.t_fc, params)
+        runout, rest_events = _run_out(sc, col, params, wheels)
         events.extend(rest_events)
-        rest = runout.rest_pose(col.t_imp + params.runout_limit)
+        rest = runout.rest
     else:
         rest = run.fr.st[:, :3, -1].copy()
     events.sort(key=lambda e: (e.t, EVENT_KINDS.index(e.kind), e.vehicle or 0))
@@ -577,6 +717,8 @@ def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None
         trigger_time=run.t_act,
         horizon=float(horizon),
         trajectory=traj,
+        runout=runout,
+        wheels=wheels,
     )
 
 
@@ -620,11 +762,13 @@ def _trajectory(
         speed.append(np.array([[math.hypot(c[3], c[4]) for c in cfg]]))
         phase.append(np.ones(1, np.int8))
         times.append(np.array([t_imp]))
-        t_rest = float(min(runout.rest_time().max(), t_imp + params.runout_limit))
-        tr = t_imp + dt * np.arange(1, int(math.floor((t_rest - t_imp) / dt)) + 1)
+        t_rest = runout.t_end
+        tr = t_imp + dt * np.arange(1, int(math.floor((t_rest - t_imp) / dt + 1e-9)) + 1)
+        # the configuration of every secondary impact is a frame of its own
+        tr = np.union1d(tr, [imp.t for imp in runout.impacts])
         if len(tr) == 0 or tr[-1] < t_rest:
             tr = np.append(tr, t_rest)
-        pos, h, _, _, sp = runout.state_at(tr)
+        pos, h, sp = runout.state_at(tr)
         pose.append(np.concatenate([pos, h[..., None]], axis=-1))
         speed.append(sp)
         phase.append(np.full(len(tr), 2, np.int8))

@@ -48,7 +48,11 @@ class Vehicle(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=T
     """One vehicle's physical parameters, the one vehicle type of the case, the simulation and the
     app: mass [kg], yaw inertia about the CoG [kg m^2], outline length and width [m], wheelbase
     [m], and ``cog_to_front`` [m], the distance from the CoG to the front of the outline (paper
-    Fig. 2: ``d``)."""
+    Fig. 2: ``d``).
+
+    Optional, for the post-crash run-out on four tyres (:mod:`crashviz.runout`):
+    ``cog_to_front_axle`` [m] (default: the wheelbase centred in the outline) and ``track`` [m]
+    (default: 0.85 of the width)."""
 
     name: str
     mass: float
@@ -57,6 +61,8 @@ class Vehicle(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=T
     width: float
     wheelbase: float
     cog_to_front: float
+    cog_to_front_axle: float | None = None
+    track: float | None = None
 
     def outline(self, x, y, heading) -> np.ndarray:
         """Outline corners [m] at CoG ``x, y`` and ``heading`` (broadcast), (..., 4, 2)."""

@@ -16,7 +16,6 @@ from crashviz.case import library_dir
 from crashviz.casetools import case_impact, load_case
 from crashviz.cms import CMSParams, time_to_collision
 from crashviz.motion import LineSegment, PathSpec, SpeedProfile, SpeedSpec, VehicleMotion
-from crashviz.runout import RunOut
 from crashviz.sensor import SensorParams
 from crashviz.simulate import (
     EVENT_KINDS,
@@ -299,25 +298,7 @@ def test_braked_profile_matches_numerical_integration(v0, phases, t_start, lag, 
 # ------------------------------------------------------------------------------------------
 
 
-@settings(max_examples=30, deadline=None)
-@given(st.floats(-20, 20), st.floats(-20, 20), st.floats(-3, 3), st.floats(0.2, 1.0))
-def test_runout_closed_form_laws(vx, vy, w, mu):
-    m, inertia, wb = 1400.0, 2200.0, 2.6
-    ro = RunOut.start(1.0, [[0.0, 0.0]], [0.3], [[vx, vy]], [w], [m], [inertia], [wb], mu)
-    speed = math.hypot(vx, vy)
-    rest = ro.rest_pose()[0]
-    # slide distance v^2 / (2 mu g) along the post-crash velocity
-    dist = math.hypot(rest[0], rest[1])
-    assert dist == pytest.approx(speed**2 / (2 * mu * G), rel=1e-9, abs=1e-12)
-    if speed > 0:
-        assert rest[0] * vy - rest[1] * vx == pytest.approx(0.0, abs=1e-9)
-    # heading change w^2 / (2 alpha) with alpha = mu m g (wb / 4) / I, in the sense of w
-    alpha = mu * m * G * wb / 4 / inertia
-    assert rest[2] - 0.3 == pytest.approx(math.copysign(w * w / (2 * alpha), w), abs=1e-9)
-    # speed never increases and reaches zero at the rest time
-    t = np.linspace(1.0, float(ro.rest_time()[0]) + 0.5, 50)
-    sp = ro.state_at(t)[4][:, 0]
-    assert np.all(np.diff(sp) <= 1e-12) and sp[-1] == 0.0
+# The run-out's laws are in tests/test_runout.py.
 
 
 # ------------------------------------------------------------------------------------------
@@ -352,7 +333,10 @@ def test_library_cms_runs_have_consistent_event_logs(path):
         assert set(kinds) <= set(EVENT_KINDS)
         times = [e.t for e in r.events]
         assert times == sorted(times)
-        assert kinds.count("collision") == (1 if r.collision else 0)
+        # one collision event per impact between the vehicles (the first and any secondary)
+        n_vv = sum(i["kind"] == "vehicle" for i in r.impacts())
+        assert kinds.count("collision") == sum(i["kind"] == "obstacle" for i in r.impacts()) + n_vv
+        assert (n_vv > 0) == r.collision
         if r.trigger_time is not None:
             (trig,) = _events(r, "triggered")
             assert any(e.t <= trig.t for e in _events(r, "detected"))
@@ -364,9 +348,11 @@ def test_library_cms_runs_have_consistent_event_logs(path):
             # never triggered: the run is the baseline
             assert r.collision and r.impact.delta_v_abs == base.impact.delta_v_abs
         if r.collision:
-            # the run-out ends in rest (or the limit) for both; the collision precedes it
+            # a rest event after the collision for exactly the vehicles that came to rest
             rests = [e for e in _events(r, "rest") if e.t >= r.time]
-            assert len(rests) == 2 and all(e.t >= r.time for e in rests)
+            assert sorted(e.vehicle for e in rests) == [
+                i + 1 for i in range(2) if r.runout.at_rest[i]
+            ]
 
 
 def test_determinism_bit_identical():

@@ -199,7 +199,14 @@ def test_sweep_axes_are_the_case_keys_and_the_flags():
     for name, (cls, f) in params.sweep_axes().items():
         assert "--" + name.replace("_", "-") in flags, name
         default = getattr(params.SimParams().part(cls.component), f.name)
-        value = default + 1 if isinstance(default, int) else default * 0.5 + 0.25
+        if default is None:
+            value = 1.0
+        else:
+            value = default + 1 if isinstance(default, int) else default * 0.5 + 0.25
+            if params.axis_problem(name, value) is not None:  # beyond a declared upper limit
+                value = default * 0.5
+            if value == default:
+                value = default * 0.5 + 0.3
         via_table = params.from_mapping({cls.component: {f.name: value}}).part(cls.component)
         via_axis = params.with_axes(params.SimParams(), {name: value}).part(cls.component)
         # the sweep axis and the [simulation] key set the same field of the same component
@@ -557,7 +564,9 @@ def test_a_graze_without_overlap_after_penetration_counts_as_a_contact_with_zero
     from crashviz.study.simulation import result_row
 
     graze = SimpleNamespace(collision=True, time=7.0, first_contact_time=6.97, trigger_time=5.5, events=(),
-                            impact=None, contact=None, impact_speeds=(6.0, 7.0))  # fmt: skip
+                            impact=None, contact=None, impact_speeds=(6.0, 7.0), secondary=(),
+                            runout=None, rest=np.zeros((2, 3)),
+                            delta_v_total=lambda: (0.0, 0.0))  # fmt: skip
     row = result_row(graze)
     assert (
         row["collision"]

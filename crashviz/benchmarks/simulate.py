@@ -9,6 +9,9 @@
 * ``simulate_library_serial_s``: every library case x (baseline, cms-1, cms-2) in one process via
   :func:`crashviz.simulate.simulate_many` (scenarios built once, as a study does).
 * ``simulate_library_ms_per_run``: the same per simulation.
+* ``runout_ms``: the post-crash phase of one collision (four-tyre run-out to rest or the 10 s
+  limit, secondary impacts included): the median over the library's baseline collisions of each
+  collision's median time. Target: <= 1 ms. ``runout_max_ms``: the slowest collision's.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from crashviz.benchmarks import BenchError, median_time
 from crashviz.casetools import load_cases
 from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
 from crashviz.params import PENETRATION_TIME
+from crashviz.runout import run_out
 from crashviz.sensor import SensorParams, cast_rays
 from crashviz.simulate import (
     Scenario,
@@ -94,4 +98,31 @@ def run(quick: bool = False) -> dict[str, float]:
     t = median_time(lambda: simulate_many(jobs), repeats=3 if quick else 5)
     out["simulate_library_serial_s"] = t
     out["simulate_library_ms_per_run"] = 1e3 * t / len(jobs)
+
+    per_collision = []
+    for s in scs:
+        r = simulate_scenario(s, "baseline", fast)
+        if r.runout is None or r.wheels is None:
+            continue
+        ro, wheels = r.runout, r.wheels
+
+        def once(s=s, ro=ro, wheels=wheels):
+            return run_out(
+                s.vehicles,
+                ro.start,
+                ro.t0,
+                wheels=wheels,
+                road_friction=s.road_friction,
+                restitution=s.restitution,
+                friction=s.friction,
+                penetration_time=s.penetration_time,
+                obstacles=s.occluders,
+                limit=fast.runout_limit,
+                params=fast.runout,
+            )
+
+        per_collision.append(median_time(once, repeats=3 if quick else 7))
+    if per_collision:
+        out["runout_ms"] = 1e3 * float(np.median(per_collision))
+        out["runout_max_ms"] = 1e3 * float(np.max(per_collision))
     return out

@@ -11,7 +11,8 @@ TOML or JSON file holding a [simulation] table, or the table's keys at top level
 flags. Keys and units are in docs/simulation.md.
 
 Output: a short text summary, or with --json the result object
-{"case", "system", "collision", "time", "impact", "impact_speeds", "events", "rest", ...}.
+{"case", "system", "collision", "time", "impact", "impact_speeds", "impacts", "delta_v_total",
+"events", "rest", ...}.
 --trajectory FILE also writes the replay time series (.npz for numpy arrays, anything else
 JSON; format in docs/simulation.md). Bad input exits 2 naming the file and field.
 """
@@ -167,7 +168,19 @@ def _print_summary(r) -> None:
         f"  impact speeds {ms_to_kmh(v1):.1f} / {ms_to_kmh(v2):.1f} km/h, "
         f"delta-v {ms_to_kmh(dv1):.1f} / {ms_to_kmh(dv2):.1f} km/h\n"
     )
+    for imp in r.secondary:
+        who = "vehicles 1 and 2" if imp.kind == "vehicle" else f"vehicle {imp.vehicles[0] + 1}"
+        what = "" if imp.obstacle is None else f" with obstacle {imp.obstacle}"
+        dv = " / ".join(f"{ms_to_kmh(math.hypot(*d)):.1f}" for d in imp.delta_v)
+        out.write(f"  secondary impact at t = {imp.t:.3f} s: {who}{what}, delta-v {dv} km/h\n")
+    if r.secondary:
+        t1, t2 = r.delta_v_total()
+        out.write(f"  total delta-v {ms_to_kmh(t1):.1f} / {ms_to_kmh(t2):.1f} km/h\n")
+    at_rest = r.runout.at_rest if r.runout is not None else (True, True)
     for i, (x, y, h) in enumerate(r.rest):
+        where = "rest" if at_rest[i] else "still moving at the run-out limit"
+        how = f" (wheels {r.wheels[i].describe()})" if r.wheels is not None else ""
         out.write(
-            f"  rest vehicle {i + 1}: x {x:.2f} m, y {y:.2f} m, heading {math.degrees(h):.1f} deg\n"
+            f"  {where}, vehicle {i + 1}: x {x:.2f} m, y {y:.2f} m, heading "
+            f"{math.degrees(h):.1f} deg{how}\n"
         )

@@ -136,6 +136,8 @@ def build_summary(
             "situation": "one system run (CMS in vehicle 1 or in vehicle 2) of one case, paired with the case's baseline",
             "collisions": "situations whose baseline collides (the accidents the system must handle)",
             "delta_v_of_situation": "mean of the two vehicles' delta-v magnitudes (both vehicles counted equally)",
+            "delta_v": "of the first impact (the effectivity numbers; the injury curves are fitted to it)",
+            "delta_v_total": "magnitude of the vector sum of a vehicle's delta-v over all its impacts, secondary ones of the post-crash phase included (reported alongside)",
             "system_incl_avoided": "avoided situations count as 0 km/h",
             "reduction_pct": "100 * (1 - system_incl_avoided / baseline)",
             "sensitivity_split": "by the manual reconstruction's impact type (full or sliding)",
@@ -169,6 +171,8 @@ def build_summary(
                         "sliding_remaining",
                         "mean_delta_v_kmh",
                         "reduction_pct",
+                        "mean_delta_v_total_kmh",
+                        "reduction_total_pct",
                         "casualties",
                     )
                 },

@@ -22,6 +22,11 @@ Definitions (docs/study.md explains them with the paper's numbers):
   loaded vehicle). An avoided situation counts as 0 in ``system_incl_avoided`` and is left out of
   ``system_excl_avoided``; the baseline mean is over the same situations as the system means.
 * ``reduction_pct = 100 * (1 - system_incl_avoided / baseline)``.
+* The effectivity numbers use the delta-v of the *first* impact (the paper's measure, and the
+  one the injury risk curves were fitted to). ``mean_delta_v_total_kmh`` and
+  ``reduction_total_pct`` are the same over the total delta-v (the magnitude of the vector sum
+  over every impact of a vehicle, secondary impacts of the post-crash phase included), reported
+  alongside; ``multi_impact_remaining`` counts remaining collisions with more than one impact.
 * Sensitivity: per case with a manual POI/CP, the manual reconstruction and the geometric rule are
   applied to the same collision configuration. Per case and vehicle: the POI distance and
   ``|dv_manual - dv_geometric|``. The full/sliding split follows the *manual* reconstruction's
@@ -88,6 +93,9 @@ class Situation:
     dv: tuple[float, float]
     baseline_pdof: tuple[float, float]
     pdof: tuple[float, float]
+    baseline_dv_total: tuple[float, float] = (float("nan"), float("nan"))
+    dv_total: tuple[float, float] = (float("nan"), float("nan"))
+    impacts: int = 0
 
 
 def pair_situations(
@@ -128,9 +136,21 @@ def pair_situations(
                 dv=(_f(r.get("delta_v_1")), _f(r.get("delta_v_2"))) if hit else (0.0, 0.0),
                 baseline_pdof=(_f(b.get("pdof_deg_1")), _f(b.get("pdof_deg_2"))),
                 pdof=(_f(r.get("pdof_deg_1")), _f(r.get("pdof_deg_2"))),
+                baseline_dv_total=_total(b),
+                dv_total=_total(r) if hit else (0.0, 0.0),
+                impacts=int(r.get("impacts") or 0) if hit else 0,
             )
         )
     return out
+
+
+def _total(r: Row) -> tuple[float, float]:
+    """Total delta-v over all impacts of a row (rows written before the post-crash phase
+    existed have none: the first impact's then, which was all there was)."""
+    a, b = r.get("delta_v_total_1"), r.get("delta_v_total_2")
+    if a is None and b is None:
+        return (_f(r.get("delta_v_1")), _f(r.get("delta_v_2")))
+    return (_f(a), _f(b))
 
 
 @dataclass(frozen=True)
@@ -146,6 +166,9 @@ class Effectivity:
     mean_delta_v_kmh: dict[str, float]
     reduction_pct: float
     aggregate: str
+    mean_delta_v_total_kmh: dict[str, float] = field(default_factory=dict)
+    reduction_total_pct: float = float("nan")
+    multi_impact_remaining: int = 0
     casualties: dict[str, dict[str, float]] = field(default_factory=dict)
     by_system: dict[str, dict[str, float]] = field(default_factory=dict)
     by_family: dict[str, dict[str, float]] = field(default_factory=dict)
@@ -170,7 +193,20 @@ def _core(sits: Sequence[Situation], aggregate: Aggregate) -> dict[str, Any]:
     b = ms_to_kmh(_nanmean(base))
     incl = ms_to_kmh(_nanmean(sysv))
     excl = ms_to_kmh(_nanmean(sysv[hit]))
+    btot = np.array([s.baseline_dv_total for s in sits], dtype=float).reshape(-1, 2)
+    stot = np.array([s.dv_total for s in sits], dtype=float).reshape(-1, 2)
+    base_t = situation_delta_v(btot[:, 0], btot[:, 1], aggregate)
+    sys_t = np.where(hit, situation_delta_v(stot[:, 0], stot[:, 1], aggregate), 0.0)
+    bt = ms_to_kmh(_nanmean(base_t))
+    incl_t = ms_to_kmh(_nanmean(sys_t))
     return {
+        "mean_delta_v_total_kmh": {
+            "baseline": bt,
+            "system_incl_avoided": incl_t,
+            "system_excl_avoided": ms_to_kmh(_nanmean(sys_t[hit])),
+        },
+        "reduction_total_pct": 100.0 * (1.0 - incl_t / bt) if bt > 0 else float("nan"),
+        "multi_impact_remaining": int(sum(s.impacts > 1 for s in sits if s.collision)),
         "situations": n,
         "collisions": n,
         "avoided": int(n - hit.sum()),
@@ -243,6 +279,9 @@ def effectivity(
         mean_delta_v_kmh=core["mean_delta_v_kmh"],
         reduction_pct=core["reduction_pct"],
         aggregate=aggregate,
+        mean_delta_v_total_kmh=core["mean_delta_v_total_kmh"],
+        reduction_total_pct=core["reduction_total_pct"],
+        multi_impact_remaining=core["multi_impact_remaining"],
         casualties=casualties,
         by_system=by_system,
         by_family=by_family,

@@ -146,7 +146,35 @@ def result_row(res: Any) -> dict[str, Any]:
             impact_speed_2=_f(res.impact_speeds[1]) if res.impact_speeds else None,
         )
     else:
-        row.update(sliding=None, separating=None, delta_v_1=None, delta_v_2=None)
+        row.update(
+            sliding=None,
+            separating=None,
+            delta_v_1=None,
+            delta_v_2=None,
+            delta_v_total_1=None,
+            delta_v_total_2=None,
+            impacts=0,
+        )
+    if res.collision:
+        total = res.delta_v_total()
+        secondary = res.secondary
+        rest = res.rest
+        at_rest = res.runout.at_rest if res.runout is not None else (False, False)
+        row.update(
+            delta_v_total_1=_f(total[0]),
+            delta_v_total_2=_f(total[1]),
+            impacts=1 + len(secondary),
+            vehicle_impacts=1 + sum(i.kind == "vehicle" for i in secondary),
+            obstacle_impacts=sum(i.kind == "obstacle" for i in secondary),
+            rest_x_1=_f(rest[0, 0]),
+            rest_y_1=_f(rest[0, 1]),
+            rest_heading_deg_1=_f(deg(rest[0, 2])),
+            rest_x_2=_f(rest[1, 0]),
+            rest_y_2=_f(rest[1, 1]),
+            rest_heading_deg_2=_f(deg(rest[1, 2])),
+            at_rest_1=bool(at_rest[0]),
+            at_rest_2=bool(at_rest[1]),
+        )
     return row
 
 
