@@ -24,9 +24,10 @@ Vehicle model (documented choices; docs/simulation.md has the sketch):
       lateral grip), again inside the friction circle.
 
 - Integration: linearly implicit (semi-implicit) Euler at a fine step
-  (:attr:`RunOutParams.step`, 2 ms) while a contact is ongoing or within reach of a longer
-  step, and while a vehicle is slower than :data:`SLOW` (the last instants before rest), else at
-  a coarse step (:attr:`RunOutParams.coarse_step`, 10 ms: sliding or rolling far from anything). Every tyre force is written as ``-d v_wheel`` with a
+  (:attr:`RunOutParams.step`, 2 ms) while a contact is ongoing or could start within a longer
+  step (the outlines' gap is below how far they can move in it), and while a vehicle with
+  sliding wheels is slower than :data:`SLOW` (its last instants before rest), else at a coarse
+  step (:attr:`RunOutParams.coarse_step`, 10 ms). Every tyre force is written as ``-d v_wheel`` with a
   non-negative damping ``d`` taken from the velocity at the start of the step (``d = mu N / |v|``
   for Coulomb friction, regularised below :data:`SLIP_SPEED`), and the new velocity solves
   ``(M + h K) v' = M v`` with ``K = sum J^T D J`` symmetric positive semi-definite. So a force
@@ -61,6 +62,7 @@ ongoing one (e.g. the rears swinging in while the fronts still touch).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -105,8 +107,9 @@ FRONT_OVERHANG_SHARE = 0.5
 library's vehicle table have a mean share of 0.487)."""
 
 SLOW = 2.0
-"""Speed [m/s] (CoG speed plus yaw rate times the outline radius) below which a vehicle runs at
-the fine step: the last instants before rest, where Coulomb friction changes fastest."""
+"""Speed [m/s] (CoG speed plus yaw rate times the outline radius) below which a vehicle whose
+wheels slide (locked, braked or at the friction limit) runs at the fine step: its last instants
+before rest, where Coulomb friction changes fastest."""
 
 MAX_IMPACTS = 64
 """Most listed impacts one run-out holds; more stop the run-out with a warning flag."""
@@ -188,12 +191,10 @@ class WheelSetting:
 
 
 @njit(cache=True, inline="always")
-def _solve_velocity(psi, vx, vy, w, ux0, uy0, w0, h, m, inertia, wp, load, mode, dec, mu, crr, kc):
+def _solve_velocity(c, s, vx, vy, w, ux0, uy0, w0, h, m, inertia, wp, load, mode, dec, mu, crr, kc):
     """New velocity (vx', vy', w') from ``(M + h K) v' = M v0`` with the tyre damping K taken at
     the velocity (vx, vy, w) and heading psi, and whether any wheel slides (locked, or its force
     at the friction limit)."""
-    c = math.cos(psi)
-    s = math.sin(psi)
     k00 = 0.0
     k01 = 0.0
     k02 = 0.0
@@ -215,14 +216,14 @@ def _solve_velocity(psi, vx, vy, w, ux0, uy0, w0, h, m, inertia, wp, load, mode,
             dt = dl
             sliding = True
         else:
-            au = max(abs(u), SLIP_SPEED)
+            inv_au = 1.0 / max(abs(u), SLIP_SPEED)
             if mode[i] == 2:
                 fx = min(dec[i] * n / G, fmax)
                 sliding = True  # a constant brake force is Coulomb-like: predictor needed
             else:
                 fx = crr * n
-            dl = fx / au
-            dt = kc * n / au
+            dl = fx * inv_au
+            dt = kc * n * inv_au
             sat = fmax / max(abs(lat), SLIP_SPEED)
             if sat < dt:
                 dt = sat
@@ -288,10 +289,12 @@ def _step(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc, move):
     vx = src[3]
     vy = src[4]
     w = src[5]
-    nvx, nvy, nw, sliding = _solve_velocity(src[2], vx, vy, w, vx, vy, w, h, m, inertia, wp,
+    c = math.cos(src[2])
+    s = math.sin(src[2])
+    nvx, nvy, nw, sliding = _solve_velocity(c, s, vx, vy, w, vx, vy, w, h, m, inertia, wp,
                                             load, mode, dec, mu, crr, kc)  # fmt: skip
     if sliding:
-        nvx, nvy, nw, _ = _solve_velocity(src[2], nvx, nvy, nw, vx, vy, w, h, m, inertia, wp,
+        nvx, nvy, nw, _ = _solve_velocity(c, s, nvx, nvy, nw, vx, vy, w, h, m, inertia, wp,
                                           load, mode, dec, mu, crr, kc)  # fmt: skip
     dst[0] = src[0]
     dst[1] = src[1]
@@ -345,6 +348,39 @@ def _record(rec, n_rec, t, st):
             rec[n_rec, 9 + q] = st[q, 5]
         return n_rec + 1
     return n_rec
+
+
+@njit(cache=True)
+def _gap(P, Q):
+    """A lower bound [m] of the distance between convex polygons P and Q (the largest
+    separation of their projections on the edge normals of both; <= 0 when they overlap)."""
+    best = -np.inf
+    for side in range(2):
+        X = P if side == 0 else Q
+        n = X.shape[0]
+        for k in range(n):
+            j = (k + 1) % n
+            nx = X[k, 1] - X[j, 1]
+            ny = X[j, 0] - X[k, 0]
+            L = math.hypot(nx, ny)
+            if L == 0.0:
+                continue
+            lo_p = np.inf
+            hi_p = -np.inf
+            for i in range(P.shape[0]):
+                d = P[i, 0] * nx + P[i, 1] * ny
+                lo_p = min(lo_p, d)
+                hi_p = max(hi_p, d)
+            lo_q = np.inf
+            hi_q = -np.inf
+            for i in range(Q.shape[0]):
+                d = Q[i, 0] * nx + Q[i, 1] * ny
+                lo_q = min(lo_q, d)
+                hi_q = max(hi_q, d)
+            g = max(lo_q - hi_p, lo_p - hi_q) / L
+            if g > best:
+                best = g
+    return best
 
 
 @njit(cache=True)
@@ -475,6 +511,7 @@ def _kernel(
     resting = np.zeros(2, dtype=np.bool_)
     moved = np.zeros(2, dtype=np.bool_)
     fresh = np.zeros(n_pairs, dtype=np.bool_)
+    safe = np.zeros(n_pairs, dtype=np.bool_)
     prev = np.empty((2, 6))
     tmp = np.empty(6)
     A = np.empty((4, 2))
@@ -507,33 +544,58 @@ def _kernel(
 
     sliding = np.zeros(2, dtype=np.bool_)
     while t < t_end - 1e-12 and not (resting[0] and resting[1]) and status == 0:
-        # fine step near rest, while a contact is ongoing, or where one is within reach
+        # fine step while a sliding vehicle is close to rest, while a contact is ongoing, or
+        # where one could start within a coarse step
         coarse = True
         for i in range(2):
-            if not resting[i] and (
-                math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i] < SLOW
+            if (
+                not resting[i]
+                and sliding[i]
+                and math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i] < SLOW
             ):
                 coarse = False
-        if coarse:
-            for p in range(n_pairs):
-                if ep[p] or not coarse:
-                    coarse = False
-                    break
-                i, j, vv = _pair_bodies(p, n_obs)
-                if vv:
-                    dx = st[0, 0] - st[1, 0]
-                    dy = st[0, 1] - st[1, 1]
-                    reach = radius[0] + radius[1]
-                    sweep = (math.hypot(st[0, 3], st[0, 4]) + abs(st[0, 5]) * radius[0]
-                             + math.hypot(st[1, 3], st[1, 4]) + abs(st[1, 5]) * radius[1])  # fmt: skip
-                else:
-                    dx = st[i, 0] - obs_c[j, 0]
-                    dy = st[i, 1] - obs_c[j, 1]
-                    reach = radius[i] + obs_r[j]
-                    sweep = math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i]
-                reach += sweep * h_coarse + 0.05
-                if dx * dx + dy * dy < reach * reach:
-                    coarse = False
+        # a pair is safe when it cannot touch within a coarse step (bounding circles, then the
+        # outlines' gap, against how far its bodies can move in that time)
+        for p in range(n_pairs):
+            safe[p] = False
+            if ep[p]:
+                coarse = False
+                continue
+            i, j, vv = _pair_bodies(p, n_obs)
+            if vv:
+                if resting[0] and resting[1]:
+                    safe[p] = True
+                    continue
+                dx = st[0, 0] - st[1, 0]
+                dy = st[0, 1] - st[1, 1]
+                reach = radius[0] + radius[1]
+                sweep = 0.0
+                for q in range(2):
+                    if not resting[q]:
+                        sweep += math.hypot(st[q, 3], st[q, 4]) + abs(st[q, 5]) * radius[q]
+            else:
+                if resting[i]:
+                    safe[p] = True
+                    continue
+                dx = st[i, 0] - obs_c[j, 0]
+                dy = st[i, 1] - obs_c[j, 1]
+                reach = radius[i] + obs_r[j]
+                sweep = math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i]
+            margin = sweep * h_coarse + 0.05
+            reach += margin
+            if dx * dx + dy * dy >= reach * reach:
+                safe[p] = True
+                continue
+            _place(local[i], st[i], A)
+            if vv:
+                _place(local[1], st[1], B)
+                g = _gap(A, B)
+            else:
+                g = _gap(A, obs[j, : obs_n[j]])
+            if g >= margin:
+                safe[p] = True
+            else:
+                coarse = False
         hh = min(h_coarse if coarse else h, t_end - t)
         # 1. tyre forces: new velocities (poses still at the start of the step)
         for i in range(2):
@@ -574,6 +636,9 @@ def _kernel(
             if (vv and resting[0] and resting[1] and not moved[0] and not moved[1]) or (
                 not vv and not moved[i]
             ):
+                continue
+            if safe[p]:  # could not touch within this step (checked at its start)
+                ep[p] = False
                 continue
             ov = _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B)
             if not ov:
@@ -725,6 +790,38 @@ class RunOut:
         return pose[:, :, :2], pose[:, :, 2], speed
 
 
+def _bodies(key) -> tuple[np.ndarray, ...]:
+    """The kernel's arrays for two vehicles and the obstacles (``key`` from :func:`run_out`)."""
+    vehicles, obstacles = key
+    layouts = [wheel_layout(v) for v in vehicles]
+    wp = np.ascontiguousarray(np.stack([lay[0] for lay in layouts]))
+    load = np.ascontiguousarray(np.stack([lay[1] for lay in layouts]))
+    local = np.ascontiguousarray(
+        np.stack([outline_local(v.length, v.width, v.cog_to_front) for v in vehicles])
+    )
+    radius = np.sqrt((local**2).sum(axis=-1)).max(axis=-1)
+    polys = [np.frombuffer(raw, dtype=float).reshape(shape) for shape, raw in obstacles]
+    vmax = max([len(o) for o in polys], default=3)
+    obs = np.zeros((len(polys), vmax, 2))
+    obs_n = np.zeros(len(polys), dtype=np.int64)
+    obs_c = np.zeros((len(polys), 2))
+    obs_r = np.zeros(len(polys))
+    for k, o in enumerate(polys):
+        obs[k, : len(o)] = o
+        obs_n[k] = len(o)
+        obs_c[k] = o.mean(axis=0)
+        obs_r[k] = float(np.sqrt(((o - obs_c[k]) ** 2).sum(axis=1)).max())
+    mass = np.array([float(v.mass) for v in vehicles])
+    inertia = np.array([float(v.yaw_inertia) for v in vehicles])
+    arrays = (mass, inertia, wp, load, local, radius, obs, obs_n, obs_c, obs_r)
+    for a in arrays:
+        a.flags.writeable = False  # shared between runs through the cache
+    return arrays
+
+
+_bodies_cached = functools.lru_cache(maxsize=256)(_bodies)
+
+
 def run_out(
     vehicles,
     state,
@@ -749,34 +846,21 @@ def run_out(
     p = RunOutParams() if params is None else params
     st = np.array(state, dtype=float).reshape(2, 6)
     start = st.copy()
-    layouts = [wheel_layout(v) for v in vehicles]
-    wp = np.ascontiguousarray(np.stack([lay[0] for lay in layouts]))
-    load = np.ascontiguousarray(np.stack([lay[1] for lay in layouts]))
+    polys = tuple(np.asarray(o, dtype=float).reshape(-1, 2) for o in obstacles)
+    key = (tuple(vehicles), tuple((o.shape, o.tobytes()) for o in polys))
+    try:
+        bodies = _bodies_cached(key)
+    except TypeError:  # vehicles that cannot be hashed: prepare them every time
+        bodies = _bodies(key)
+    mass, inertia, wp, load, local, radius, obs, obs_n, obs_c, obs_r = bodies
     mode = np.stack([w.codes() for w in wheels])
     dec = np.array([[w.deceleration] * 4 for w in wheels], dtype=float)
-    local = np.ascontiguousarray(
-        np.stack([outline_local(v.length, v.width, v.cog_to_front) for v in vehicles])
-    )
-    radius = np.sqrt((local**2).sum(axis=-1)).max(axis=-1)
-    polys = [np.asarray(o, dtype=float).reshape(-1, 2) for o in obstacles]
-    vmax = max([len(o) for o in polys], default=3)
-    obs = np.zeros((len(polys), vmax, 2))
-    obs_n = np.zeros(len(polys), dtype=np.int64)
-    obs_c = np.zeros((len(polys), 2))
-    obs_r = np.zeros(len(polys))
-    for k, o in enumerate(polys):
-        obs[k, : len(o)] = o
-        obs_n[k] = len(o)
-        obs_c[k] = o.mean(axis=0)
-        obs_r[k] = float(np.sqrt(((o - obs_c[k]) ** 2).sum(axis=1)).max())
     n_steps = int(math.ceil(limit / p.step)) + 2
     rec = np.zeros((n_steps + 2 * MAX_IMPACTS + 2048 if record else 1, 11))
     imp = np.zeros((MAX_IMPACTS, _NI))
     persistent_dv = np.zeros((2, 2))
     counts = np.zeros(4, dtype=np.int64)
     rest_t = np.zeros(2)
-    mass = np.array([float(v.mass) for v in vehicles])
-    inertia = np.array([float(v.yaw_inertia) for v in vehicles])
     t_end = _kernel(
         st, float(t0), float(t0) + float(limit), mass, inertia, wp, load, mode, dec, local,
         radius, obs, obs_n, obs_c, obs_r, float(road_friction), float(restitution),
