@@ -106,14 +106,23 @@ MIN_PRECRASH = (
 # --------------------------------------------------------------------------------------------
 
 
+class RestPose(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """A rest position recorded at the scene: CoG ``position`` [m] and ``heading`` [rad]."""
+
+    position: tuple[float, float]
+    heading: float
+
+
 class CollisionVehicle(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """One vehicle in the collision configuration: CoG ``position`` [m], ``heading`` [rad], CoG
-    ``velocity`` [m/s] (ground frame) and ``yaw_rate`` [rad/s] at first contact."""
+    ``velocity`` [m/s] (ground frame) and ``yaw_rate`` [rad/s] at first contact; optionally the
+    ``rest`` pose recorded at the scene (what a reconstruction's run-out should end in)."""
 
     position: tuple[float, float]
     heading: float
     velocity: tuple[float, float]
     yaw_rate: float = 0.0
+    rest: RestPose | None = None
 
 
 class Contact(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

@@ -76,6 +76,7 @@ __all__ = [
     "simulate_many",
     "simulate_scenario",
     "trajectory_arrays",
+    "wheel_settings",
 ]
 
 SYSTEMS: tuple[str, ...] = systems.names()
@@ -576,15 +577,16 @@ def _system_events(spec: SystemSpec, run: _Run, t_end_pre: float) -> list[Event]
     return events
 
 
-def _precrash_wheels(sc: Scenario, run: _Run, spec: SystemSpec, i: int, t: float) -> WheelSetting:
+def _precrash_wheels(sc: Scenario, braked: BrakedProfile | None, equipped: int | None, i: int,
+                     t: float) -> WheelSetting:  # fmt: skip
     """Default wheels of vehicle i from its state at the impact: a system that acted keeps
     braking (it never releases; its full deceleration, or the driver's if harder), a driver who
     brakes at the impact keeps braking at that deceleration, otherwise the wheels roll."""
     motion = sc.motions[i]
     acc = getattr(getattr(motion, "profile", None), "acceleration_at", None)
     driver = 0.0 if acc is None else max(-float(np.asarray(acc(np.array([t])))[0]), 0.0)
-    if spec.vehicle == i and run.braked is not None and run.braked.full > 0.0:
-        return WheelSetting.uniform("braked", max(run.braked.full, driver))
+    if equipped == i and braked is not None and braked.full > 0.0:
+        return WheelSetting.uniform("braked", max(braked.full, driver))
     if driver > 1e-9:
         return WheelSetting.uniform("braked", driver)
     return WheelSetting.uniform("rolling")
@@ -593,12 +595,26 @@ def _precrash_wheels(sc: Scenario, run: _Run, spec: SystemSpec, i: int, t: float
 def _wheels(
     sc: Scenario, run: _Run, spec: SystemSpec, t: float, params: SimParams
 ) -> tuple[WheelSetting, WheelSetting]:
-    """Wheel settings of both vehicles: per run (``params.runout``) over the case's
-    ``[[collision.runout]]`` over the default from the pre-crash state."""
+    return wheel_settings(sc, t, params, braked=run.braked, equipped=spec.vehicle)
+
+
+def wheel_settings(
+    sc: Scenario,
+    t: float,
+    params: SimParams | None = None,
+    *,
+    braked: BrakedProfile | None = None,
+    equipped: int | None = None,
+) -> tuple[WheelSetting, WheelSetting]:
+    """Wheel settings of both vehicles for a run-out from an impact at first contact ``t`` [s]:
+    per run (``params.runout``) over the case's ``[[collision.runout]]`` over the default from
+    the pre-crash state (``braked``: the profile of the ``equipped`` vehicle's system, if it
+    acted)."""
+    params = SimParams() if params is None else params
     out = []
     rp = params.runout
     for i in range(2):
-        setting = _precrash_wheels(sc, run, spec, i, t)
+        setting = _precrash_wheels(sc, braked, equipped, i, t)
         own = None if sc.runout is None else sc.runout[i]
         if own is not None and own.wheels != "pre-crash":
             states = (own.wheels,) * 4 if isinstance(own.wheels, str) else tuple(own.wheels)

@@ -40,6 +40,7 @@ LAYERS: dict[str, int] = {
     "crashviz.casetools": 3,
     "crashviz.casegen": 3,
     "crashviz.study": 3,
+    "crashviz.reconstruct": 3,
     # 4 front ends: app, report, CLI, benchmarks
     "crashviz.app": 4,
     "crashviz.report": 4,
