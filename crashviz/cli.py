@@ -20,7 +20,7 @@ from crashviz.case import case_files
 from crashviz.formats import FORMATS
 from crashviz.resources import library_dir
 
-COMMANDS = ("impact", "bench", "validate", "cases", "simulate", "study", "view")
+COMMANDS = ("impact", "bench", "validate", "cases", "simulate", "fit", "study", "view")
 
 
 class UsageError(Exception):

@@ -13,20 +13,45 @@ case's own configuration (not the one the forward simulation finds from the pre-
 Names of the quantities a fit may vary (:data:`VARY_NAMES`): ``speed1``, ``speed2`` (the
 magnitudes of the pre-impact CoG velocities [m/s], directions kept), ``poi`` (x and y [m]),
 ``plane`` (contact-plane angle [rad]), ``restitution``, ``friction``.
+
+:func:`fit` varies some of them until the rest poses of :func:`post_crash` match the recorded
+ones (least squares, residuals in metres; docs/simulation.md, "Fit to rest positions").
+:func:`case_data` / :func:`save_case` write an edited or fitted reconstruction as a new, valid
+case file: the pre-crash motion of every vehicle whose speed, direction or pose changed is
+replaced by a straight constant-speed approach that reaches the edited configuration, and the
+configuration is recomputed from it (:func:`crashviz.casetools.collision_from_motion`).
 """
 
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import msgspec
 import numpy as np
 
-from crashviz.case import Case, CollisionVehicle
-from crashviz.casetools import resolve_contact
+from crashviz.case import (
+    MIN_PRECRASH,
+    Case,
+    CollisionVehicle,
+    Contact,
+    Precrash,
+    RunOutSetting,
+)
+from crashviz.case import save_case as write_case
+from crashviz.casetools import (
+    HEADING_TOL_DEG,
+    collision_from_motion,
+    resolve_contact,
+    validate_case,
+    validate_file,
+)
 from crashviz.impact import ImpactResult, VehicleState, impact
+from crashviz.motion import ArcSegment, LineSegment, PathSpec, Segment, SpeedSpec
 from crashviz.runout import RunOut, WheelSetting, run_out
 from crashviz.simulate import SimParams, params_from_mapping, scenario, wheel_settings
 from crashviz.units import wrap_angle
@@ -34,12 +59,16 @@ from crashviz.vehicle import Vehicle
 
 __all__ = [
     "VARY_NAMES",
+    "FitResult",
     "PostCrash",
     "Reconstruction",
+    "case_data",
+    "fit",
     "from_case",
     "post_crash",
     "recorded_rest",
     "rest_error",
+    "save_case",
 ]
 
 VARY_NAMES = ("speed1", "speed2", "poi", "plane", "restitution", "friction")
@@ -312,3 +341,514 @@ def rest_error(rest, recorded) -> tuple[np.ndarray, np.ndarray]:
     dist = np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1])
     dh = np.abs(np.degrees(np.asarray(wrap_angle(a[:, 2] - b[:, 2]), dtype=float)))
     return dist, dh
+
+
+# --------------------------------------------------------------------------------------------
+# Fit to the recorded rest positions
+# --------------------------------------------------------------------------------------------
+
+# Per quantity: its number of entries and the scale [SI] of one unit of the solver's variable
+# (the solver works on (value - start) / scale, so its finite-difference step of DIFF_STEP units
+# is 0.01 m/s, 5 mm, 1 mrad or 0.001).
+_SCALE = {
+    "speed1": 1.0,
+    "speed2": 1.0,
+    "poi": 0.5,
+    "plane": 0.1,
+    "restitution": 0.1,
+    "friction": 0.1,
+}
+_BOUNDS = {
+    "speed1": (0.0, math.inf),
+    "speed2": (0.0, math.inf),
+    "poi": (-math.inf, math.inf),
+    "plane": (-math.inf, math.inf),
+    "restitution": (0.0, 1.0),
+    "friction": (0.0, math.inf),
+}
+DIFF_STEP = 0.01
+"""Finite-difference step of the fit in scaled units (see ``_SCALE``)."""
+MAX_STEPS = 100
+"""At most this many solver evaluations per fit (the Jacobian's are not counted)."""
+
+
+@dataclass(frozen=True, eq=False)
+class FitResult:
+    """The outcome of :func:`fit` (SI: m/s, m, rad; ``poi`` as ``[x, y]``).
+
+    ``start`` and ``fitted`` map each varied name to its value before and after the fit;
+    ``reconstruction`` is the fitted :class:`Reconstruction` (its ``edited`` names the varied
+    quantities), ``post`` its :class:`PostCrash`; ``rest_error_m`` / ``rest_error_deg`` per
+    vehicle (NaN where nothing is recorded); ``converged`` whether the solver stopped on a
+    tolerance (not on the evaluation limit); ``evaluations`` the post-crash runs it took."""
+
+    vary: tuple[str, ...]
+    start: dict[str, Any]
+    fitted: dict[str, Any]
+    recorded: np.ndarray
+    reconstruction: Reconstruction
+    post: PostCrash
+    rest_error_m: tuple[float, float]
+    rest_error_deg: tuple[float, float]
+    converged: bool
+    evaluations: int
+    message: str = ""
+
+    @property
+    def rest(self) -> np.ndarray:
+        """(2, 3) rest poses ``[x, y, heading]`` at the fit."""
+        return self.post.rest
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"case", "vary", "start", "fitted", "rest", "rest_error_m", "rest_error_deg",
+        "converged", "evaluations"}`` (JSON-ready; NaN as None)."""
+
+        def num(x: float) -> float | None:
+            return float(x) if math.isfinite(x) else None
+
+        return {
+            "case": self.reconstruction.case.id,
+            "vary": list(self.vary),
+            "start": _plain(self.start),
+            "fitted": _plain(self.fitted),
+            "rest": [[float(a) for a in row] for row in self.rest],
+            "rest_error_m": [num(x) for x in self.rest_error_m],
+            "rest_error_deg": [num(x) for x in self.rest_error_deg],
+            "converged": bool(self.converged),
+            "evaluations": int(self.evaluations),
+        }
+
+
+def _plain(values: Mapping[str, Any]) -> dict[str, Any]:
+    return {
+        k: [float(a) for a in v] if isinstance(v, list | tuple) else float(v)
+        for k, v in values.items()
+    }
+
+
+def _check_vary(vary: Iterable[str]) -> tuple[str, ...]:
+    names = tuple(vary)
+    for n in names:
+        if n not in VARY_NAMES:
+            raise ValueError(f"vary: unknown quantity {n!r} (known: {', '.join(VARY_NAMES)})")
+    if not names:
+        raise ValueError("vary: name at least one quantity")
+    if len(set(names)) != len(names):
+        raise ValueError(f"vary: a quantity is named twice ({', '.join(names)})")
+    return names
+
+
+def _start_values(rec: Reconstruction, names: tuple[str, ...], start) -> dict[str, Any]:
+    out = {n: rec.value(n) for n in names}
+    for n, v in (start or {}).items():
+        if n not in names:
+            raise ValueError(f"start: {n!r} is not varied (vary: {', '.join(names)})")
+        if n == "poi":
+            try:
+                x, y = (float(a) for a in v)
+            except (TypeError, ValueError):
+                raise ValueError("start: poi must be two numbers [x, y]") from None
+            out[n] = [x, y]
+        else:
+            out[n] = float(v)
+        flat = np.atleast_1d(np.asarray(out[n], dtype=float))
+        lo, hi = _BOUNDS[n]
+        if not np.isfinite(flat).all() or (flat < lo).any() or (flat > hi).any():
+            raise ValueError(f"start: {n} = {v} is outside [{lo:g}, {hi:g}]")
+    return out
+
+
+def _recorded_array(rec: Reconstruction, recorded) -> np.ndarray:
+    if recorded is None:
+        recorded = recorded_rest(rec.case)
+        if recorded is None:
+            raise ValueError(
+                f"{rec.case.id}: collision.vehicles[].rest: no rest position recorded to fit to"
+            )
+    try:
+        arr = np.array(recorded, dtype=float).reshape(2, 3)
+    except ValueError:
+        raise ValueError("recorded: must be 2 rows of [x, y, heading]") from None
+    if np.isnan(arr[:, :2]).all():
+        raise ValueError("recorded: no rest position recorded to fit to (every row is NaN)")
+    if np.isinf(arr).any():
+        raise ValueError("recorded: must be finite numbers or NaN")
+    return arr
+
+
+def fit(
+    rec: Reconstruction,
+    recorded=None,
+    vary: Iterable[str] = ("speed1", "speed2"),
+    start: Mapping[str, Any] | None = None,
+    params: SimParams | None = None,
+) -> FitResult:
+    """The values of the ``vary`` quantities (:data:`VARY_NAMES`) whose post-crash rest poses
+    (:func:`post_crash`) best match ``recorded``, by ``scipy.optimize.least_squares``.
+
+    ``recorded``: (2, 3) ``[x, y, heading]`` per vehicle [m, m, rad]; a row of NaN is a
+    vehicle without a recorded rest (its residuals are left out; a NaN heading leaves out only
+    the heading). Default: the case's own (:func:`recorded_rest`).
+
+    Residuals, per recorded vehicle i: ``dx``, ``dy`` [m] between simulated and recorded CoG,
+    and ``(L_i / 2) * wrap(dh)`` with the heading error wrapped to (-pi, pi] and ``L_i`` the
+    vehicle's length, so a heading error counts like the displacement of the vehicle's ends
+    (1 deg on a 4.5 m car = 3.9 cm). The solver minimises their sum of squares.
+
+    ``start``: initial values by name (SI; ``poi`` as ``[x, y]``), default ``rec``'s own.
+    Bounds: speeds >= 0, restitution in [0, 1], friction >= 0. Trust-region reflective with a
+    two-point finite-difference Jacobian; each quantity is scaled (1 m/s, 0.5 m, 0.1 rad, 0.1)
+    and differenced with a step of 1 % of its scale. ``params``: the simulation settings
+    (default the case's; the fit itself runs without recording the trajectories).
+
+    Raises ValueError (one line) for an unknown name, a start outside the bounds, or nothing
+    recorded.
+    """
+    from scipy.optimize import least_squares
+
+    names = _check_vary(vary)
+    target = _recorded_array(rec, recorded)
+    x0 = _start_values(rec, names, start)
+    base = _case_params(rec.case) if params is None else params
+    quick = msgspec.structs.replace(base, record=False)
+    half = np.array([0.5 * v.length for v in rec.vehicles])
+    mask = np.isfinite(target).ravel()
+
+    layout: list[tuple[str, int]] = [(n, 2 if n == "poi" else 1) for n in names]
+    z_start = np.concatenate([np.atleast_1d(np.asarray(x0[n], dtype=float)) for n in names])
+    scale = np.concatenate([np.full(k, _SCALE[n]) for n, k in layout])
+    lo = np.concatenate([np.full(k, _BOUNDS[n][0]) for n, k in layout])
+    hi = np.concatenate([np.full(k, _BOUNDS[n][1]) for n, k in layout])
+
+    def values(z: np.ndarray) -> dict[str, Any]:
+        x = np.clip(z_start + scale * z, lo, hi)
+        out: dict[str, Any] = {}
+        j = 0
+        for n, k in layout:
+            out[n] = [float(x[j]), float(x[j + 1])] if k == 2 else float(x[j])
+            j += k
+        return out
+
+    def apply(vals: Mapping[str, Any]) -> Reconstruction:
+        r = rec
+        for n in names:
+            r = r.with_value(n, vals[n])
+        return r
+
+    count = [0]
+
+    def residuals(z: np.ndarray) -> np.ndarray:
+        count[0] += 1
+        rest = post_crash(apply(values(z)), quick, record=False).rest
+        d = rest - target
+        d[:, 2] = np.asarray(wrap_angle(d[:, 2]), dtype=float) * half
+        return d.ravel()[mask]
+
+    sol = least_squares(
+        residuals,
+        np.zeros(len(z_start)),
+        bounds=((lo - z_start) / scale, (hi - z_start) / scale),
+        method="trf",
+        jac="2-point",
+        diff_step=DIFF_STEP,
+        x_scale=1.0,
+        xtol=1e-8,
+        ftol=1e-10,
+        gtol=1e-10,
+        max_nfev=MAX_STEPS,
+    )
+    fitted = values(sol.x)
+    best = apply(fitted)
+    post = post_crash(best, params) if params is not None else post_crash(best)
+    dist, dh = rest_error(post.rest, target)
+    dist = np.where(np.isnan(target[:, :2]).any(axis=1), np.nan, dist)
+    return FitResult(
+        vary=names,
+        start=x0,
+        fitted=fitted,
+        recorded=target,
+        reconstruction=best,
+        post=post,
+        rest_error_m=(float(dist[0]), float(dist[1])),
+        rest_error_deg=(float(dh[0]), float(dh[1])),
+        converged=bool(sol.status > 0),
+        evaluations=count[0],
+        message=str(sol.message),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Save an edited reconstruction as a new case
+# --------------------------------------------------------------------------------------------
+
+APPROACH_AFTER = 1.0  # s: the rebuilt path runs on this long after the configuration
+ARC_BEFORE = 0.5  # s: a turning vehicle's final arc starts this long before first contact
+_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+def _motion_names(i: int) -> tuple[str, str, str]:
+    return f"speed{i + 1}", f"direction{i + 1}", f"pose{i + 1}"
+
+
+def _approach(state: CollisionVehicle, t_cfg: float, pen: float) -> tuple[Precrash, float]:
+    """A constant-speed pre-crash motion along the direction of travel that is at ``state``'s
+    position at ``t_cfg`` [s]: a straight line, and for a turning vehicle (yaw rate != 0) a
+    final arc at the yaw rate's curvature from ``ARC_BEFORE`` s before first contact
+    (``t_cfg - pen``) on. Returns the motion and the heading it has at ``t_cfg``."""
+    vx, vy = state.velocity
+    v = math.hypot(vx, vy)
+    x, y = state.position
+    if v == 0.0:  # a standing vehicle stands at its configuration pose
+        path = PathSpec(start=(x, y), heading=state.heading, segments=[LineSegment(length=1.0)])
+        return Precrash(path=path, speed=SpeedSpec(initial=0.0)), float(state.heading)
+    d = math.atan2(vy, vx)  # direction of travel at first contact
+    k = state.yaw_rate / v  # curvature of the path that turns at the yaw rate
+    segments: list[Segment]
+    if abs(k) < 1e-9 or abs(1.0 / k) < 0.5:
+        k = 0.0
+        h_cfg = d
+        start = (x - v * t_cfg * math.cos(d), y - v * t_cfg * math.sin(d))
+        segments = [LineSegment(length=v * (t_cfg + APPROACH_AFTER))]
+        heading0 = d
+    else:
+        h_cfg = d + state.yaw_rate * pen  # the arc turns on during the penetration time
+        t_arc = t_cfg - pen - ARC_BEFORE  # the arc starts here
+        h_arc = h_cfg - k * v * (t_cfg - t_arc)
+        ax = x - (math.sin(h_cfg) - math.sin(h_arc)) / k  # start of the arc (chord formula)
+        ay = y + (math.cos(h_cfg) - math.cos(h_arc)) / k
+        start = (ax - v * t_arc * math.cos(h_arc), ay - v * t_arc * math.sin(h_arc))
+        segments = [
+            LineSegment(length=v * t_arc),
+            ArcSegment(length=v * (t_cfg - t_arc + APPROACH_AFTER), radius=1.0 / k),
+        ]
+        heading0 = h_arc
+    path = PathSpec(start=(float(start[0]), float(start[1])), heading=heading0, segments=segments)
+    return Precrash(path=path, speed=SpeedSpec(initial=v)), h_cfg
+
+
+def _driver_braking(case: Case, i: int) -> float:
+    """The deceleration [m/s^2] vehicle i's speed profile brakes at at first contact (0 if none)."""
+    a = case.motion(i).profile.acceleration_at(np.array([case.collision.first_contact_time]))
+    return max(-float(np.asarray(a)[0]), 0.0)
+
+
+def _fmt_value(name: str, value: Any) -> str:
+    if name.startswith("speed"):
+        return f"{name} = {value:.4g} m/s ({value * 3.6:.4g} km/h)"
+    if name == "poi":
+        return f"poi = [{value[0]:.4g}, {value[1]:.4g}] m"
+    if name == "plane":
+        return f"plane = {math.degrees(value):.4g} deg"
+    return f"{name} = {value:.4g}"
+
+
+def _edit_text(rec: Reconstruction, name: str) -> str:
+    """``name = value (was old)`` for one edited quantity of ``rec`` against its case."""
+    i = int(name[-1]) - 1 if name[-1] in "12" else -1
+    if name in VARY_NAMES:
+        was = _fmt_value(name, from_case(rec.case).value(name)).split(" = ", 1)[1]
+        return f"{_fmt_value(name, rec.value(name))} (was {was})"
+    if name.startswith("mass"):
+        return f"{name} = {rec.vehicles[i].mass:.6g} kg (was {rec.case.vehicles[i].mass:.6g})"
+    if name.startswith("yaw_inertia"):
+        return (
+            f"{name} = {rec.vehicles[i].yaw_inertia:.6g} kg m^2 "
+            f"(was {rec.case.vehicles[i].yaw_inertia:.6g})"
+        )
+    if name.startswith("direction"):
+        return f"{name} = {math.degrees(rec.direction(i)):.4g} deg"
+    if name.startswith("pose"):
+        s = rec.states[i]
+        return (
+            f"{name} = [{s.position[0]:.4g}, {s.position[1]:.4g}] m, "
+            f"{math.degrees(s.heading):.4g} deg"
+        )
+    return name
+
+
+def case_data(
+    rec: Reconstruction,
+    *,
+    fitted: Iterable[str] = (),
+    note: str = "",
+    case_id: str | None = None,
+) -> tuple[dict[str, Any], list[str]]:
+    """The edited reconstruction as a new valid case (the decoded file, a dict) and notes.
+
+    ``fitted`` names the quantities a fit found (the rest of ``rec.edited`` was edited by hand);
+    ``note`` is added to the provenance; ``case_id`` default ``<id>_edited``.
+
+    Masses, inertias, POI, plane, restitution and friction are written as they are (an edited
+    POI or plane makes the contact ``rule = "manual"``; an unedited geometric case stays
+    geometric). Every vehicle whose speed, direction or pose was edited gets a new pre-crash
+    motion, a constant-speed approach along its direction of travel (straight; a vehicle that
+    turns at first contact keeps its yaw rate on a final arc) that is at the edited
+    configuration at ``collision.time``; first contact and the configuration are then
+    recomputed from the motion (:func:`crashviz.casetools.collision_from_motion`), which moves
+    the configuration slightly: the notes and the provenance give by how much. A pre-crash
+    path cannot hold a heading that differs from the direction of travel, so such a sideslip
+    is dropped (the saved heading follows the path; the notes say so). A vehicle that braked at
+    first contact and ran out with its pre-crash wheels keeps braked wheels at that deceleration
+    (written as its ``[[collision.runout]]`` entry). Recorded rest poses are kept.
+
+    Raises ValueError (one line) if the result would not be a valid case."""
+    case = rec.case
+    fitted_names = frozenset(fitted)
+    names = rec.edited | fitted_names
+    new_id = f"{case.id}_edited" if case_id is None else case_id
+    if not _ID.fullmatch(new_id):
+        raise ValueError(f"id {new_id!r}: must be letters, digits, '_', '-', '.'")
+    c = case.collision
+    notes: list[str] = []
+
+    contact = c.contact
+    if names & {"poi", "plane"}:
+        contact = Contact(rule="manual", poi=rec.poi, contact_plane_angle=rec.contact_plane_angle)
+
+    rebuilt = [i for i in range(2) if names & set(_motion_names(i))]
+    precrash = list(case.precrash)
+    states = list(c.vehicles)
+    t_fc, t_cfg = float(c.first_contact_time), float(c.time)
+    runout = None if c.runout is None else list(c.runout)
+    if rebuilt:
+        pen = float(c.penetration_time)
+        path_heading = {}
+        for i in rebuilt:
+            precrash[i], path_heading[i] = _approach(rec.states[i], t_cfg, pen)
+            own = None if runout is None else runout[i]
+            braking = _driver_braking(case, i)
+            if braking > 1e-9 and (own is None or own.wheels == "pre-crash"):
+                runout = runout or [RunOutSetting(), RunOutSetting()]
+                runout[i] = RunOutSetting(wheels="braked", deceleration=braking)
+                notes.append(
+                    f"vehicle {i + 1}: the new approach does not brake, so its run-out keeps "
+                    f"the braked wheels of the old one ({braking:.3g} m/s^2) as "
+                    f"collision.runout[{i}]"
+                )
+        motions = [p.motion() for p in precrash]
+        found = collision_from_motion(list(rec.vehicles), motions, t_cfg + APPROACH_AFTER, pen)
+        if found is None:
+            raise ValueError(
+                "precrash: the rebuilt approaches never bring the outlines into contact"
+            )
+        t_fc, new_states = found
+        t_cfg = t_fc + pen
+        if t_fc < MIN_PRECRASH:
+            raise ValueError(
+                f"collision.first_contact_time: the rebuilt approaches touch at {t_fc:.3f} s, "
+                f"before the {MIN_PRECRASH:g} s of pre-crash motion a case needs"
+            )
+        for i in range(2):
+            s_new, s_ed = new_states[i], rec.states[i]
+            states[i] = msgspec.structs.replace(s_new, rest=c.vehicles[i].rest)
+            if i not in rebuilt:
+                continue
+            slip = math.degrees(float(wrap_angle(s_ed.heading - path_heading[i])))
+            if abs(slip) > HEADING_TOL_DEG:
+                notes.append(
+                    f"vehicle {i + 1}: the edited heading is {slip:.2f} deg off the direction "
+                    "of travel (sideslip), which a pre-crash path cannot represent; the saved "
+                    "heading follows the path"
+                )
+        for i in range(2):
+            s_new, s_ed = new_states[i], rec.states[i]
+            dp = 1e3 * math.hypot(
+                s_new.position[0] - s_ed.position[0], s_new.position[1] - s_ed.position[1]
+            )
+            dh = math.degrees(abs(float(wrap_angle(s_new.heading - s_ed.heading))))
+            dv = math.hypot(
+                s_new.velocity[0] - s_ed.velocity[0], s_new.velocity[1] - s_ed.velocity[1]
+            )
+            dw = abs(s_new.yaw_rate - s_ed.yaw_rate)
+            notes.append(
+                f"vehicle {i + 1}: saved configuration {dp:.1f} mm and {dh:.2f} deg from the "
+                f"edited one (velocity {dv:.2g} m/s, yaw rate {dw:.2g} rad/s), first contact "
+                f"recomputed at {t_fc:.4f} s"
+            )
+        for i in rebuilt:
+            notes.append(
+                f"vehicle {i + 1}: pre-crash motion replaced by a constant-speed approach along "
+                "its direction of travel"
+                + (
+                    " (straight, then an arc at its yaw rate)"
+                    if len(precrash[i].path.segments) > 1
+                    else " (straight line)"
+                )
+            )
+
+    collision = msgspec.structs.replace(
+        c,
+        time=t_cfg,
+        first_contact_time=t_fc,
+        restitution=float(rec.restitution),
+        friction=float(rec.friction),
+        contact=contact,
+        vehicles=states,
+        runout=runout,
+    )
+    provenance = dict(case.provenance)
+    provenance["edited_from"] = f"case {case.id}, edited in crashviz"
+    hand = sorted(rec.edited - fitted_names)
+    if hand:
+        provenance["edited"] = "; ".join(_edit_text(rec, n) for n in hand) + " (edited by hand)"
+    if fitted_names:
+        provenance["fitted"] = (
+            "; ".join(_fmt_value(n, rec.value(n)) for n in sorted(fitted_names) if n in VARY_NAMES)
+            + ": fitted to the recorded rest positions (crashviz.reconstruct.fit)"
+        )
+    if rebuilt:
+        for key, mark in (("precrash", "pre-crash motion replaced"), ("collision", "saved config")):
+            text = "; ".join(n for n in notes if mark in n)
+            before = provenance.get(key)
+            provenance[key] = f"{before}; after the edit: {text}" if before else text
+    if note:
+        provenance["note"] = note
+    new = msgspec.structs.replace(
+        case,
+        id=new_id,
+        title=case.title if case.title.endswith("(edited)") else f"{case.title} (edited)",
+        provenance=provenance,
+        vehicles=list(rec.vehicles),
+        collision=collision,
+        precrash=precrash,
+    )
+    problems = validate_case(new)
+    if problems:
+        raise ValueError(f"the saved case would be invalid: {problems[0]}")
+    return _without_none(msgspec.to_builtins(new)), notes
+
+
+def _without_none(obj: Any) -> Any:
+    """A decoded file's dict as a file holds it: optional fields that are None left out, arrays
+    as lists."""
+    if isinstance(obj, dict):
+        return {k: _without_none(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list | tuple):
+        return [_without_none(v) for v in obj]
+    return obj
+
+
+def save_case(
+    rec: Reconstruction,
+    path: Path | str,
+    *,
+    fitted: Iterable[str] = (),
+    note: str = "",
+    overwrite: bool = False,
+) -> tuple[Path, list[str]]:
+    """Write :func:`case_data` as a new case file (.toml or .json by the suffix; the id is the
+    file name's stem when that is a valid id, else ``<id>_edited``) and return its path and the
+    notes. Refuses (FileExistsError) to replace an existing file unless ``overwrite``; the
+    written file passes :func:`crashviz.casetools.validate_file` (ValueError otherwise)."""
+    p = Path(path)
+    if p.exists() and not overwrite:
+        raise FileExistsError(f"{p}: exists (pass overwrite=True to replace it)")
+    stem = p.stem
+    case_id = stem if _ID.fullmatch(stem) and stem != rec.case.id else None
+    data, notes = case_data(rec, fitted=fitted, note=note, case_id=case_id)
+    write_case(msgspec.convert(data, Case), p)
+    problems = validate_file(p)
+    if problems:
+        p.unlink()
+        raise ValueError(f"the saved case would be invalid: {problems[0]}")
+    return p, notes

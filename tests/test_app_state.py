@@ -532,3 +532,267 @@ def test_case_text_in_the_app_panels_is_escaped(tmp_path):
     md = readouts_markdown(state)
     assert "<img" not in md and "&lt;img src=x onerror=alert(2)&gt;" in md
     assert page_title(state) == "crashviz \u2014 xss_app"
+
+
+# ---------------------------------------------------------------------------------- reconstruction
+def write_rest_case(tmp_path: Path, *, speed_factors=(1.04, 0.97)) -> Path:
+    """The default case with rest poses recorded: where its run-out ends with both pre-impact
+    speeds scaled by ``speed_factors`` (so the case's own speeds leave a rest error)."""
+    import msgspec
+
+    from crashviz import reconstruct
+    from crashviz.case import RestPose, save_case
+
+    case = load_case(default_case_path())
+    rec = reconstruct.from_case(case)
+    for i, f in enumerate(speed_factors):
+        rec = rec.with_speed(i, f * rec.speed(i))
+    rest = reconstruct.post_crash(rec).rest
+    cvs = [
+        msgspec.structs.replace(
+            cv, rest=RestPose(position=(float(r[0]), float(r[1])), heading=float(r[2]))
+        )
+        for cv, r in zip(case.collision.vehicles, rest, strict=True)
+    ]
+    col = msgspec.structs.replace(case.collision, vehicles=cvs)
+    path = tmp_path / "rest_recorded.toml"
+    save_case(msgspec.structs.replace(case, id="rest_recorded", collision=col), path)
+    return path
+
+
+def impact_with(state: AppState, *, speed=None, direction=None, mass=None, inertia=None, pose=None):
+    """The impact model on the case file's configuration with per-vehicle overrides
+    ({i: value}; speed [m/s], direction [rad], pose (x, y, heading [rad])), the state's POI,
+    plane, e and mu."""
+    case = load_case(state.case_path)
+    states = []
+    for i, (v, cv) in enumerate(zip(case.vehicles, case.collision.vehicles, strict=True)):
+        vx, vy = cv.velocity
+        s = (speed or {}).get(i, math.hypot(vx, vy))
+        d = (direction or {}).get(i, math.atan2(vy, vx))
+        x, y, h = (pose or {}).get(i, (*cv.position, cv.heading))
+        states.append(
+            VehicleState(
+                (mass or {}).get(i, v.mass),
+                (inertia or {}).get(i, v.yaw_inertia),
+                (x, y),
+                h,
+                (s * math.cos(d), s * math.sin(d)),
+                cv.yaw_rate,
+            )
+        )
+    return impact(
+        *states,
+        poi=state.poi,
+        contact_plane_angle=state.contact_plane_angle,
+        restitution=state.restitution,
+        friction=state.friction,
+    )
+
+
+def test_speed_edit_changes_delta_v_to_the_impact_models_value():
+    from crashviz.units import kmh_to_ms
+
+    s = fresh()
+    before = s.readouts["delta_v_1"]
+    s.set_speed_kmh(0, 62.0)
+    r = impact_with(s, speed={0: kmh_to_ms(62.0)})
+    assert s.readouts["delta_v_1"] == kmh_text(r.delta_v_abs[0]) != before
+    assert s.readouts["delta_v_2"] == kmh_text(r.delta_v_abs[1])
+    assert s.readouts["speed_1"] == "62.0 km/h" and "speed1" in s.readouts["edited"]
+    # the deviation is still against the case as loaded
+    ref = core_impact(s, *_reconstruction(s))
+    assert (
+        s.readouts["deviation_1"] == f"{ms_to_kmh(r.delta_v_abs[0] - ref.delta_v_abs[0]):+.1f} km/h"
+    )
+
+
+def test_direction_mass_inertia_and_pose_edits_reach_the_impact_and_the_run_out():
+    from crashviz import reconstruct
+
+    s = fresh()
+    case = load_case(s.case_path)
+    x, y = case.collision.vehicles[0].position
+    s.set_direction_deg(1, -70.0)
+    s.set_mass(0, 1800.0)
+    s.set_yaw_inertia(1, 4000.0)
+    s.set_vehicle_pose(0, x - 0.1, y + 0.05, 2.0)
+    assert s.message == ""
+    r = impact_with(
+        s,
+        direction={1: rad(-70.0)},
+        mass={0: 1800.0},
+        inertia={1: 4000.0},
+        pose={0: (x - 0.1, y + 0.05, rad(2.0))},
+    )
+    assert s.result.delta_v_abs == pytest.approx(r.delta_v_abs, rel=1e-9)
+    assert s.readouts["mass_1"] == "1800 kg" and s.readouts["direction_2"] == "-70.0 deg"
+    # the run-out is the reconstruction module's at the same configuration
+    rec = (
+        reconstruct.from_case(case)
+        .with_direction(1, rad(-70.0))
+        .with_mass(0, 1800.0)
+        .with_yaw_inertia(1, 4000.0)
+        .with_pose(0, x - 0.1, y + 0.05, rad(2.0))
+    )
+    np.testing.assert_allclose(s.post.rest, reconstruct.post_crash(rec).rest, atol=1e-9)
+    # the outlines moved with the pose: the geometric rule sees the new overlap
+    c = geometric_contact(*(v.outline() for v in s.scenario.vehicles))
+    assert s.contact.poi == pytest.approx(tuple(c.poi))
+
+
+def test_post_crash_paths_rest_and_secondary_impacts_are_the_run_outs():
+    from crashviz import reconstruct
+
+    # the library case whose run-out has the most secondary impacts
+    path = library_dir() / "27_scp_farside_full_manual.toml"
+    s = AppState.from_path(path)
+    ro = reconstruct.post_crash(reconstruct.from_case(load_case(path))).runout
+    assert ro.impacts
+    for i in range(2):
+        p = s.path(i)
+        assert 2 <= len(p) <= 400
+        np.testing.assert_allclose(p[0], ro.pose[0, i, :2])
+        np.testing.assert_allclose(p[-1], ro.rest[i, :2])
+        word = "at rest" if ro.at_rest[i] else "still moving"
+        assert s.readouts[f"rest_{i + 1}"].startswith(word)
+        assert f"({ro.rest[i, 0]:.2f}, {ro.rest[i, 1]:.2f}) m" in s.readouts[f"rest_{i + 1}"]
+        corners = s.rest_outline(i)
+        assert corners.mean(axis=0) == pytest.approx(ro.rest[i, :2], abs=1.0)
+    hits = s.secondary_impacts()
+    assert [(t, p, k) for t, p, k in hits] == [
+        (im.t, (im.poi[0], im.poi[1]), im.kind) for im in ro.impacts
+    ]
+    im = ro.impacts[0]
+    assert f"POI ({im.poi[0]:.2f}, {im.poi[1]:.2f}) m" in s.readouts["secondary"]
+    assert s.readouts["rest_error_1"] == "no recorded rest" and s.recorded_outline(0) is None
+
+
+def test_rest_error_readout_for_a_case_with_recorded_rest(tmp_path):
+    from crashviz import reconstruct
+
+    path = write_rest_case(tmp_path)
+    s = AppState.from_path(path)
+    assert s.loaded, s.case_error
+    case = load_case(path)
+    recorded = reconstruct.recorded_rest(case)
+    dist, dh = reconstruct.rest_error(
+        reconstruct.post_crash(reconstruct.from_case(case)).rest, recorded
+    )
+    for i in range(2):
+        assert s.readouts[f"rest_error_{i + 1}"] == f"{dist[i]:.2f} m, {dh[i]:.1f} deg"
+        assert dist[i] > 0.1  # the case's own speeds do not end at the recorded rest
+        assert s.recorded_outline(i).mean(axis=0) == pytest.approx(recorded[i, :2], abs=1.0)
+
+
+def test_fit_to_rest_positions_and_undo_restores(tmp_path):
+    s = AppState.from_path(write_rest_case(tmp_path))
+    before = dict(s.readouts)
+    rec0 = s.rec
+    s.fit_rest()
+    assert s.message == "" and s.fit_result is not None
+    fitted = s.fit_result.fitted
+    assert s.rec.speed(0) == pytest.approx(fitted["speed1"])
+    assert s.readouts["speed_1"] == kmh_text(fitted["speed1"])
+    for i in range(2):
+        m, d = s.fit_result.rest_error_m[i], s.fit_result.rest_error_deg[i]
+        assert s.readouts[f"rest_error_{i + 1}"] == f"{m:.2f} m, {d:.1f} deg"
+    assert "Fitted speed 1 =" in s.readouts["fit"]
+    # the fit found (close to) the speeds the rest poses were made with
+    assert fitted["speed1"] == pytest.approx(1.04 * rec0.speed(0), rel=0.02)
+    s.undo_fit()
+    assert s.rec is rec0
+    assert {k: v for k, v in s.readouts.items() if k != "fit"} == {
+        k: v for k, v in before.items() if k != "fit"
+    }
+    assert s.readouts["fit"].startswith("Fit undone")
+    s.undo_fit()
+    assert "no fit to undo" in s.message and s.rec is rec0
+
+
+def test_fit_without_recorded_rest_says_so():
+    s = fresh()
+    rec = s.rec
+    s.fit_rest()
+    assert "records no rest positions" in s.message and s.rec is rec
+
+
+def test_save_writes_a_valid_case_next_to_the_opened_one_and_never_overwrites(tmp_path):
+    from crashviz.casetools import validate_file
+
+    path = write_rest_case(tmp_path)
+    s = AppState.from_path(path)
+    s.set_speed_kmh(0, 55.0)
+    first = s.save_case()
+    assert first == tmp_path / "rest_recorded_reconstruction.toml" and s.message == ""
+    assert validate_file(first) == [] and str(first) in s.readouts["save"]
+    saved = load_case(first)
+    assert math.hypot(*saved.collision.vehicles[0].velocity) == pytest.approx(s.rec.speed(0))
+    second = s.save_case("")  # empty = next to the case again, a new name
+    assert second == tmp_path / "rest_recorded_reconstruction_2.toml"
+    text = first.read_text()
+    assert s.save_case(first) is None and "exists" in s.message
+    assert first.read_text() == text
+    assert s.save_case(tmp_path / "no_such_dir" / "x.toml") is None and "Save failed" in s.message
+
+
+def test_bad_configuration_values_keep_the_old_ones_with_a_message():
+    s = fresh()
+    before, rec = dict(s.readouts), s.rec
+    for action, word in (
+        (lambda: s.set_mass(0, -1.0), "mass"),
+        (lambda: s.set_mass(1, float("nan")), "Mass"),
+        (lambda: s.set_yaw_inertia(1, 0.0), "yaw inertia"),
+        (lambda: s.set_speed_kmh(0, -5.0), "speed"),
+        (lambda: s.set_speed_kmh(0, "fast"), "Speed"),
+        (lambda: s.set_speed_kmh(2, 50.0), "Vehicle"),
+        (lambda: s.set_direction_deg(1, float("inf")), "Direction"),
+        (lambda: s.set_vehicle_pose(0, 0.0, float("nan"), 0.0), "y of vehicle 1"),
+    ):
+        action()
+        assert word in s.message, s.message
+        assert s.rec is rec and s.readouts == before
+
+
+def test_reconstruction_button_undoes_every_edit_and_fit(tmp_path):
+    s = AppState.from_path(write_rest_case(tmp_path))
+    before, rec0 = dict(s.readouts), s.rec
+    s.set_speed_kmh(1, 40.0)
+    s.set_mass(0, 1500.0)
+    s.set_poi(s.poi[0] + 0.3, s.poi[1])
+    s.fit_rest()
+    s.snap_reconstruction()
+    assert s.rec is rec0 and s.readouts == before and s.readouts["edited"] == ""
+
+
+def test_gui_configuration_fields_edit_the_reconstruction_and_refuse_bad_values(server, tmp_path):
+    from crashviz.app.gui import AppConfig, Session, postcrash_markdown
+    from crashviz.casetools import validate_file
+
+    session = Session(server.gui, server.scene, AppConfig(initial_case=write_rest_case(tmp_path)))
+    s = session.state
+    fields = session.config_fields[0]
+    fields["speed"].value = 57.0  # a user typing into "Speed 1 [km/h]"
+    assert s.readouts["speed_1"] == "57.0 km/h"
+    assert s.readouts["delta_v_1"] in session.readouts_md.content
+    assert s.readouts["rest_error_1"] in session.postcrash_md.content
+    assert "57.0 km/h" in session.facts_md.content
+    mass = fields["mass"].value
+    fields["mass"].value = -3.0
+    assert fields["mass"].value == mass  # back to the value in force
+    assert "mass of vehicle 1" in postcrash_markdown(s)
+    session._run(s.fit_rest)  # what "Fit to rest positions" runs
+    assert "Fitted speed 1" in session.postcrash_md.content
+    assert fields["speed"].value == pytest.approx(ms_to_kmh(s.rec.speed(0)), abs=1e-3)
+    session.save_path_text.value = str(tmp_path / "from_gui.toml")
+    session._run(session._save)
+    assert validate_file(tmp_path / "from_gui.toml") == []
+    assert "from_gui.toml" in session.postcrash_md.content
+    # the replay hides the configuration with the other explorer panels, and its drawings
+    session.set_mode("Replay")
+    session.refresh()
+    assert not session.config_folder.visible and not session.explorer.paths[0].visible
+    session.set_mode("Explorer")
+    session.refresh()
+    assert session.config_folder.visible and session.explorer.paths[0].visible
+    session.close()

@@ -19,13 +19,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from crashviz.app.replay import ReplayPanel
 from crashviz.app.scene import ExplorerScene, legend_html, wxyz_yaw
 from crashviz.app.state import AppState
 from crashviz.case import case_files, library_dir
 from crashviz.htmltext import esc
 from crashviz.resources import MissingResource
-from crashviz.units import deg
+from crashviz.units import deg, ms_to_kmh, wrap_angle
 
 READOUT_ROWS = (
     ("Delta-v", "delta_v"),
@@ -102,6 +104,81 @@ def readouts_markdown(state: AppState) -> str:
     return "\n".join(lines)
 
 
+CONFIG_FIELDS = (
+    # (key, label, step): one number field per vehicle, label "<Label> <1|2> [unit]"
+    ("speed", "Speed {k} [km/h]", 0.1),
+    ("direction", "Direction {k} [deg]", 0.1),
+    ("mass", "Mass {k} [kg]", 1.0),
+    ("yaw_inertia", "Yaw inertia {k} [kg m^2]", 1.0),
+    ("x", "x {k} [m]", 0.01),
+    ("y", "y {k} [m]", 0.01),
+    ("heading", "Heading {k} [deg]", 0.1),
+)
+"""The *Collision configuration* fields of vehicle k (1 or 2)."""
+
+
+def config_values(state: AppState, i: int) -> dict[str, float]:
+    """The values the configuration fields of vehicle ``i`` show (the reconstruction in force)."""
+    rec = state.rec
+    if rec is None:
+        return {}
+    st = rec.states[i]
+    return {
+        "speed": round(float(ms_to_kmh(rec.speed(i))), 3),
+        "direction": round(float(deg(rec.direction(i))), 3),
+        "mass": round(float(rec.vehicles[i].mass), 3),
+        "yaw_inertia": round(float(rec.vehicles[i].yaw_inertia), 3),
+        "x": round(float(st.position[0]), 4),
+        "y": round(float(st.position[1]), 4),
+        "heading": round(float(deg(wrap_angle(st.heading))), 3),
+    }
+
+
+def facts_markdown(state: AppState) -> str:
+    """The facts of the case (title, names, masses, pre-impact speeds and directions) as they
+    are in force; edited values also show the case's own."""
+    if not state.loaded:
+        return ""
+    r = state.readouts
+    lines = [f"**{esc(r.get('title', ''))}**", ""]
+    lines += ["| | 1 | 2 |", "|---|---|---|"]
+    lines.append(f"| Vehicle | {esc(r.get('name_1', ''))} | {esc(r.get('name_2', ''))} |")
+    for label, key in (("Mass", "mass"), ("Speed", "speed"), ("Direction", "direction")):
+        lines.append(f"| {label} | {r.get(key + '_1', '-')} | {r.get(key + '_2', '-')} |")
+    if r.get("edited"):
+        lines += [
+            "",
+            f"_Edited: {esc(r['edited'])}. Case: 1 {esc(r.get('case_1', ''))}; "
+            f"2 {esc(r.get('case_2', ''))}_",
+        ]
+    return "\n".join(lines)
+
+
+def postcrash_markdown(state: AppState) -> str:
+    """The post-crash phase: rest poses, recorded rest and rest error, secondary impacts, the
+    last fit and save, and the message of a refused value."""
+    if not state.loaded:
+        return ""
+    r = state.readouts
+    lines = [f"**Post-crash phase** {esc(r.get('postcrash', ''))}", ""]
+    if "rest_1" in r:
+        lines += ["| | 1 | 2 |", "|---|---|---|"]
+        lines.append(f"| Rest | {r['rest_1']} | {r['rest_2']} |")
+        if state.recorded is not None:
+            lines.append(f"| Recorded rest | {r['recorded_1']} | {r['recorded_2']} |")
+            lines.append(f"| Rest error | {r['rest_error_1']} | {r['rest_error_2']} |")
+        lines += ["", f"Secondary impacts: {esc(r.get('secondary', 'none'))}"]
+        if state.recorded is None:
+            lines += ["", "_The case records no rest positions._"]
+    if r.get("fit"):
+        lines += ["", esc(r["fit"])]
+    if r.get("save"):
+        lines += ["", esc(r["save"])]
+    if state.message:
+        lines += ["", f"> {esc(state.message)}"]
+    return "\n".join(lines)
+
+
 def explain_markdown(state: AppState) -> str:
     """The Explain panel: the paper's intermediate quantities with the current numbers."""
     e = state.explain
@@ -128,6 +205,28 @@ def explain_markdown(state: AppState) -> str:
         "the end of compression (eqs 20-21). Sliding if |T_C| > mu |N_C|: then T_C = +-mu N_C "
         "(eq 24, sign opposing the slip) and N_C from v'N = 0 (eq 25).\n\n" + body
     )
+
+
+def camera_frame(state: AppState) -> tuple[tuple[float, float], float]:
+    """Where a tab's camera looks when a case opens and from how high [m]: the POI from 15 m;
+    for a case that records rest poses, the centre of the POI, the configuration, the simulated
+    and the recorded rest poses, high enough to see them all (at most 80 m), so the rest error
+    is in view."""
+    poi = (float(state.poi[0]), float(state.poi[1]))
+    if state.recorded is None:
+        return poi, 15.0
+    pts = [np.asarray(poi, dtype=float)]
+    sc = state.scenario
+    if sc is not None:
+        pts += [np.asarray(v.position, dtype=float) for v in sc.vehicles]
+    if state.post is not None:
+        pts += list(np.asarray(state.post.rest, dtype=float)[:, :2])
+    pts += [r[:2] for r in np.asarray(state.recorded, dtype=float) if np.isfinite(r[:2]).all()]
+    xy = np.array(pts)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    height = float(np.clip(0.75 * float(np.max(hi - lo)) + 8.0, 15.0, 80.0))
+    centre = 0.5 * (lo + hi)
+    return (float(centre[0]), float(centre[1])), height
 
 
 class Session:
@@ -183,9 +282,32 @@ class Session:
                 hint="POI = centroid of the overlap, plane through the edge crossings",
             )
             self.rec_button = gui.add_button(
-                "Reconstruction", hint="Back to the case's own POI, plane, e and mu"
+                "Reconstruction",
+                hint="Back to the case as loaded: its configuration, POI, plane, e and mu",
             )
             self.readouts_md = gui.add_markdown("")
+        self.config_folder = gui.add_folder("Collision configuration")
+        with self.config_folder:
+            self.facts_md = gui.add_markdown("")
+            self.config_fields: list[dict] = []
+            for i in range(2):
+                with gui.add_folder(f"Vehicle {i + 1}"):
+                    self.config_fields.append(
+                        {
+                            key: gui.add_number(label.format(k=i + 1), initial_value=0.0, step=step)
+                            for key, label, step in CONFIG_FIELDS
+                        }
+                    )
+            self.fit_button = gui.add_button(
+                "Fit to rest positions",
+                hint="Vary both pre-impact speeds so the run-out ends at the recorded rest poses",
+            )
+            self.undo_fit_button = gui.add_button("Undo fit")
+            self.save_path_text = gui.add_text("Save to", initial_value="")
+            self.save_button = gui.add_button(
+                "Save as case", hint="Empty path: a new file next to the opened case"
+            )
+            self.postcrash_md = gui.add_markdown("")
         self.explain_folder = gui.add_folder("Explain (eqs 15-25)")
         with self.explain_folder:
             self.explain_md = gui.add_markdown("")
@@ -220,6 +342,11 @@ class Session:
         self.friction.on_update(self._guarded(lambda: self.state.set_friction(self.friction.value)))
         self.geo_button.on_click(lambda _e: self._run(self.state.snap_geometric))
         self.rec_button.on_click(lambda _e: self._run(self.state.snap_reconstruction))
+        for i, fields in enumerate(self.config_fields):
+            self._bind_config(i, fields)
+        self.fit_button.on_click(lambda _e: self._run(self.state.fit_rest))
+        self.undo_fit_button.on_click(lambda _e: self._run(self.state.undo_fit))
+        self.save_button.on_click(lambda _e: self._run(self._save))
         self.map_show.on_update(self._guarded(lambda: None))
         self.map_vehicle.on_update(
             self._guarded(
@@ -231,6 +358,27 @@ class Session:
         self.map_reference.on_update(
             self._guarded(lambda: self.state.set_map_reference(self.map_reference.value))
         )
+
+    def _bind_config(self, i: int, f: dict) -> None:
+        st = self.state
+
+        def pose() -> None:
+            st.set_vehicle_pose(i, f["x"].value, f["y"].value, f["heading"].value)
+
+        actions = {
+            "speed": lambda: st.set_speed_kmh(i, f["speed"].value),
+            "direction": lambda: st.set_direction_deg(i, f["direction"].value),
+            "mass": lambda: st.set_mass(i, f["mass"].value),
+            "yaw_inertia": lambda: st.set_yaw_inertia(i, f["yaw_inertia"].value),
+            "x": pose,
+            "y": pose,
+            "heading": pose,
+        }
+        for key, action in actions.items():
+            f[key].on_update(self._guarded(action))
+
+    def _save(self) -> None:
+        self.state.save_case(self.save_path_text.value)
 
     def _initial_option(self, options: list[str]) -> str:
         p = self.state.case_path
@@ -302,9 +450,9 @@ class Session:
         self.explorer.gizmo.on_update(lambda event: self._on_gizmo(event.target))
         self.replay.load_case()
         if self.client is not None:
-            p = self.state.poi
-            self.client.camera.position = (p[0] - 1.0, p[1] - 7.0, 15.0)
-            self.client.camera.look_at = (p[0], p[1], 0.0)
+            (cx, cy), d = camera_frame(self.state)
+            self.client.camera.position = (cx - 1.0, cy - 7.0 * d / 15.0, d)
+            self.client.camera.look_at = (cx, cy, 0.0)
 
     def refresh(self, *, move_gizmo: bool = True, with_map: bool = True) -> None:
         """Push the state into every widget and the scene (server side, timed)."""
@@ -322,7 +470,13 @@ class Session:
                 self.cp_deg.value = round(float(deg(s.contact_plane_angle)), 3)
                 self.restitution.value = s.restitution
                 self.friction.value = s.friction
+                for i, fields in enumerate(self.config_fields):
+                    for key, value in config_values(s, i).items():
+                        if fields[key].value != value:
+                            fields[key].value = value
             self.readouts_md.content = readouts_markdown(s)
+            self.facts_md.content = facts_markdown(s)
+            self.postcrash_md.content = postcrash_markdown(s)
             self.explain_md.content = explain_markdown(s)
             if self.explorer is not None:
                 self.explorer.update(s, move_gizmo=move_gizmo)

@@ -335,7 +335,7 @@ class ReplayPanel:
     def set_active(self, active: bool) -> None:
         s = self.session
         self.folder.visible = active
-        for f in (s.explorer_folder, s.explain_folder, s.map_folder):
+        for f in (s.explorer_folder, s.config_folder, s.explain_folder, s.map_folder):
             f.visible = not active
         if active and s.state.loaded and s.state.ensure_replay():
             self.time.min = round(s.state.replay_start(), 2)

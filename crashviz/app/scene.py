@@ -11,6 +11,7 @@ so it is directly comparable with vehicle 1's velocity arrows.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -38,6 +39,16 @@ POST_COLOURS = ((120, 190, 240), (255, 200, 120))
 
 ARROW_Z = 1.6
 """Height [m] of arrows, contact plane and gizmo: just above the roofs, so a top view shows them."""
+
+PATH_Z = 0.06
+"""Height [m] of the post-crash paths, rest outlines and impact markers: just above the road."""
+
+RECORDED_COLOUR = (60, 60, 60)
+"""Dashed dark grey: the rest outlines recorded at the scene (the simulated ones are solid, in
+the vehicle's colour), so the rest-position error shows as the gap between the two."""
+
+SECONDARY_COLOUR = (200, 30, 160)
+"""Magenta crosses: the POIs of secondary impacts in the post-crash phase."""
 
 IMPULSE_COLOUR = (200, 30, 30)
 PLANE_COLOUR = (40, 40, 40)
@@ -217,6 +228,43 @@ def _prism(poly: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
     return v, np.asarray(faces, dtype=np.uint32)
 
 
+def _segments3(pts: np.ndarray, z: float, *, closed: bool = False) -> np.ndarray:
+    """Line segments (N, 2, 3) along a polyline (M, 2) at height ``z`` (closed: back to the
+    first point); a single tiny segment for fewer than two points (viser needs one)."""
+    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+    if len(pts) < 2:
+        c = pts[0] if len(pts) else np.zeros(2)
+        pts = np.array([c, c + 1e-4])
+    ends = np.roll(pts, -1, axis=0) if closed else pts[1:]
+    starts = pts if closed else pts[:-1]
+    seg = np.stack([starts, ends], axis=1)
+    return np.concatenate([seg, np.full((*seg.shape[:2], 1), z)], axis=2).astype(np.float32)
+
+
+def dashed_ring(corners: np.ndarray, z: float, dash: float = 0.35) -> np.ndarray:
+    """Segments (N, 2, 3) of a dashed closed outline: each edge cut into dashes of about
+    ``dash`` metres with equal gaps."""
+    corners = np.asarray(corners, dtype=float)
+    out = []
+    for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True):
+        n = max(1, int(round(float(np.hypot(*(b - a))) / (2.0 * dash))))
+        f = np.linspace(0.0, 1.0, 2 * n + 1)
+        pts = a + f[:, None] * (b - a)
+        out.append(np.stack([pts[0:-1:2], pts[1::2]], axis=1))
+    seg = np.concatenate(out, axis=0)
+    return np.concatenate([seg, np.full((*seg.shape[:2], 1), z)], axis=2).astype(np.float32)
+
+
+def crosses(points, z: float, arm: float = 0.45) -> np.ndarray:
+    """Segments (2 N, 2, 3) of an x-shaped marker at each point (N, 2)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    d1, d2 = np.array([arm, arm]), np.array([arm, -arm])
+    seg = np.concatenate(
+        [np.stack([pts - d1, pts + d1], axis=1), np.stack([pts - d2, pts + d2], axis=1)], axis=0
+    )
+    return np.concatenate([seg, np.full((*seg.shape[:2], 1), z)], axis=2).astype(np.float32)
+
+
 def _arrows3(starts: np.ndarray, ends: np.ndarray, z: float) -> np.ndarray:
     pts = np.stack([starts, ends], axis=1)  # (N, 2, 2)
     out = np.concatenate([pts, np.full((*pts.shape[:2], 1), z)], axis=2)
@@ -328,6 +376,10 @@ class ExplorerScene:
     gizmo: viser.TransformControlsHandle
     world: list[viser.SceneNodeHandle]
     map_image: viser.ImageHandle | None = None
+    paths: list[viser.LineSegmentsHandle] | None = None
+    rest_outlines: list[viser.LineSegmentsHandle] | None = None
+    recorded_outlines: list[viser.LineSegmentsHandle] | None = None
+    secondary: viser.LineSegmentsHandle | None = None
 
     @classmethod
     def build(
@@ -366,16 +418,34 @@ class ExplorerScene:
         plane = scene.add_line_segments(
             f"{prefix}/contact_plane", np.zeros((1, 2, 3), np.float32), PLANE_COLOUR, thickness=0.05
         )
-        overlap = None
-        c = state.contact
-        if c is not None and getattr(c, "contact", False):
-            ring = np.asarray(c.overlap, dtype=float)
-            if ring.ndim == 2 and len(ring) >= 3:
-                seg = np.stack([ring, np.roll(ring, -1, axis=0)], axis=1)
-                seg3 = np.concatenate([seg, np.full((*seg.shape[:2], 1), ARROW_Z - 0.05)], axis=2)
-                overlap = scene.add_line_segments(
-                    f"{prefix}/overlap", seg3.astype(np.float32), OVERLAP_COLOUR, thickness=0.04
-                )
+        overlap = scene.add_line_segments(
+            f"{prefix}/overlap",
+            _segments3(np.zeros((0, 2)), ARROW_Z),
+            OVERLAP_COLOUR,
+            thickness=0.04,
+        )
+        dummy = _segments3(np.zeros((0, 2)), PATH_Z)
+        paths = [
+            scene.add_line_segments(
+                f"{prefix}/path{i + 1}", dummy, VEHICLE_COLOURS[i], thickness=0.08
+            )
+            for i in range(2)
+        ]
+        rest_outlines = [
+            scene.add_line_segments(
+                f"{prefix}/rest{i + 1}", dummy, VEHICLE_COLOURS[i], thickness=0.1
+            )
+            for i in range(2)
+        ]
+        recorded_outlines = [
+            scene.add_line_segments(
+                f"{prefix}/recorded_rest{i + 1}", dummy, RECORDED_COLOUR, thickness=0.1
+            )
+            for i in range(2)
+        ]
+        secondary = scene.add_line_segments(
+            f"{prefix}/secondary_impacts", dummy, SECONDARY_COLOUR, thickness=0.1
+        )
         gizmo = scene.add_transform_controls(
             f"{prefix}/poi",
             scale=2.5,
@@ -385,7 +455,20 @@ class ExplorerScene:
             wxyz=yaw_wxyz(state.contact_plane_angle),
         )
         out = cls(
-            scene, cars, labels, arrows_pre, arrows_post, impulse, plane, overlap, gizmo, world
+            scene,
+            cars,
+            labels,
+            arrows_pre,
+            arrows_post,
+            impulse,
+            plane,
+            overlap,
+            gizmo,
+            world,
+            paths=paths,
+            rest_outlines=rest_outlines,
+            recorded_outlines=recorded_outlines,
+            secondary=secondary,
         )
         out.update(state)
         return out
@@ -416,6 +499,54 @@ class ExplorerScene:
         if move_gizmo:
             self.gizmo.position = (float(poi[0]), float(poi[1]), ARROW_Z)
             self.gizmo.wxyz = yaw_wxyz(state.contact_plane_angle)
+        self._update_configuration(state)
+        self._update_post_crash(state)
+
+    def _update_configuration(self, state: AppState) -> None:
+        """Cars, labels and the overlap follow edited poses (sent only when they change)."""
+        sc = state.scenario
+        assert sc is not None
+        for i, v in enumerate(sc.vehicles):
+            pose = (float(v.position[0]), float(v.position[1]), float(v.heading))
+            if self._poses[i] != pose:
+                self._poses[i] = pose
+                self.cars[i].position = (pose[0], pose[1], 0.0)
+                self.cars[i].wxyz = yaw_wxyz(pose[2])
+                self.labels[i].position = (pose[0], pose[1], 2.0)
+        c = state.contact
+        if c is not self._contact:
+            self._contact = c
+            ring = None
+            if c is not None and getattr(c, "contact", False):
+                ring = np.asarray(c.overlap, dtype=float)
+            ok = ring is not None and ring.ndim == 2 and len(ring) >= 3
+            if ok:
+                assert self.overlap is not None and ring is not None
+                self.overlap.points = _segments3(ring, ARROW_Z - 0.05, closed=True)
+            self._shown["overlap"] = ok
+
+    def _update_post_crash(self, state: AppState) -> None:
+        """Paths to rest, rest outlines, recorded rest outlines and secondary impacts."""
+        assert self.paths is not None and self.rest_outlines is not None
+        assert self.recorded_outlines is not None and self.secondary is not None
+        for i in range(2):
+            path = state.path(i)
+            self._shown[f"path{i}"] = len(path) >= 2
+            if len(path) >= 2:
+                self.paths[i].points = _segments3(path, PATH_Z)
+            ring = state.rest_outline(i)
+            self._shown[f"rest{i}"] = ring is not None
+            if ring is not None:
+                self.rest_outlines[i].points = _segments3(ring, PATH_Z + 0.01, closed=True)
+            rec = state.recorded_outline(i)
+            self._shown[f"recorded{i}"] = rec is not None
+            if rec is not None and self._recorded_drawn[i] is not state.recorded:
+                self.recorded_outlines[i].points = dashed_ring(rec, PATH_Z + 0.02)
+                self._recorded_drawn[i] = state.recorded
+        hits = state.secondary_impacts()
+        self._shown["secondary"] = bool(hits)
+        if hits:
+            self.secondary.points = crosses([p for _, p, _ in hits], PATH_Z + 0.03)
 
     def _explorer_nodes(self) -> list[FlatArrows | viser.SceneNodeHandle]:
         """The nodes drawn for the explorer (one list for showing, hiding and removing)."""
@@ -429,15 +560,36 @@ class ExplorerScene:
             self.gizmo,
         ]
 
+    def _post_crash_nodes(self) -> list[tuple[str, viser.SceneNodeHandle]]:
+        """Nodes whose visibility also depends on their content (key in :attr:`_shown`)."""
+        out: list[tuple[str, viser.SceneNodeHandle]] = []
+        if self.overlap is not None:
+            out.append(("overlap", self.overlap))
+        for i in range(2):
+            out += [
+                (f"path{i}", (self.paths or [])[i]),
+                (f"rest{i}", (self.rest_outlines or [])[i]),
+                (f"recorded{i}", (self.recorded_outlines or [])[i]),
+            ]
+        if self.secondary is not None:
+            out.append(("secondary", self.secondary))
+        return out
+
     def set_visible(self, visible: bool) -> None:
         for h in self._explorer_nodes():
             h.visible = visible
-        if self.overlap is not None:
-            self.overlap.visible = visible
+        for key, node in self._post_crash_nodes():
+            show = visible and self._shown.get(key, False)
+            if node.visible != show:
+                node.visible = show
         if self.map_image is not None:
             self.map_image.visible = visible and self._map_on
 
     _map_on: bool = False
+    _poses: list = dataclasses.field(default_factory=lambda: [None, None])
+    _contact: object = None
+    _shown: dict = dataclasses.field(default_factory=dict)
+    _recorded_drawn: list = dataclasses.field(default_factory=lambda: [None, None])
 
     def show_map(
         self, m: SensitivityMap | None, visible: bool, *, prefix: str = "/explorer"
@@ -477,8 +629,8 @@ class ExplorerScene:
     def remove(self) -> None:
         for h in [*self.world, *self._explorer_nodes()]:
             h.remove()
-        if self.overlap is not None:
-            self.overlap.remove()
+        for _, node in self._post_crash_nodes():
+            node.remove()
         if self.map_image is not None:
             self.map_image.remove()
 

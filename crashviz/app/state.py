@@ -6,6 +6,11 @@ drive the same methods without a browser. Every number shown comes from a core f
 (:func:`crashviz.impact.impact`, :func:`crashviz.impact.impact_batch`,
 :func:`crashviz.contact.geometric_contact`, the forward simulation).
 
+The collision configuration is a :class:`crashviz.reconstruct.Reconstruction` (speeds, directions,
+masses, yaw inertias, poses, POI, plane, e, mu); every change reruns the impact and the post-crash
+phase (:func:`crashviz.reconstruct.post_crash`): paths to rest, rest poses, secondary impacts and,
+where the case records rest poses, the rest-position error.
+
 User actions never raise: bad input or a failing core call becomes :attr:`AppState.message` and
 the previous valid state is kept, so a drag to an absurd place cannot stop the server.
 """
@@ -13,20 +18,20 @@ the previous valid state is kept, so a drag to an absurd place cannot stop the s
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from crashviz import systems
+from crashviz import reconstruct, systems
 from crashviz.case import CollisionVehicle, default_case_path
 from crashviz.casetools import load_case
 from crashviz.contact import geometric_contact
 from crashviz.impact import VehicleState, impact, impact_batch
 from crashviz.simulate import simulate
-from crashviz.units import deg, ms_to_kmh, rad, wrap_angle
+from crashviz.units import deg, kmh_to_ms, ms_to_kmh, rad, wrap_angle
 from crashviz.vehicle import Vehicle
 
 SYSTEMS = systems.names()
@@ -39,6 +44,10 @@ SYSTEM_LABELS = {
 }
 
 MapReference = Literal["current", "reconstruction"]
+
+FIT_VARY = ("speed1", "speed2")
+"""What *Fit to rest positions* varies (:data:`crashviz.reconstruct.VARY_NAMES`): both
+pre-impact speeds, directions kept."""
 
 
 @dataclass(frozen=True)
@@ -223,7 +232,18 @@ class AppState:
     replay: ReplayView = field(default_factory=ReplayView)
     replay_runs: dict[str, Any] = field(default_factory=dict)
     replay_readouts: dict[str, str] = field(default_factory=dict)
+    rec: reconstruct.Reconstruction | None = None
+    post: reconstruct.PostCrash | None = None
+    recorded: np.ndarray | None = None
+    rest_errors: tuple[np.ndarray, np.ndarray] | None = None
+    fit_result: reconstruct.FitResult | None = None
+    fit_text: str = ""
+    save_text: str = ""
+    saved_path: Path | None = None
     _case_obj: Any = None
+    _rec_loaded: reconstruct.Reconstruction | None = None
+    _fit_undo: list[Any] = field(default_factory=list)
+    _fitted: tuple[str, ...] = ()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -251,6 +271,8 @@ class AppState:
             self.scenario = None
             self._case_obj = None
             self.result = self.reference = self.contact = None
+            self.rec = self.post = self._rec_loaded = None
+            self.recorded = self.rest_errors = None
             self.replay_runs = {}
             self.case_error = _error_text(exc)
             self.message = self.case_error
@@ -275,7 +297,37 @@ class AppState:
         poi, cpa = self._reconstruction_poi_plane()
         self.poi, self.contact_plane_angle = poi, cpa
         self.reference = self._safe_impact(poi, cpa, scenario.restitution, scenario.friction)
+        self._fit_undo, self._fitted = [], ()
+        self.fit_result, self.fit_text, self.save_text, self.saved_path = None, "", "", None
+        self.rec = self._rec_loaded = self._make_reconstruction(case)
+        self.recorded = None if case is None else reconstruct.recorded_rest(case)
+        note = self.message
         self._recompute()
+        if note and not self.message:
+            self.message = note  # e.g. the CoG-midpoint fallback of the POI
+
+    def _make_reconstruction(self, case: Any) -> reconstruct.Reconstruction | None:
+        """The case's :class:`crashviz.reconstruct.Reconstruction` (its own POI and plane; the
+        app's fallback POI when the case has none the rule can find); None without a case."""
+        if case is None:
+            return None
+        try:
+            return reconstruct.from_case(case)
+        except Exception:  # noqa: BLE001 - no POI the rule finds: use the app's choice
+            pass
+        try:
+            return reconstruct.Reconstruction(
+                case=case,
+                vehicles=(case.vehicles[0], case.vehicles[1]),
+                states=(case.collision.vehicles[0], case.collision.vehicles[1]),
+                poi=(float(self.poi[0]), float(self.poi[1])),
+                contact_plane_angle=float(self.contact_plane_angle),
+                restitution=float(self.restitution),
+                friction=float(self.friction),
+            )
+        except Exception as exc:  # noqa: BLE001
+            self.message = f"Reconstruction unavailable: {_error_text(exc)}"
+            return None
 
     # ------------------------------------------------------------------ explorer actions
     def set_poi(self, x: float, y: float) -> None:
@@ -335,13 +387,125 @@ class AppState:
         self._recompute()
 
     def snap_reconstruction(self) -> None:
-        """User action: back to the case's own POI and contact plane (and its e and mu)."""
+        """User action: back to the case as loaded: its configuration (speeds, directions,
+        masses, yaw inertias, poses), its own POI and contact plane, its e and mu; every edit and
+        fit is undone."""
         if self.scenario is None:
+            return
+        if self._rec_loaded is not None:
+            self._fit_undo, self._fitted = [], ()
+            self.fit_result, self.fit_text = None, ""
+            self._set_rec(self._rec_loaded)
             return
         self.poi, self.contact_plane_angle = self._reconstruction_poi_plane()
         self.restitution = self.scenario.restitution
         self.friction = self.scenario.friction
         self._recompute()
+
+    # ------------------------------------------------------------------ reconstruction actions
+    def set_speed_kmh(self, i: int, v_kmh: float) -> None:
+        """User action: vehicle ``i``'s (0 or 1) pre-impact speed [km/h], direction kept."""
+        if self._check_vehicle(i) and self._check_finite((f"Speed of vehicle {i + 1}", v_kmh)):
+            self._edit(lambda r: r.with_speed(i, float(kmh_to_ms(float(v_kmh)))))
+
+    def set_direction_deg(self, i: int, d_deg: float) -> None:
+        """User action: vehicle ``i``'s direction of travel [deg, CCW from +x], speed kept."""
+        if self._check_vehicle(i) and self._check_finite((f"Direction of vehicle {i + 1}", d_deg)):
+            self._edit(lambda r: r.with_direction(i, float(rad(float(d_deg)))))
+
+    def set_mass(self, i: int, m: float) -> None:
+        """User action: vehicle ``i``'s mass [kg > 0]."""
+        if self._check_vehicle(i) and self._check_finite((f"Mass of vehicle {i + 1}", m)):
+            self._edit(lambda r: r.with_mass(i, float(m)))
+
+    def set_yaw_inertia(self, i: int, inertia: float) -> None:
+        """User action: vehicle ``i``'s yaw inertia [kg m^2 > 0]."""
+        if self._check_vehicle(i) and self._check_finite(
+            (f"Yaw inertia of vehicle {i + 1}", inertia)
+        ):
+            self._edit(lambda r: r.with_yaw_inertia(i, float(inertia)))
+
+    def set_vehicle_pose(self, i: int, x: float, y: float, heading_deg: float) -> None:
+        """User action: vehicle ``i``'s CoG position [m] and heading [deg] at the configuration
+        (the velocity keeps its direction of travel; the POI stays where it is)."""
+        if self._check_vehicle(i) and self._check_finite(
+            (f"x of vehicle {i + 1}", x),
+            (f"y of vehicle {i + 1}", y),
+            (f"Heading of vehicle {i + 1}", heading_deg),
+        ):
+            self._edit(
+                lambda r: r.with_pose(i, float(x), float(y), float(wrap_angle(rad(heading_deg))))
+            )
+
+    def fit_rest(self) -> None:
+        """User action: fit both pre-impact speeds so the run-out ends at the rest poses the case
+        records (:func:`crashviz.reconstruct.fit`); :meth:`undo_fit` goes back."""
+        if self.rec is None:
+            self.message = "Fit: no reconstruction (open a case file first)"
+            return
+        if self.recorded is None:
+            self.message = (
+                "Fit: this case records no rest positions ([[collision.vehicles]] rest = "
+                "{position, heading}), so there is nothing to fit to"
+            )
+            self.fit_text = "Not fitted: the case records no rest positions"
+            return
+        before = self.rec
+        try:
+            result = reconstruct.fit(before, self.recorded, vary=FIT_VARY)
+        except Exception as exc:  # noqa: BLE001
+            self.message = f"Fit failed: {_error_text(exc)}"
+            return
+        self._fit_undo.append((before, self._fitted, self.fit_result, self.fit_text))
+        self.fit_result = result
+        self._fitted = tuple(result.fitted)
+        self.fit_text = _fit_text(result)
+        self._set_rec(result.reconstruction)
+
+    def undo_fit(self) -> None:
+        """User action: back to the reconstruction before the last fit."""
+        if not self._fit_undo:
+            self.message = "Undo fit: no fit to undo"
+            return
+        undone = self.fit_text
+        before, self._fitted, self.fit_result, _ = self._fit_undo.pop()
+        self.fit_text = f"Fit undone ({undone})" if undone else "Fit undone"
+        self._set_rec(before)
+
+    def save_case(self, path: str | Path | None = None) -> Path | None:
+        """User action: write the current reconstruction as a case file
+        (:func:`crashviz.reconstruct.save_case`; it refuses to overwrite). ``path`` None or
+        empty: a new file next to the case that was opened. Returns the path written, or None."""
+        if self.rec is None:
+            self.message = "Save: no reconstruction (open a case file first)"
+            return None
+        try:
+            text = "" if path is None else str(path).strip()
+            target = Path(text).expanduser() if text else self.default_save_path()
+            written, notes = reconstruct.save_case(self.rec, target, fitted=self._fitted)
+        except Exception as exc:  # noqa: BLE001
+            self.message = f"Save failed: {_error_text(exc)}"
+            self.save_text = self.readouts["save"] = self.message
+            return None
+        self.saved_path = Path(written)
+        note = "; ".join(str(n) for n in notes)
+        self.save_text = f"Saved {written}" + (f" ({note})" if note else "")
+        self.readouts["save"] = self.save_text
+        self.message = ""
+        return self.saved_path
+
+    def default_save_path(self) -> Path:
+        """A case file name next to the opened case that does not exist yet
+        (``NAME_reconstruction.toml``, then ``NAME_reconstruction_2.toml`` ...)."""
+        base = self.case_path if self.case_path is not None else Path.cwd() / "case.toml"
+        suffix = base.suffix if base.suffix in (".toml", ".json") else ".toml"
+        stem = base.stem
+        for k in range(1, 10_000):
+            name = f"{stem}_reconstruction{'' if k == 1 else f'_{k}'}{suffix}"
+            candidate = base.parent / name
+            if not candidate.exists():
+                return candidate
+        raise FileExistsError(f"{base.parent}: no free file name for {stem}_reconstruction")
 
     def set_map_reference(self, reference: str) -> None:
         """User action: colour the sensitivity map relative to the current result or the
@@ -427,6 +591,123 @@ class AppState:
         )
 
     # ------------------------------------------------------------------ internals
+    def _check_vehicle(self, i: Any) -> bool:
+        if self.scenario is None:
+            self.message = "No case loaded"
+            return False
+        if self.rec is None:
+            self.message = "Editing the configuration needs a case loaded from a case file"
+            return False
+        if i not in (0, 1):
+            self.message = f"Vehicle must be 0 or 1 (got {i!r})"
+            return False
+        return True
+
+    def _edit(
+        self, change: Callable[[reconstruct.Reconstruction], reconstruct.Reconstruction]
+    ) -> None:
+        """Apply one edit of the reconstruction; a refused value becomes the message and the
+        reconstruction in force stays."""
+        if self.rec is None:  # checked by _check_vehicle; kept for the type checker
+            return
+        try:
+            rec = change(self.rec)
+        except Exception as exc:  # noqa: BLE001
+            self.message = _error_text(exc)
+            return
+        self._set_rec(rec)
+
+    def _set_rec(self, rec: reconstruct.Reconstruction) -> None:
+        """Make ``rec`` the reconstruction in force: vehicles, POI, plane, e and mu follow it."""
+        sc = self.scenario
+        assert sc is not None
+        moved = any(
+            tuple(a.position) != tuple(b.position) or a.heading != b.heading
+            for a, b in zip(rec.states, (v.state for v in sc.vehicles), strict=True)
+        )
+        vehicles = tuple(
+            VehicleInfo(v, st, info.name)
+            for v, st, info in zip(rec.vehicles, rec.states, sc.vehicles, strict=True)
+        )
+        self.scenario = replace(sc, vehicles=(vehicles[0], vehicles[1]))
+        self.rec = rec
+        self.poi = (float(rec.poi[0]), float(rec.poi[1]))
+        self.contact_plane_angle = float(rec.contact_plane_angle)
+        self.restitution = float(rec.restitution)
+        self.friction = float(rec.friction)
+        if moved:
+            self.contact = self._geometric_contact()
+        self._recompute()
+
+    def _sync_rec(self) -> None:
+        """Carry the explorer's POI, plane, e and mu into the reconstruction (edits marked only
+        where a value changed)."""
+        rec = self.rec
+        if rec is None:
+            return
+        try:
+            if tuple(rec.poi) != tuple(self.poi) or rec.contact_plane_angle != (
+                self.contact_plane_angle
+            ):
+                rec = rec.with_contact(self.poi, self.contact_plane_angle)
+            if rec.restitution != self.restitution:
+                rec = rec.with_restitution(self.restitution)
+            if rec.friction != self.friction:
+                rec = rec.with_friction(self.friction)
+        except Exception as exc:  # noqa: BLE001
+            self.message = _error_text(exc)
+            return
+        self.rec = rec
+
+    def _post_crash(self) -> None:
+        self.post = self.rest_errors = None
+        if self.rec is None:
+            return
+        try:
+            self.post = reconstruct.post_crash(self.rec, record=True)
+        except Exception as exc:  # noqa: BLE001
+            self.message = f"Post-crash phase failed: {_error_text(exc)}"
+            return
+        if self.recorded is not None:
+            self.rest_errors = reconstruct.rest_error(self.post.rest, self.recorded)
+
+    def path(self, i: int, max_points: int = 400) -> np.ndarray:
+        """Vehicle ``i``'s CoG path [m] from the configuration to rest, (N, 2), at most
+        ``max_points`` points (every k-th recorded step, always the first and last)."""
+        post = self.post
+        if post is None or post.runout.pose is None:
+            return np.zeros((0, 2))
+        xy = np.asarray(post.runout.pose[:, i, :2], dtype=float)
+        if len(xy) > max_points:
+            idx = np.unique(np.r_[np.linspace(0, len(xy) - 1, max_points).astype(int), len(xy) - 1])
+            xy = xy[idx]
+        return xy
+
+    def rest_outline(self, i: int) -> np.ndarray | None:
+        """Vehicle ``i``'s outline (4, 2) at its simulated rest pose (None without a run-out)."""
+        if self.post is None or self.scenario is None:
+            return None
+        x, y, h = (float(a) for a in self.post.rest[i])
+        return self.scenario.vehicles[i].vehicle.outline(x, y, h)
+
+    def recorded_outline(self, i: int) -> np.ndarray | None:
+        """Vehicle ``i``'s outline (4, 2) at the rest pose the case records (None if none)."""
+        rec = self.recorded
+        if rec is None or self.scenario is None or not np.all(np.isfinite(rec[i])):
+            return None
+        return self.scenario.vehicles[i].vehicle.outline(
+            float(rec[i, 0]), float(rec[i, 1]), float(rec[i, 2])
+        )
+
+    def secondary_impacts(self) -> list[tuple[float, tuple[float, float], str]]:
+        """``(t [s], POI [m], kind)`` of every secondary impact of the post-crash phase."""
+        if self.post is None:
+            return []
+        return [
+            (float(im.t), (float(im.poi[0]), float(im.poi[1])), str(im.kind))
+            for im in self.post.runout.impacts
+        ]
+
     def _check_finite(self, *pairs: tuple[str, float]) -> bool:
         for name, value in pairs:
             try:
@@ -487,11 +768,93 @@ class AppState:
         self.message = ""
         if self.scenario is None:
             return
+        self._sync_rec()
         self.result = self._safe_impact(
             self.poi, self.contact_plane_angle, self.restitution, self.friction
         )
+        self._post_crash()
         self.readouts = self._make_readouts()
+        self.readouts.update(self._make_reconstruction_readouts())
         self.explain = self._make_explain()
+
+    def _make_reconstruction_readouts(self) -> dict[str, str]:
+        """The case facts, the configuration in force, the post-crash phase and the rest
+        error, keyed ``title``, ``name_1``, ``mass_1``, ``speed_1``, ``direction_1``,
+        ``yaw_inertia_1``, ``pose_1``, ``rest_1``, ``recorded_1``, ``rest_error_1`` (and ``_2``),
+        ``secondary``, ``edited``, ``fit``, ``save``."""
+        sc = self.scenario
+        assert sc is not None
+        out: dict[str, str] = {"title": sc.title}
+        rec, rec0 = self.rec, self._rec_loaded
+        for i in range(2):
+            k = i + 1
+            v = sc.vehicles[i]
+            out[f"name_{k}"] = v.name
+            out[f"mass_{k}"] = f"{v.mass:.0f} kg"
+            out[f"yaw_inertia_{k}"] = f"{v.yaw_inertia:.0f} kg m^2"
+            speed = math.hypot(*v.velocity)
+            direction = (
+                float(deg(v.heading))
+                if speed == 0.0
+                else _heading_deg(v.velocity[0], v.velocity[1])
+            )
+            out[f"speed_{k}"] = _fmt_kmh(speed)
+            out[f"direction_{k}"] = f"{direction:.1f} deg"
+            out[f"pose_{k}"] = (
+                f"({v.position[0]:.2f}, {v.position[1]:.2f}) m, heading {deg(v.heading):.1f} deg"
+            )
+            if rec0 is not None:
+                v0 = rec0.vehicles[i]
+                case_facts = (
+                    f"{v0.mass:.0f} kg, {_fmt_kmh(rec0.speed(i))} at "
+                    f"{float(deg(rec0.direction(i))):.1f} deg"
+                )
+                out[f"case_{k}"] = case_facts
+        out["edited"] = ", ".join(sorted(rec.edited)) if rec is not None and rec.edited else ""
+        post = self.post
+        if rec is None:
+            out["postcrash"] = "No post-crash phase (needs a case loaded from a case file)"
+        elif post is None:
+            out["postcrash"] = "No post-crash phase: " + (self.message or "run-out unavailable")
+        else:
+            ro = post.runout
+            out["postcrash"] = f"Run-out from {ro.t0:.2f} s to {ro.t_end:.2f} s"
+            for i in range(2):
+                k = i + 1
+                x, y, h = (float(a) for a in ro.rest[i])
+                where = f"({x:.2f}, {y:.2f}) m, heading {float(deg(wrap_angle(h))):.1f} deg"
+                if ro.at_rest[i]:
+                    out[f"rest_{k}"] = f"at rest at {where} after {ro.rest_time[i] - ro.t0:.2f} s"
+                else:
+                    out[f"rest_{k}"] = f"still moving at the end of the run-out, at {where}"
+            hits = self.secondary_impacts()
+            out["secondary"] = (
+                "; ".join(
+                    f"{kind} at {t - ro.t0:.2f} s, POI ({p[0]:.2f}, {p[1]:.2f}) m"
+                    for t, p, kind in hits
+                )
+                if hits
+                else "none"
+            )
+        recorded = self.recorded
+        for i in range(2):
+            k = i + 1
+            if recorded is None or not np.all(np.isfinite(recorded[i])):
+                out[f"recorded_{k}"] = "-"
+                out[f"rest_error_{k}"] = "no recorded rest"
+                continue
+            x, y, h = (float(a) for a in recorded[i])
+            out[f"recorded_{k}"] = (
+                f"({x:.2f}, {y:.2f}) m, heading {float(deg(wrap_angle(h))):.1f} deg"
+            )
+            if self.rest_errors is None:
+                out[f"rest_error_{k}"] = "-"
+            else:
+                dist, dh = self.rest_errors
+                out[f"rest_error_{k}"] = f"{float(dist[i]):.2f} m, {float(dh[i]):.1f} deg"
+        out["fit"] = self.fit_text
+        out["save"] = self.save_text
+        return out
 
     def _make_readouts(self) -> dict[str, str]:
         sc = self.scenario
@@ -719,6 +1082,31 @@ class AppState:
             or "none yet"
         )
         return out
+
+
+def _fit_text(result: reconstruct.FitResult) -> str:
+    """One line about a fit: what was fitted to which value, the rest error per vehicle left,
+    whether the solver converged and how many post-crash runs it took."""
+    parts = []
+    for name, value in result.fitted.items():
+        if name in ("speed1", "speed2"):
+            parts.append(f"speed {name[-1]} = {_fmt_kmh(float(value))}")
+        elif name == "plane":
+            parts.append(f"plane = {float(deg(float(value))):.1f} deg")
+        elif name == "poi":
+            parts.append(f"POI = ({float(value[0]):.2f}, {float(value[1]):.2f}) m")
+        else:
+            parts.append(f"{name} = {float(value):.3g}")
+    errs = ", ".join(
+        f"{k}: {m:.2f} m, {d:.1f} deg"
+        for k, (m, d) in enumerate(zip(result.rest_error_m, result.rest_error_deg, strict=True), 1)
+        if math.isfinite(m)
+    )
+    conv = "converged" if result.converged else "not converged: " + (result.message or "limit")
+    return (
+        f"Fitted {', '.join(parts)}; rest error {errs or '-'} "
+        f"({conv}, {result.evaluations} evaluations)"
+    )
 
 
 def _error_text(exc: BaseException) -> str:

@@ -4,8 +4,11 @@ A :class:`crashviz.app.gui.Session` is bound to a real viser server's broadcast 
 (no browser: what is timed is the server's work, which is what has to keep up with viser's
 ~20 gizmo updates per second). Each repeat moves the POI to a new place, so nothing is cached.
 
-- ``explorer_update_ms``: state action (impact model) + every field, readout, explain text,
-  arrow, contact plane and gizmo update; target < 20 ms.
+- ``explorer_update_ms``: state action (impact model and the post-crash phase to rest with its
+  secondary impacts, :func:`crashviz.reconstruct.post_crash`) + every field, readout, explain
+  text, arrow, contact plane, gizmo, path, rest outline and impact marker update; target
+  <= 30 ms.
+- ``explorer_speed_edit_ms``: the same for a *Speed 1 [km/h]* change (a new configuration).
 - ``sensitivity_map_ms``: the 100 x 100 POI grid through ``impact_batch``, colouring, PNG encoding
   and the image update; target < 100 ms.
 - ``sensitivity_batch_ms``: the model part of that alone.
@@ -40,6 +43,13 @@ def run(quick: bool = False) -> dict[str, float]:
                 state.set_poi(x0 + dx, y0 + dy)
                 session.refresh(with_map=False)
 
+        speeds = itertools.cycle([45.0 + 0.5 * k for k in range(21)])
+
+        def speed_edit() -> None:
+            with session.lock:
+                state.set_speed_kmh(0, next(speeds))
+                session.refresh(with_map=False)
+
         def map_update() -> None:
             dx, dy = next(offsets)
             state.poi = (x0 + dx, y0 + dy)
@@ -48,8 +58,11 @@ def run(quick: bool = False) -> dict[str, float]:
         def batch_only() -> None:
             state.sensitivity_map()
 
+        if state.post is None:
+            raise BenchError(f"app: no post-crash phase on the default case: {state.message}")
         out = {
             "explorer_update_ms": 1000.0 * median_time(explorer_update, repeats=repeats),
+            "explorer_speed_edit_ms": 1000.0 * median_time(speed_edit, repeats=repeats),
             "sensitivity_map_ms": 1000.0 * median_time(map_update, repeats=repeats),
             "sensitivity_batch_ms": 1000.0 * median_time(batch_only, repeats=repeats),
         }
