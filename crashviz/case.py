@@ -340,9 +340,23 @@ def _check_union(raw: Any, t: mi.UnionType, path: str, out: list[Problem]) -> bo
         before = len(out)
         _check_structure(raw, others[0], path, out)
         # a wrong kind of value names the whole union, as msgspec does ("array | null")
-        if len(out) == before + 1 and out[-1].rule.startswith("expected "):
-            out[-1] = Problem(path or "(top level)", _expected(t, raw))
+        where = path or "(top level)"
+        if (
+            len(out) == before + 1
+            and out[-1].rule.startswith("expected ")
+            and out[-1].path == where
+        ):
+            out[-1] = Problem(where, _expected(t, raw))
         return True
+    for a in others:  # a literal or an array member of the value's kind checks the value
+        same_kind = (
+            isinstance(a, mi.LiteralType)
+            and not isinstance(raw, bool)
+            and isinstance(raw, type(a.values[0]))
+        ) or (isinstance(a, mi.ListType | mi.TupleType) and isinstance(raw, list | tuple))
+        if same_kind:
+            _check_structure(raw, a, path, out)
+            return True
     return any(_leaf_ok(raw, a) for a in others)
 
 

@@ -149,7 +149,7 @@ def _seg_dist(px, py, ax, ay, bx, by):
     return math.sqrt(ex * ex + ey * ey)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _boundary_dist_n(px, py, Q, n):
     m = np.inf
     for k in range(n):
@@ -415,7 +415,7 @@ def _vertex_mean(P):
     return w * sx, w * sy
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _reference(o1, o2, n1, n2):
     """Mean of all vertices of both outlines, symmetric in the two (bit for bit: the sums pair
     o1[i] + o2[i], then the rest of the longer one). For two quadrilaterals 1/8 is exact."""
@@ -435,7 +435,7 @@ def _reference(o1, o2, n1, n2):
     return rx * w, ry * w
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _longest_edge(A, B, na, nb):
     """Longest edge of either polygon (max is exact, so the order of the edges does not matter)."""
     s = 0.0
@@ -450,7 +450,7 @@ def _longest_edge(A, B, na, nb):
     return s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _prepare_n(o1, o2, A, B, na, nb):
     rx, ry = _reference(o1, o2, na, nb)
     _load_ccw(o1, A, rx, ry, na)
@@ -458,7 +458,7 @@ def _prepare_n(o1, o2, A, B, na, nb):
     return rx, ry, REL_TOL * _longest_edge(A, B, na, nb)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _prepare(o1, o2, A, B):
     """Load o1, o2 (nA, 2), (nB, 2) counter-clockwise into A, B relative to the reference point
     (rx, ry) of :func:`_reference`; return (rx, ry, tol) with tol = REL_TOL * longest edge."""
@@ -785,32 +785,6 @@ def _contact_kernel(o1, o2, poly, cross, fout, iout):
 
 
 @njit(cache=True)
-def _contact_single(o1, o2, poly, cross, fout, iout):
-    """The rule for one pair of convex polygons o1 (nA, 2), o2 (nB, 2), workspace allocated here;
-    poly and cross need nA + nB rows."""
-    na = o1.shape[0]
-    nb = o2.shape[0]
-    rows = _buf_size(na, nb)
-    _contact_pair(
-        o1,
-        o2,
-        np.empty((na, 2)),
-        np.empty((nb, 2)),
-        np.empty((rows, 2)),
-        np.empty((rows, 2)),
-        np.empty((rows, 2)),
-        np.empty((rows, 2)),
-        np.empty((rows, 3)),
-        np.zeros((rows, 2), dtype=np.bool_),
-        np.zeros(2),
-        poly,
-        cross,
-        fout,
-        iout,
-    )
-
-
-@njit(cache=True)
 def contact_convex(A, B, fout, iout):
     """The geometric rule for one pair of convex polygons, callable from other ``@njit`` code.
 
@@ -820,15 +794,32 @@ def contact_convex(A, B, fout, iout):
     ``fout[0:4] = [poi_x, poi_y, angle, area]`` (float64) and ``iout[0:4] = [contact, case,
     n_poly, n_cross]`` (integer; ``case`` indexes :data:`CASE_NAMES`), exactly as one entry of
     :func:`geometric_contact_batch` (all zero without contact). For two quadrilaterals the result
-    is bit-identical to the batch kernel's. Allocates its workspace on every call.
+    is bit-identical to the batch kernel's (it runs the batch kernel on a batch of one).
+    Allocates its workspace on every call.
     """
-    m = max_vertices(A.shape[0], B.shape[0])
-    poly = np.empty((m, 2))
-    cross = np.empty((m, 2))
-    _contact_single(A, B, poly, cross, fout, iout)
+    na = A.shape[0]
+    nb = B.shape[0]
+    m = max_vertices(na, nb)
+    poly = np.empty((1, m, 2))
+    cross = np.empty((1, m, 2))
+    fo = np.empty((1, 4))
+    io = np.empty((1, 4), dtype=np.int64)
+    # through the batch kernel as a batch of one: the same compiled code as the simulation's
+    # (compiling the rule once more for single pairs would cost seconds on a fresh install)
+    _contact_kernel(
+        np.ascontiguousarray(A).reshape((1, na, 2)),
+        np.ascontiguousarray(B).reshape((1, nb, 2)),
+        poly,
+        cross,
+        fo,
+        io,
+    )
+    for k in range(4):
+        fout[k] = fo[0, k]
+        iout[k] = io[0, k]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _overlap_pair(o1, o2, A, B):
     """Separating-axis test for one pair; A (nA, 2), B (nB, 2) are work arrays."""
     rx, ry, tol = _prepare(o1, o2, A, B)
@@ -838,8 +829,8 @@ def _overlap_pair(o1, o2, A, B):
 @njit(cache=True)
 def _overlap_kernel(o1, o2, out):
     """Separating-axis test on the edge normals of both convex outlines, (B, nA, 2), (B, nB, 2)."""
-    A = np.empty((4, 2))
-    B = np.empty((4, 2))
+    A = np.empty((o1.shape[1], 2))
+    B = np.empty((o2.shape[1], 2))
     for b in range(o1.shape[0]):
         out[b] = _overlap_pair(o1[b], o2[b], A, B)
 
@@ -854,10 +845,17 @@ def overlap_convex(A, B):
     for two quadrilaterals the same answer as :func:`outlines_overlap_batch`. Input is not
     validated (nA, nB >= 3, convex, either orbit direction).
     """
-    return _overlap_pair(A, B, np.empty((A.shape[0], 2)), np.empty((B.shape[0], 2)))
+    out = np.zeros(1, dtype=np.bool_)
+    # through the batch kernel as a batch of one: the simulation's compiled code
+    _overlap_kernel(
+        np.ascontiguousarray(A).reshape((1, A.shape[0], 2)),
+        np.ascontiguousarray(B).reshape((1, B.shape[0], 2)),
+        out,
+    )
+    return out[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _separated(P, Q, tol):
     """True when all corners of Q lie more than tol outside one edge of CCW P."""
     npp = P.shape[0]
@@ -898,7 +896,7 @@ def _check_outlines(o):
     return _check_outlines_n(o, o.shape[1])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _check_outlines_n(o, n):
     for b in range(o.shape[0]):
         for i in range(n):
@@ -1106,14 +1104,16 @@ def geometric_contact(outline1, outline2) -> ContactResult:
     o1 = _as_single(outline1, "outline1")
     o2 = _as_single(outline2, "outline2")
     m = max_vertices(o1.shape[0], o2.shape[0])
-    poly = np.zeros((m, 2))
-    cross = np.zeros((m, 2))
-    fout = np.zeros(4)
-    iout = np.zeros(4, dtype=np.int64)
-    _contact_single(o1, o2, poly, cross, fout, iout)
-    f, k = fout, iout
+    poly = np.zeros((1, m, 2))
+    cross = np.zeros((1, m, 2))
+    fout = np.zeros((1, 4))
+    iout = np.zeros((1, 4), dtype=np.int64)
+    _contact_kernel(
+        np.ascontiguousarray(o1)[None], np.ascontiguousarray(o2)[None], poly, cross, fout, iout
+    )
+    f, k = fout[0], iout[0]
     return _result(
-        bool(k[0]), int(k[1]), f[:2], float(f[2]), float(f[3]), poly[: k[2]], cross[: k[3]]
+        bool(k[0]), int(k[1]), f[:2], float(f[2]), float(f[3]), poly[0, : k[2]], cross[0, : k[3]]
     )
 
 

@@ -70,7 +70,7 @@ import numpy as np
 from numba import njit
 
 from crashviz.contact import contact_convex, overlap_convex
-from crashviz.impact import _COL, _solve
+from crashviz.impact import _COL, _solve_one
 from crashviz.params import RunOutParams
 from crashviz.units import G
 from crashviz.vehicle import outline_local
@@ -190,7 +190,7 @@ class WheelSetting:
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _solve_velocity(c, s, vx, vy, w, ux0, uy0, w0, h, m, inertia, wp, load, mode, dec, mu, crr, kc):
     """New velocity (vx', vy', w') from ``(M + h K) v' = M v0`` with the tyre damping K taken at
     the velocity (vx, vy, w) and heading psi, and whether any wheel slides (locked, or its force
@@ -274,8 +274,8 @@ def _solve_velocity(c, s, vx, vy, w, ux0, uy0, w0, h, m, inertia, wp, load, mode
     )
 
 
-@njit(cache=True, inline="always")
-def _step(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc, move):
+@njit(cache=True)
+def _velocities(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc):
     """One step of one vehicle: ``src`` -> ``dst`` (x, y, psi, vx, vy, w).
 
     Velocities: linearly implicit Euler with the tyre forces as ``-d v``. Where a wheel slides
@@ -283,9 +283,9 @@ def _step(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc, move):
     velocity (a first solve with the start velocity's damping), so sliding decelerates at
     ``mu G`` instead of ``mu G |v'| / |v|``; rolling wheels below the friction limit need no
     second solve (their damping hardly changes within a step). Returns whether a wheel slides.
-    Poses: the mean of the start and end velocities (exact for constant deceleration). With
-    ``move`` False only the velocities are stepped: contacts are resolved on them first, then
-    :func:`_move` moves the pose."""
+    Only the velocities are stepped (the pose is copied): contacts are resolved on them first,
+    then :func:`_move` moves the pose with the mean of the start and end velocities (exact for
+    constant deceleration)."""
     vx = src[3]
     vy = src[4]
     w = src[5]
@@ -302,12 +302,18 @@ def _step(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc, move):
     dst[3] = nvx
     dst[4] = nvy
     dst[5] = nw
-    if move:
-        _move(src, dst, h)
     return sliding
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
+def _step(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc):
+    """A whole step of one vehicle: :func:`_velocities`, then :func:`_move`."""
+    sliding = _velocities(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc)
+    _move(src, dst, h)
+    return sliding
+
+
+@njit(cache=True)
 def _move(src, dst, h):
     """Pose of ``dst`` from the pose of ``src`` moved by ``h`` at the mean of both velocities."""
     dst[0] = src[0] + 0.5 * h * (src[3] + dst[3])
@@ -332,7 +338,7 @@ def _advance(st, step_of, i, h, m, inertia, wp, load, mode, dec, mu, crr, kc, tm
     while left > 1e-15:
         hh = min(h, left)
         tmp[:] = st[i]
-        _step(tmp, st[i], hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu, crr, kc, True)
+        _step(tmp, st[i], hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu, crr, kc)
         left -= hh
 
 
@@ -417,7 +423,7 @@ def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A,
     else:
         m2, i2 = np.inf, np.inf
         x2, y2, vx2, vy2, w2 = obs_c[j, 0], obs_c[j, 1], 0.0, 0.0, 0.0
-    r = _solve(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
+    r = _solve_one(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
                m2, i2, x2, y2, vx2, vy2, w2, px, py, th, e, mu_ic)  # fmt: skip
     if r[_SEP] != 0.0:
         return 0, n_imp
@@ -426,7 +432,7 @@ def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A,
     if listed and n_imp >= imp.shape[0]:
         return 3, n_imp
     if not listed:
-        r = _solve(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
+        r = _solve_one(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
                    m2, i2, x2, y2, vx2, vy2, w2, px, py, th, 0.0, mu_ic)  # fmt: skip
     st[i, 3] += r[_DVX1]
     st[i, 4] += r[_DVY1]
@@ -488,6 +494,99 @@ def _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B):
 
 
 @njit(cache=True)
+def _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r, h_coarse, A, B):
+    """Mark in ``safe`` the pairs that cannot touch within a coarse step; True if a coarse step
+    is allowed by the contacts (no ongoing contact, every pair safe)."""
+    n_obs = obs.shape[0]
+    n_pairs = ep.shape[0]
+    ok = True
+    # a pair is safe when it cannot touch within a coarse step (bounding circles, then the
+    # outlines' gap, against how far its bodies can move in that time)
+    for p in range(n_pairs):
+        safe[p] = False
+        if ep[p]:
+            ok = False
+            continue
+        i, j, vv = _pair_bodies(p, n_obs)
+        if vv:
+            if resting[0] and resting[1]:
+                safe[p] = True
+                continue
+            dx = st[0, 0] - st[1, 0]
+            dy = st[0, 1] - st[1, 1]
+            reach = radius[0] + radius[1]
+            sweep = 0.0
+            for q in range(2):
+                if not resting[q]:
+                    sweep += math.hypot(st[q, 3], st[q, 4]) + abs(st[q, 5]) * radius[q]
+        else:
+            if resting[i]:
+                safe[p] = True
+                continue
+            dx = st[i, 0] - obs_c[j, 0]
+            dy = st[i, 1] - obs_c[j, 1]
+            reach = radius[i] + obs_r[j]
+            sweep = math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i]
+        margin = sweep * h_coarse + 0.05
+        reach += margin
+        if dx * dx + dy * dy >= reach * reach:
+            safe[p] = True
+            continue
+        _place(local[i], st[i], A)
+        if vv:
+            _place(local[1], st[1], B)
+            g = _gap(A, B)
+        else:
+            g = _gap(A, obs[j, : obs_n[j]])
+        if g >= margin:
+            safe[p] = True
+        else:
+            ok = False
+    return ok
+
+
+@njit(cache=True)
+def _first_touch(fresh, moved, prev, tmp, hh, m, inertia, wp, load, mode, dec, mu, crr, kc,
+                 local, obs, obs_n, A, B):  # fmt: skip
+    """(pair, time into the step) of the earliest new contact among the ``fresh`` pairs."""
+    n_obs = obs.shape[0]
+    n_pairs = fresh.shape[0]
+    # the earliest new contact: first touch by bisection inside the step (the sub-step
+    # from the start state, as the step itself but without the step's contact impulses)
+    best = -1
+    best_s = hh
+    for p in range(n_pairs):
+        if not fresh[p]:
+            continue
+        i, j, vv = _pair_bodies(p, n_obs)
+        lo = 0.0
+        hi = hh
+        for _ in range(60):
+            if hi - lo <= 1e-10:
+                break
+            mid = 0.5 * (lo + hi)
+            for q in range(2):
+                if not moved[q]:
+                    tmp[:] = prev[q]
+                else:
+                    _step(prev[q], tmp, mid, m[q], inertia[q], wp[q], load[q], mode[q],
+                          dec[q], mu, crr, kc)  # fmt: skip
+                if vv:
+                    _place(local[q], tmp, A if q == 0 else B)
+                elif q == i:
+                    _place(local[q], tmp, A)
+            hit = overlap_convex(A, B) if vv else overlap_convex(A, obs[j, : obs_n[j]])
+            if hit:
+                hi = mid
+            else:
+                lo = mid
+        if best < 0 or hi < best_s:
+            best = p
+            best_s = hi
+    return best, best_s
+
+
+@njit(cache=True)
 def _kernel(
     st, t0, t_end, m, inertia, wp, load, mode, dec, local, radius,
     obs, obs_n, obs_c, obs_r, mu, e, mu_ic, pen, h, h_coarse, crr, kc, v_rest, w_rest, v_min,
@@ -518,10 +617,11 @@ def _kernel(
     B = np.empty((4, 2))
     fout = np.zeros(4)
     iout = np.zeros(4, dtype=np.int64)
-    n_rec = 0
-    n_imp = 0
-    n_pers = 0
-    status = 0
+    counts[:] = 0
+    n_rec = counts[0]  # read from the array: not typed as literals (one compilation each)
+    n_imp = counts[1]
+    n_pers = counts[2]
+    status = counts[3]
     rest_t[0] = np.nan
     rest_t[1] = np.nan
     t = t0
@@ -554,48 +654,9 @@ def _kernel(
                 and math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i] < SLOW
             ):
                 coarse = False
-        # a pair is safe when it cannot touch within a coarse step (bounding circles, then the
-        # outlines' gap, against how far its bodies can move in that time)
-        for p in range(n_pairs):
-            safe[p] = False
-            if ep[p]:
-                coarse = False
-                continue
-            i, j, vv = _pair_bodies(p, n_obs)
-            if vv:
-                if resting[0] and resting[1]:
-                    safe[p] = True
-                    continue
-                dx = st[0, 0] - st[1, 0]
-                dy = st[0, 1] - st[1, 1]
-                reach = radius[0] + radius[1]
-                sweep = 0.0
-                for q in range(2):
-                    if not resting[q]:
-                        sweep += math.hypot(st[q, 3], st[q, 4]) + abs(st[q, 5]) * radius[q]
-            else:
-                if resting[i]:
-                    safe[p] = True
-                    continue
-                dx = st[i, 0] - obs_c[j, 0]
-                dy = st[i, 1] - obs_c[j, 1]
-                reach = radius[i] + obs_r[j]
-                sweep = math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i]
-            margin = sweep * h_coarse + 0.05
-            reach += margin
-            if dx * dx + dy * dy >= reach * reach:
-                safe[p] = True
-                continue
-            _place(local[i], st[i], A)
-            if vv:
-                _place(local[1], st[1], B)
-                g = _gap(A, B)
-            else:
-                g = _gap(A, obs[j, : obs_n[j]])
-            if g >= margin:
-                safe[p] = True
-            else:
-                coarse = False
+        if not _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r,
+                           h_coarse, A, B):  # fmt: skip
+            coarse = False
         hh = min(h_coarse if coarse else h, t_end - t)
         # 1. tyre forces: new velocities (poses still at the start of the step)
         for i in range(2):
@@ -603,8 +664,8 @@ def _kernel(
             moved[i] = not resting[i]
             sliding[i] = False
             if moved[i]:
-                sliding[i] = _step(prev[i], st[i], hh, m[i], inertia[i], wp[i], load[i],
-                                   mode[i], dec[i], mu, crr, kc, False)  # fmt: skip
+                sliding[i] = _velocities(prev[i], st[i], hh, m[i], inertia[i], wp[i], load[i],
+                                   mode[i], dec[i], mu, crr, kc)  # fmt: skip
         # 2. ongoing contacts on the new velocities
         for p in range(n_pairs):
             if ep[p]:
@@ -647,43 +708,13 @@ def _kernel(
                 fresh[p] = True
                 any_fresh = True
         if any_fresh:
-            # the earliest new contact: first touch by bisection inside the step (the sub-step
-            # from the start state, as the step itself but without the step's contact impulses)
-            best = -1
-            best_s = hh
-            for p in range(n_pairs):
-                if not fresh[p]:
-                    continue
-                i, j, vv = _pair_bodies(p, n_obs)
-                lo = 0.0
-                hi = hh
-                for _ in range(60):
-                    if hi - lo <= 1e-10:
-                        break
-                    mid = 0.5 * (lo + hi)
-                    for q in range(2):
-                        if not moved[q]:
-                            tmp[:] = prev[q]
-                        else:
-                            _step(prev[q], tmp, mid, m[q], inertia[q], wp[q], load[q], mode[q],
-                                  dec[q], mu, crr, kc, True)  # fmt: skip
-                        if vv:
-                            _place(local[q], tmp, A if q == 0 else B)
-                        elif q == i:
-                            _place(local[q], tmp, A)
-                    hit = overlap_convex(A, B) if vv else overlap_convex(A, obs[j, : obs_n[j]])
-                    if hit:
-                        hi = mid
-                    else:
-                        lo = mid
-                if best < 0 or hi < best_s:
-                    best = p
-                    best_s = hi
+            best, best_s = _first_touch(fresh, moved, prev, tmp, hh, m, inertia, wp, load, mode,
+                                        dec, mu, crr, kc, local, obs, obs_n, A, B)  # fmt: skip
             # everything back to the first touch
             for q in range(2):
                 if moved[q]:
                     _step(prev[q], st[q], best_s, m[q], inertia[q], wp[q], load[q], mode[q],
-                          dec[q], mu, crr, kc, True)  # fmt: skip
+                          dec[q], mu, crr, kc)  # fmt: skip
                     resting[q] = False  # had it come to rest in this step, not any more
                     rest_t[q] = np.nan
             t = t_prev + best_s
@@ -813,10 +844,10 @@ def _bodies(key) -> tuple[np.ndarray, ...]:
         obs_r[k] = float(np.sqrt(((o - obs_c[k]) ** 2).sum(axis=1)).max())
     mass = np.array([float(v.mass) for v in vehicles])
     inertia = np.array([float(v.yaw_inertia) for v in vehicles])
-    arrays = (mass, inertia, wp, load, local, radius, obs, obs_n, obs_c, obs_r)
-    for a in arrays:
-        a.flags.writeable = False  # shared between runs through the cache
-    return arrays
+    # shared between runs through the cache: the kernel only reads them (they stay writeable
+    # because numba compiles read-only arrays as a type of their own, a second compilation of
+    # the geometric rule)
+    return (mass, inertia, wp, load, local, radius, obs, obs_n, obs_c, obs_r)
 
 
 _bodies_cached = functools.lru_cache(maxsize=256)(_bodies)

@@ -34,6 +34,7 @@ replays); :meth:`SimResult.to_dict` is the JSON contract of ``crashviz simulate 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterable, Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -53,6 +54,7 @@ from crashviz.contact import (
     outlines_overlap_batch,
 )
 from crashviz.impact import VehicleState, impact
+from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
 from crashviz.params import CMSParams, SensorParams, SimParams
 from crashviz.runout import Impact, RunOut, WheelSetting, run_out
 from crashviz.sensor import Scan
@@ -76,6 +78,7 @@ __all__ = [
     "simulate_many",
     "simulate_scenario",
     "trajectory_arrays",
+    "warm_up",
 ]
 
 SYSTEMS: tuple[str, ...] = systems.names()
@@ -896,3 +899,26 @@ def first_contact_bracket(
     if br is None or br[1] <= float(t[0]):
         return None
     return br
+
+
+def warm_up() -> float:
+    """Compile, or load from numba's on-disk cache, every kernel a simulation uses (sensor,
+    CMS, contact search, geometric rule, impact model, run-out with an obstacle) by running one
+    small CMS simulation; returns the seconds it took. On a fresh install compiling takes tens
+    of seconds, once: ``crashviz view`` calls this before it serves, so no user action waits for
+    the compiler."""
+    t0 = time.perf_counter()
+    vehicle = Vehicle(name="warm-up", mass=1500.0, yaw_inertia=2500.0, length=4.5, width=1.8,
+                      wheelbase=2.7, cog_to_front=2.0)  # fmt: skip
+    paths = (
+        PathSpec((-66.0, 0.0), 0.0, [LineSegment(300.0)]),
+        PathSpec((0.0, -57.0), 0.5 * math.pi, [LineSegment(300.0)]),
+    )
+    motions = (
+        VehicleMotion.from_specs(paths[0], SpeedSpec(14.0)),
+        VehicleMotion.from_specs(paths[1], SpeedSpec(12.5)),
+    )
+    building = np.array([[-30.0, -40.0], [-4.0, -40.0], [-4.0, -4.0], [-30.0, -4.0]])
+    sc = Scenario("warm-up", (vehicle, vehicle), motions, (building,), 0.1, 0.4, 0.8, 0.03, 4.5)
+    simulate_scenario(sc, "cms-1", SimParams(horizon=5.0))
+    return time.perf_counter() - t0

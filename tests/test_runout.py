@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from crashviz.case import library_dir
-from crashviz.casetools import load_case
+from crashviz.casetools import load_case, validate_file
 from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
 from crashviz.params import RunOutParams
 from crashviz.runout import WheelSetting, run_out, wheel_layout
@@ -325,3 +325,24 @@ def test_library_runs_end_without_interpenetration(path):
                                 "sliding", "delta_v"}  # fmt: skip
             assert len(imp["delta_v"]) == len(imp["vehicles"])
         assert len(d["delta_v_total"]) == 2 and len(d["rest"]) == 2
+
+
+def test_case_file_wheel_settings_are_read_and_used(tmp_path):
+    # [[collision.runout]] in a case file: loads, validates and sets the wheels of the run-out
+    src = LIBRARY[0].read_text(encoding="utf-8")
+    text = src + (
+        '\n[[collision.runout]]\nwheels = "locked"\n\n'
+        '[[collision.runout]]\nwheels = ["rolling", "locked", "rolling", "rolling"]\n'
+    )
+    path = tmp_path / "with_wheels.toml"
+    path.write_text(text, encoding="utf-8")
+    case = load_case(path)
+    r = simulate(case, "baseline", SimParams(record=False))
+    assert r.wheels is not None
+    assert r.wheels[0].states == ("locked",) * 4
+    assert r.wheels[1].states == ("rolling", "locked", "rolling", "rolling")
+    # a braked wheel needs a deceleration: the file names the field
+    bad = tmp_path / "bad.toml"
+    bad.write_text(src + '\n[[collision.runout]]\nwheels = "braked"\n\n[[collision.runout]]\n')
+    problems = validate_file(bad)
+    assert any("collision.runout[0].deceleration" in p for p in problems)

@@ -52,6 +52,14 @@ def run(args: argparse.Namespace) -> int:
         problems = validate_file(case)
         if problems:
             raise UsageError(one_line(problems))
+    from crashviz.simulate import warm_up
+
+    # compile the numerical kernels before serving (tens of seconds on a fresh install, once;
+    # then numba's cache makes it a fraction of a second) so no click waits for the compiler
+    print(
+        "crashviz view: preparing the numerical kernels (slow only on the first start)", flush=True
+    )
+    warm_up()
     try:
         app = serve(case, host=args.host, port=args.port)
     except OSError as exc:
