@@ -845,14 +845,7 @@ def overlap_convex(A, B):
     for two quadrilaterals the same answer as :func:`outlines_overlap_batch`. Input is not
     validated (nA, nB >= 3, convex, either orbit direction).
     """
-    out = np.zeros(1, dtype=np.bool_)
-    # through the batch kernel as a batch of one: the simulation's compiled code
-    _overlap_kernel(
-        np.ascontiguousarray(A).reshape((1, A.shape[0], 2)),
-        np.ascontiguousarray(B).reshape((1, B.shape[0], 2)),
-        out,
-    )
-    return out[0]
+    return _overlap_pair(A, B, np.empty((A.shape[0], 2)), np.empty((B.shape[0], 2)))
 
 
 @njit(cache=True)

@@ -190,7 +190,7 @@ class WheelSetting:
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _solve_velocity(c, s, vx, vy, w, ux0, uy0, w0, h, m, inertia, wp, load, mode, dec, mu, crr, kc):
     """New velocity (vx', vy', w') from ``(M + h K) v' = M v0`` with the tyre damping K taken at
     the velocity (vx, vy, w) and heading psi, and whether any wheel slides (locked, or its force
@@ -274,7 +274,7 @@ def _solve_velocity(c, s, vx, vy, w, ux0, uy0, w0, h, m, inertia, wp, load, mode
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _velocities(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc):
     """One step of one vehicle: ``src`` -> ``dst`` (x, y, psi, vx, vy, w).
 
@@ -313,7 +313,7 @@ def _step(src, dst, h, m, inertia, wp, load, mode, dec, mu, crr, kc):
     return sliding
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _move(src, dst, h):
     """Pose of ``dst`` from the pose of ``src`` moved by ``h`` at the mean of both velocities."""
     dst[0] = src[0] + 0.5 * h * (src[3] + dst[3])
@@ -493,7 +493,7 @@ def _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B):
     return overlap_convex(A, obs[j, : obs_n[j]])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r, h_coarse, A, B):
     """Mark in ``safe`` the pairs that cannot touch within a coarse step; True if a coarse step
     is allowed by the contacts (no ongoing contact, every pair safe)."""
