@@ -334,15 +334,7 @@ def resolve_contact(
 def impact_states(case: Case) -> tuple[VehicleState, VehicleState]:
     """The two :class:`crashviz.impact.VehicleState` of the collision configuration."""
     v1, v2 = (
-        VehicleState(
-            mass=v.mass,
-            yaw_inertia=v.yaw_inertia,
-            position=(cv.position[0], cv.position[1]),
-            heading=cv.heading,
-            velocity=(cv.velocity[0], cv.velocity[1]),
-            yaw_rate=cv.yaw_rate,
-        )
-        for v, cv in zip(case.vehicles, case.collision.vehicles, strict=True)
+        VehicleState.at(v, cv) for v, cv in zip(case.vehicles, case.collision.vehicles, strict=True)
     )
     return v1, v2
 

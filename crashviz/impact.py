@@ -263,6 +263,21 @@ class VehicleState:
     yaw_rate: float
 
     @staticmethod
+    def at(vehicle, state) -> VehicleState:
+        """The state of ``vehicle`` (anything with ``mass`` and ``yaw_inertia``) in ``state``
+        (anything with ``position``, ``heading``, ``velocity``, ``yaw_rate``, e.g. a case's
+        collision vehicle)."""
+        p, v = state.position, state.velocity
+        return VehicleState(
+            mass=vehicle.mass,
+            yaw_inertia=vehicle.yaw_inertia,
+            position=(p[0], p[1]),
+            heading=state.heading,
+            velocity=(v[0], v[1]),
+            yaw_rate=state.yaw_rate,
+        )
+
+    @staticmethod
     def fixed(position: tuple[float, float], heading: float = 0.0) -> VehicleState:
         """An immovable obstacle (wall, pole): infinite mass and yaw inertia, at rest."""
         x, y = position

@@ -52,8 +52,15 @@ from crashviz.casetools import (
 )
 from crashviz.impact import ImpactResult, VehicleState, impact
 from crashviz.motion import ArcSegment, LineSegment, PathSpec, Segment, SpeedSpec
-from crashviz.runout import RunOut, WheelSetting, run_out
-from crashviz.simulate import SimParams, params_from_mapping, scenario, wheel_settings
+from crashviz.runout import RunOut, WheelSetting
+from crashviz.simulate import (
+    SimParams,
+    driver_deceleration,
+    params_from_mapping,
+    scenario,
+    scenario_run_out,
+    wheel_settings,
+)
 from crashviz.units import wrap_angle
 from crashviz.vehicle import Vehicle
 
@@ -107,19 +114,10 @@ class Reconstruction:
         return math.atan2(vy, vx)
 
     def vehicle_states(self) -> tuple[VehicleState, VehicleState]:
-        out = []
-        for v, s in zip(self.vehicles, self.states, strict=True):
-            out.append(
-                VehicleState(
-                    mass=v.mass,
-                    yaw_inertia=v.yaw_inertia,
-                    position=(s.position[0], s.position[1]),
-                    heading=s.heading,
-                    velocity=(s.velocity[0], s.velocity[1]),
-                    yaw_rate=s.yaw_rate,
-                )
-            )
-        return out[0], out[1]
+        return (
+            VehicleState.at(self.vehicles[0], self.states[0]),
+            VehicleState.at(self.vehicles[1], self.states[1]),
+        )
 
     def outlines(self) -> tuple[np.ndarray, np.ndarray]:
         """Outline corners (4, 2) of both vehicles at the configuration [m]."""
@@ -285,21 +283,9 @@ def post_crash(
     for i, s in enumerate(rec.states):
         vx, vy = res.velocity_post[i]
         state.append([s.position[0], s.position[1], s.heading, vx, vy, res.yaw_rate_post[i]])
-    ro = run_out(
-        rec.vehicles,
-        state,
-        float(c.time),
-        wheels=wheels,
-        road_friction=float(c.road_friction),
-        restitution=rec.restitution,
-        friction=rec.friction,
-        penetration_time=float(c.penetration_time),
-        obstacles=sc.occluders,
-        limit=params.runout_limit,
-        params=params.runout,
-        in_contact=True,
-        record=record,
-    )
+    # the case's scenario with the edited vehicles and impact parameters
+    edited = replace(sc, vehicles=rec.vehicles, restitution=rec.restitution, friction=rec.friction)
+    ro = scenario_run_out(edited, state, float(c.time), wheels, params, record=record)
     return PostCrash(res, ro, wheels)
 
 
@@ -626,12 +612,6 @@ def _approach(state: CollisionVehicle, t_cfg: float, pen: float) -> tuple[Precra
     return Precrash(path=path, speed=SpeedSpec(initial=v)), h_cfg
 
 
-def _driver_braking(case: Case, i: int) -> float:
-    """The deceleration [m/s^2] vehicle i's speed profile brakes at at first contact (0 if none)."""
-    a = case.motion(i).profile.acceleration_at(np.array([case.collision.first_contact_time]))
-    return max(-float(np.asarray(a)[0]), 0.0)
-
-
 def _fmt_value(name: str, value: Any) -> str:
     if name.startswith("speed"):
         return f"{name} = {value:.4g} m/s ({value * 3.6:.4g} km/h)"
@@ -716,7 +696,7 @@ def case_data(
         for i in rebuilt:
             precrash[i], path_heading[i] = _approach(rec.states[i], t_cfg, pen)
             own = None if runout is None else runout[i]
-            braking = _driver_braking(case, i)
+            braking = driver_deceleration(_scenario(case), i, t_fc)
             if braking > 1e-9 and (own is None or own.wheels == "pre-crash"):
                 runout = runout or [RunOutSetting(), RunOutSetting()]
                 runout[i] = RunOutSetting(wheels="braked", deceleration=braking)

@@ -76,6 +76,8 @@ __all__ = [
     "scenario",
     "simulate",
     "simulate_many",
+    "driver_deceleration",
+    "scenario_run_out",
     "simulate_scenario",
     "trajectory_arrays",
     "warm_up",
@@ -580,14 +582,19 @@ def _system_events(spec: SystemSpec, run: _Run, t_end_pre: float) -> list[Event]
     return events
 
 
+def driver_deceleration(sc: Scenario, i: int, t: float) -> float:
+    """The deceleration [m/s^2 >= 0] vehicle i's own speed profile brakes at at time ``t`` [s]
+    (0 when it does not brake, or when its motion has no speed profile)."""
+    acc = getattr(getattr(sc.motions[i], "profile", None), "acceleration_at", None)
+    return 0.0 if acc is None else max(-float(np.asarray(acc(np.array([t])))[0]), 0.0)
+
+
 def _precrash_wheels(sc: Scenario, braked: BrakedProfile | None, equipped: int | None, i: int,
                      t: float) -> WheelSetting:  # fmt: skip
     """Default wheels of vehicle i from its state at the impact: a system that acted keeps
     braking (it never releases; its full deceleration, or the driver's if harder), a driver who
     brakes at the impact keeps braking at that deceleration, otherwise the wheels roll."""
-    motion = sc.motions[i]
-    acc = getattr(getattr(motion, "profile", None), "acceleration_at", None)
-    driver = 0.0 if acc is None else max(-float(np.asarray(acc(np.array([t])))[0]), 0.0)
+    driver = driver_deceleration(sc, i, t)
     if equipped == i and braked is not None and braked.full > 0.0:
         return WheelSetting.uniform("braked", max(braked.full, driver))
     if driver > 1e-9:
@@ -638,6 +645,36 @@ def wheel_settings(
     return out[0], out[1]
 
 
+def scenario_run_out(
+    sc: Scenario,
+    state,
+    t0: float,
+    wheels: tuple[WheelSetting, WheelSetting],
+    params: SimParams,
+    *,
+    record: bool | None = None,
+) -> RunOut:
+    """The post-crash phase of ``sc``'s vehicles from ``state`` (2, 6) at ``t0`` [s], right
+    after an impact between them: the scenario's vehicles, road friction, restitution,
+    friction, penetration time and occluders, ``params``' run-out settings and limit (and its
+    ``record`` unless given)."""
+    return run_out(
+        sc.vehicles,
+        state,
+        t0,
+        wheels=wheels,
+        road_friction=sc.road_friction,
+        restitution=sc.restitution,
+        friction=sc.friction,
+        penetration_time=sc.penetration_time,
+        obstacles=sc.occluders,
+        limit=params.runout_limit,
+        params=params.runout,
+        in_contact=True,
+        record=params.record if record is None else record,
+    )
+
+
 def _run_out(
     sc: Scenario, col: _Collision, params: SimParams, wheels: tuple[WheelSetting, WheelSetting]
 ) -> tuple[RunOut, list[Event]]:
@@ -650,21 +687,7 @@ def _run_out(
         vpost = ((cfg[0][3], cfg[0][4]), (cfg[1][3], cfg[1][4]))
         wpost = (cfg[0][5], cfg[1][5])
     state = [[*cfg[i][:3], vpost[i][0], vpost[i][1], wpost[i]] for i in range(2)]
-    runout = run_out(
-        sc.vehicles,
-        state,
-        col.t_imp,
-        wheels=wheels,
-        road_friction=sc.road_friction,
-        restitution=sc.restitution,
-        friction=sc.friction,
-        penetration_time=sc.penetration_time,
-        obstacles=sc.occluders,
-        limit=params.runout_limit,
-        params=params.runout,
-        in_contact=True,
-        record=params.record,
-    )
+    runout = scenario_run_out(sc, state, col.t_imp, wheels, params)
     events = [
         Event(float(runout.rest_time[i]), "rest", i + 1)
         for i in range(2)

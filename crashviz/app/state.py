@@ -76,14 +76,7 @@ class VehicleInfo:
         return self.vehicle.outline(*self.state.position, self.state.heading)
 
     def vehicle_state(self) -> VehicleState:
-        return VehicleState(
-            mass=self.mass,
-            yaw_inertia=self.yaw_inertia,
-            position=self.position,
-            heading=self.heading,
-            velocity=self.velocity,
-            yaw_rate=self.yaw_rate,
-        )
+        return VehicleState.at(self.vehicle, self.state)
 
 
 @dataclass(frozen=True)

@@ -24,12 +24,12 @@ from crashviz.benchmarks import BenchError, median_time
 from crashviz.casetools import load_cases
 from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
 from crashviz.params import PENETRATION_TIME
-from crashviz.runout import run_out
 from crashviz.sensor import SensorParams, cast_rays
 from crashviz.simulate import (
     Scenario,
     SimParams,
     scenario,
+    scenario_run_out,
     simulate_many,
     simulate_scenario,
 )
@@ -107,19 +107,7 @@ def run(quick: bool = False) -> dict[str, float]:
         ro, wheels = r.runout, r.wheels
 
         def once(s=s, ro=ro, wheels=wheels):
-            return run_out(
-                s.vehicles,
-                ro.start,
-                ro.t0,
-                wheels=wheels,
-                road_friction=s.road_friction,
-                restitution=s.restitution,
-                friction=s.friction,
-                penetration_time=s.penetration_time,
-                obstacles=s.occluders,
-                limit=fast.runout_limit,
-                params=fast.runout,
-            )
+            return scenario_run_out(s, ro.start, ro.t0, wheels, fast)
 
         per_collision.append(median_time(once, repeats=3 if quick else 7))
     if per_collision:
