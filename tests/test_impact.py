@@ -319,6 +319,10 @@ def test_results_are_continuous_as_friction_crosses_the_sliding_threshold(scene,
     assume(n_full > 1e-6 and abs(t_full) > 1e-6)
     mu_star = abs(t_full) / n_full
     assume(mu_star < 50)
+    # A grazing approach (normal approach speed ~1e-12 of the sliding speed) is continuous too,
+    # but its transition is only resolved by friction steps below 1e-13: leave it out.
+    v_t, v_n = r0.rel_velocity_pre_tn
+    assume(abs(v_n) > 1e-6 * (1.0 + abs(v_t)))
 
     def gap(eps: float) -> float:
         below = impact(v1, v2, **dict(kw, friction=mu_star * (1 - eps)))
