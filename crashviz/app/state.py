@@ -218,6 +218,7 @@ class AppState:
     contact: Any = None
     readouts: dict[str, str] = field(default_factory=dict)
     explain: dict[str, str] = field(default_factory=dict)
+    speed_unit: str = "km/h"
     map_reference: MapReference = "current"
     map_vehicle: int = 0
     map_half_size: float = 2.5
