@@ -61,6 +61,7 @@ from crashviz.case import (
 from crashviz.casetools import (
     case_impact,
     collision_from_motion,
+    collision_outlines,
     format_mix,
     mix_table,
     summary_rows,
@@ -893,7 +894,7 @@ def build_case(slot: Slot, cat: dict[str, VehicleEntry], max_draws: int = 600) -
             "road_friction": "drawn on [0.65, 0.9] (PC-Crash real-crash study, J. Adv. Transp. 2021, 4430730: Normal(0.65, 0.1) on [0.3, 0.9])",
             "collision": "first contact by bisection on the pre-crash motion (crashviz.contact.first_contact_time), then 30 ms penetration at constant velocity and yaw rate (crashviz.contact.advance_pose)",
             "contact": (
-                "manual POI and contact plane: the geometric rule's result moved by 0.1-0.6 m and turned by up to 8 deg"
+                "SYNTHETIC manual POI and contact plane, not a reconstructionist's placement: the geometric rule's result moved by 0.1-0.6 m in a random direction and turned by up to 8 deg, kept when it gives this slot's impact type (it may lie outside the overlap)"
                 if slot.rule == "manual"
                 else "the reconstruction used the geometric rule (centroid of the overlap, plane through the outline crossings)"
             ),
@@ -964,6 +965,17 @@ def library_slots() -> list[Slot]:
     return [Slot(i, *s) for i, s in enumerate(spec)]
 
 
+def _inside_convex(point, poly) -> bool:
+    """Whether a point lies in (or on) a convex polygon of either orientation."""
+    p = np.asarray(poly, dtype=float)
+    if len(p) < 3:
+        return False
+    e = np.roll(p, -1, axis=0) - p
+    r = np.asarray(point, dtype=float) - p
+    cross = e[:, 0] * r[:, 1] - e[:, 1] * r[:, 0]
+    return bool(np.all(cross >= -1e-9) or np.all(cross <= 1e-9))
+
+
 def _header(case: Case, draws: int) -> str:
     c = case.collision
     v = [math.hypot(*cv.velocity) for cv in c.vehicles]
@@ -974,8 +986,12 @@ def _header(case: Case, draws: int) -> str:
         "# Units: m, s, kg, rad, m/s. Angles counter-clockwise from +x (east); junction centre at the origin.",
         f"# First contact at t = {c.first_contact_time:.3f} s; speeds then {ms_to_kmh(v[0]):.1f} and "
         f"{ms_to_kmh(v[1]):.1f} km/h; headings {deg(c.vehicles[0].heading):.1f} and {deg(c.vehicles[1].heading):.1f} deg.",
-        "",
     ]
+    if c.contact.rule == "manual":
+        lines.append(
+            "# Contact: a SYNTHETIC 'manual' POI/plane (the geometric rule's, randomly perturbed), not a hand reconstruction."
+        )
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -1002,9 +1018,21 @@ def library_readme(cases: list[Case], rows: list[dict], cat: dict[str, VehicleEn
     by_id = {r["id"]: r for r in rows}
     manual = [r["poi_distance_m"] for r in rows if r["poi_distance_m"] is not None]
     lines = [README_HEAD.format(seed=SEED, n=len(cases), table=table, default=DEFAULT_CASE_ID)]
+    outside, flipped = [], []
+    for c in cases:
+        if c.collision.contact.rule != "manual":
+            continue
+        geo = geometric_contact(*collision_outlines(c))
+        assert c.collision.contact.poi is not None  # manual contacts carry their POI
+        if not _inside_convex(c.collision.contact.poi, geo.overlap):
+            outside.append(c.id)
+        if bool(case_impact(c).sliding) != bool(case_impact(c, rule="geometric").sliding):
+            flipped.append(c.id)
     lines.append(
         f"Manual POIs lie {min(manual):.2f}-{max(manual):.2f} m from the geometric rule's POI "
-        f"(mean {np.mean(manual):.2f} m; the paper reports means of 0.26 m for full and 0.21 m for sliding impacts)."
+        f"(mean {np.mean(manual):.2f} m). {len(outside)} of the {len(manual)} lie outside the "
+        f"overlap of the outlines; in {len(flipped)} ({', '.join(f'`{i}`' for i in flipped) or 'none'}) "
+        "the perturbation changes the impact type from the rule's."
     )
     lines.append("")
     lines.append("## Vehicles")
@@ -1078,9 +1106,14 @@ recorded in each case's provenance (`generator`).
    reaches the stored configuration (1 cm, 0.1 deg) and that the outlines first touch at
    `first_contact_time`.
 5. Contact rule: `geometric` (the reconstruction used the paper's rule: centroid of the overlap,
-   plane through the outline crossings) or `manual` (the rule's POI moved by 0.1-0.6 m in a random
-   direction and the plane turned by up to 8 deg, as a reconstructionist's hand placement would
-   differ; the paper's manual POIs were 0.21-0.26 m from the rule's on average).
+   plane through the outline crossings) or `manual`. **The library's manual POIs are synthetic:**
+   no reconstructionist placed them. Each is the rule's POI moved by 0.1-0.6 m in a random
+   direction with the plane turned by up to 8 deg (sized after the paper's manual POIs, 0.21-0.26
+   m from the rule's on average), kept when it gives the slot's impact type. A "manual vs
+   geometric" comparison on this library (the study's `sensitivity`, the report's scatter)
+   therefore measures this perturbation rule, not the error of the geometric rule that the
+   paper's Fig. 6 measures against real reconstructions; the study's `poi_uncertainty` (POIs
+   drawn over the whole overlap) is the honest measure of how much the POI choice matters.
 6. Impact parameters: restitution Normal(0.1, 0.03) on [0.05, 0.2] (about 0.1 in medium and high
    speed vehicle collisions, SAE 931842; 0.09-0.15 in 35+35 mph oblique tests); inter-vehicle
    friction uniform on [0.2, 0.75] (frontal-oblique tests needed a tangential/normal impulse ratio
@@ -1132,8 +1165,8 @@ mass per footprint. The table below lists every value and its basis.
 ## The default case
 
 `{default}` (what `crashviz view` opens without an argument): a straight-crossing farside case
-with the two parked obstruction vehicles and a corner building, a manual POI that differs from the
-geometric rule, and a *sliding* impact. It shows everything at once: the sensor's view is blocked until late, the CMS has
+with the two parked obstruction vehicles and a corner building, a (synthetic) manual POI that
+differs from the geometric rule, and a *sliding* impact. It shows everything at once: the sensor's view is blocked until late, the CMS has
 little time, and the impact is the kind whose delta-v depends most on the POI and contact plane
 (paper: up to 27 km/h for a 45 cm change in sliding impacts), so dragging the POI in the explorer
 moves the result visibly.
@@ -1145,6 +1178,48 @@ and regenerate rather than editing a generated file; a hand-written case can liv
 checked with `crashviz validate FILE`.
 
 """
+
+
+FLOAT_TOLERANCE = 1e-9
+"""Relative (and absolute, in SI units) tolerance of :func:`same_file` for numbers in a case."""
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    if isinstance(a, float) or isinstance(b, float):
+        if not isinstance(a, int | float) or not isinstance(b, int | float):
+            return False
+        return math.isclose(a, b, rel_tol=FLOAT_TOLERANCE, abs_tol=FLOAT_TOLERANCE)
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_value(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+    return type(a) is type(b) and a == b
+
+
+def same_file(name: str, committed: str, generated: str) -> bool:
+    """Whether a committed library file is what the generator produces.
+
+    Text files must match exactly. A case file (TOML) must match in every comment line, key and
+    string exactly and in every number to :data:`FLOAT_TOLERANCE`: the generator's floating-point
+    results can differ in the last digits between CPUs (vectorised sums in numpy and numba follow
+    the instruction set), about 1e-13 m here, and that is not a different library.
+    """
+    if committed == generated:
+        return True
+    if not name.endswith(".toml"):
+        return False
+
+    def comments(text: str) -> list[str]:
+        return [ln for ln in text.splitlines() if ln.startswith("#")]
+
+    if comments(committed) != comments(generated):
+        return False
+    try:
+        a = msgspec.toml.decode(committed.encode())
+        b = msgspec.toml.decode(generated.encode())
+    except msgspec.DecodeError:
+        return False
+    return _same_value(a, b)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1171,7 +1246,7 @@ def main(argv: list[str] | None = None) -> int:
         diff = [
             n
             for n, t in files.items()
-            if not (out / n).is_file() or (out / n).read_text(encoding="utf-8") != t
+            if not (out / n).is_file() or not same_file(n, (out / n).read_text(encoding="utf-8"), t)
         ]
         for n in diff:
             sys.stderr.write(f"differs: {out / n}\n")

@@ -1140,6 +1140,34 @@ def outlines_overlap(outline1, outline2) -> bool:
     return bool(overlap_convex(o1, o2))
 
 
+def outline_distance_batch(outlines1, outlines2) -> np.ndarray:
+    """(B,) distance [m] between two convex outlines, 0 where they overlap or touch.
+
+    For two disjoint convex polygons the shortest distance is attained at a vertex of one and an
+    edge of the other, so it is the minimum over every vertex-to-edge distance both ways (16 + 16
+    for two quadrilaterals); overlap is the separating-axis test of :func:`outlines_overlap_batch`.
+    Outlines (B, n, 2) or (n, 2), validated as there.
+    """
+    o1 = _as_outlines(outlines1, "outline1")
+    o2 = _as_outlines(outlines2, "outline2")
+    o1, o2 = np.broadcast_arrays(o1, o2)
+    d = np.minimum(_vertex_edge_distance(o1, o2), _vertex_edge_distance(o2, o1))
+    over = np.zeros(o1.shape[0], dtype=np.bool_)
+    _overlap_kernel(np.ascontiguousarray(o1), np.ascontiguousarray(o2), over)
+    return np.where(over, 0.0, d)
+
+
+def _vertex_edge_distance(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(B,) smallest distance from a vertex of ``p`` (B, n, 2) to an edge of ``q`` (B, m, 2)."""
+    a = q[:, None, :, :]  # (B, 1, m, 2) edge starts
+    ab = np.roll(q, -1, axis=1)[:, None, :, :] - a
+    ap = p[:, :, None, :] - a  # (B, n, m, 2)
+    den = np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
+    u = np.clip(np.sum(ap * ab, axis=-1) / den, 0.0, 1.0)
+    r = ap - u[..., None] * ab
+    return np.sqrt(np.min(np.sum(r * r, axis=-1), axis=(1, 2)))
+
+
 def advance_pose(x, y, heading, vx, vy, yaw_rate, dt=PENETRATION_TIME):
     """Move a pose on for ``dt`` [s] at constant CoG velocity (vx, vy) [m/s] and yaw rate [rad/s].
 

@@ -51,6 +51,7 @@ from crashviz.contact import (
     advance_pose,
     first_contact_time,
     geometric_contact,
+    outline_distance_batch,
     outlines_overlap_batch,
 )
 from crashviz.impact import VehicleState, impact
@@ -77,6 +78,7 @@ __all__ = [
     "simulate",
     "simulate_many",
     "driver_deceleration",
+    "min_clearance",
     "scenario_run_out",
     "simulate_scenario",
     "trajectory_arrays",
@@ -214,6 +216,8 @@ class SimResult:
     persistent contacts and rest times) or None when avoided; ``wheels`` the wheel settings it ran
     with. ``rest`` (2, 3): rest poses after the run-out (or the poses at the run-out limit for a
     vehicle still moving, see ``runout.at_rest``), or the poses at the horizon when avoided.
+    ``clearance``: when avoided, ``(distance [m], time [s])`` of the smallest gap between the two
+    outlines over the run (:func:`min_clearance`); None after a collision.
     """
 
     case: str
@@ -231,6 +235,7 @@ class SimResult:
     trajectory: Trajectory | None = None
     runout: RunOut | None = None
     wheels: tuple[WheelSetting, WheelSetting] | None = None
+    clearance: tuple[float, float] | None = None
 
     @property
     def secondary(self) -> tuple[Impact, ...]:
@@ -321,6 +326,9 @@ class SimResult:
             },
             "wheels": None if self.wheels is None else [w.describe() for w in self.wheels],
             "at_rest": None if ro is None else list(ro.at_rest),
+            "min_clearance": None
+            if self.clearance is None
+            else {"distance": self.clearance[0], "time": self.clearance[1]},
             "events": [e.to_dict() for e in self.events],
             "rest": [[float(v) for v in row] for row in self.rest],
         }
@@ -704,6 +712,26 @@ def _run_out(
     return runout, events
 
 
+def min_clearance(sc: Scenario, motions, fr: _Frames, sub: int = 64) -> tuple[float, float]:
+    """``(distance [m], time [s])``: the smallest gap between the two outlines over the frames
+    of a run without contact. The frame with the smallest gap is refined on ``sub`` sub-steps on
+    each side (frame step / 64: at 10 ms frames and 20 m/s closing speed the refined minimum is
+    within about 0.1 mm of the continuous one, the gap being smooth near a minimum)."""
+    d = outline_distance_batch(fr.o1, fr.o2)
+    k = int(np.argmin(d))
+    t = fr.t
+    lo = float(t[max(k - 1, 0)])
+    hi = float(t[min(k + 1, len(t) - 1)])
+    if hi > lo:
+        ts = np.linspace(lo, hi, 2 * sub + 1)
+        o1, o2 = _outlines(sc, _states(motions, ts))
+        ds = outline_distance_batch(o1.reshape(-1, 4, 2), o2.reshape(-1, 4, 2))
+        j = int(np.argmin(ds))
+        if ds[j] < d[k]:
+            return float(ds[j]), float(ts[j])
+    return float(d[k]), float(t[k])
+
+
 def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None) -> SimResult:
     """Run one forward simulation of ``sc`` with ``system`` (a name in :mod:`crashviz.systems`).
 
@@ -732,6 +760,7 @@ def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None
     events = _system_events(spec, run, col.t_fc if col is not None else horizon)
     runout = None
     wheels = None
+    clearance = None
     if col is not None:
         events.append(Event(float(col.t_imp), "collision", None))
         wheels = _wheels(sc, run, spec, col.t_fc, params)
@@ -740,6 +769,7 @@ def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None
         rest = runout.rest
     else:
         rest = run.fr.st[:, :3, -1].copy()
+        clearance = min_clearance(sc, run.motions, run.fr)
     events.sort(key=lambda e: (e.t, EVENT_KINDS.index(e.kind), e.vehicle or 0))
 
     traj = None
@@ -761,6 +791,7 @@ def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None
         trajectory=traj,
         runout=runout,
         wheels=wheels,
+        clearance=clearance,
     )
 
 

@@ -238,11 +238,11 @@ def test_cases_summary_command_prints_the_computed_mix(library):
 
 
 def test_generator_is_deterministic_and_matches_the_committed_files():
-    from crashviz.casegen import build_case, generate, library_slots, vehicle_catalogue
+    from crashviz.casegen import build_case, generate, library_slots, same_file, vehicle_catalogue
 
     files = generate()
     for name, text in files.items():
-        assert (library_dir() / name).read_text(encoding="utf-8") == text, name
+        assert same_file(name, (library_dir() / name).read_text(encoding="utf-8"), text), name
     cat = vehicle_catalogue()
     slot = library_slots()[3]
     assert build_case(slot, cat) == build_case(slot, cat)
@@ -282,3 +282,17 @@ def test_the_hand_written_example_in_the_docs_completes_and_validates(tmp_path):
     src.write_text(never)
     r = _cli("cases", "--complete", str(src))
     assert r.returncode == 2 and "never touch" in r.stderr
+
+
+def test_library_comparison_tolerates_last_digit_noise_and_nothing_else():
+    from crashviz.casegen import same_file
+
+    name = "15_scp_farside_obstructed_slide_manual.toml"
+    text = (library_dir() / name).read_text(encoding="utf-8")
+    value = "road_friction = 0.77"
+    assert value in text
+    assert same_file(name, text, text.replace(value, "road_friction = 0.7700000000001"))
+    assert not same_file(name, text, text.replace(value, "road_friction = 0.7701"))
+    assert not same_file(name, text, text.replace('rule = "manual"', 'rule = "geometric"'))
+    assert not same_file(name, text, text.replace("# Synthetic", "# synthetic", 1))
+    assert not same_file("README.md", "a 0.77", "a 0.7700000000001")

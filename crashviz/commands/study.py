@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -68,6 +69,36 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="local worker processes (default: all cores; 1 = in-process)",
     )
+    p.add_argument(
+        "--clearance-margin",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help=(
+            "count system runs whose outlines came closer than M metres as collisions (near "
+            "misses, delta-v 0), not as avoided (default 0)"
+        ),
+    )
+    p.add_argument(
+        "--poi-samples",
+        type=int,
+        default=1000,
+        metavar="N",
+        help="POI-uncertainty draws per case (default 1000)",
+    )
+    p.add_argument(
+        "--bootstrap",
+        type=int,
+        default=2000,
+        metavar="N",
+        help="bootstrap resamples for the 95 %% intervals of the effectivity (default 2000)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the POI-uncertainty draws and the bootstrap (default 0)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
@@ -79,6 +110,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise UsageError("--workers: must be >= 1")
+    if not (math.isfinite(args.clearance_margin) and args.clearance_margin >= 0.0):
+        raise UsageError(
+            f"--clearance-margin: must be a finite number >= 0 (got {args.clearance_margin})"
+        )
+    if args.poi_samples < 1:
+        raise UsageError(f"--poi-samples: must be >= 1 (got {args.poi_samples})")
+    if args.bootstrap < 1:
+        raise UsageError(f"--bootstrap: must be >= 1 (got {args.bootstrap})")
     if not args.cases and not args.library:
         raise UsageError(
             "no cases: give case files, folders or library case ids, or --library for the "
@@ -105,6 +144,10 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress and sys.stderr.isatty(),
             study_systems=study_systems,
             report=write_report,
+            clearance_margin=args.clearance_margin,
+            poi_samples=args.poi_samples,
+            bootstrap=args.bootstrap,
+            seed=args.seed,
         )
     except StudyError as exc:
         raise UsageError(str(exc)) from None
@@ -114,9 +157,21 @@ def run(args: argparse.Namespace) -> int:
     def f(x):
         return "n/a" if x is None else f"{x:.1f}"
 
+    ci = e.get("ci95") or {}
+    share = ci.get("avoided_share")
+    ci_text = (
+        ""
+        if not share
+        else f" (95 % CI of the avoided share {100 * share[0]:.0f}-{100 * share[1]:.0f} %)"
+    )
+    near = (
+        f", {e['near_miss_remaining']} near misses within {args.clearance_margin:g} m counted as collisions"
+        if args.clearance_margin > 0
+        else ""
+    )
     print(
         f"{summary['cases']} cases, {summary['situations']} situations: avoided {e['avoided']} of "
-        f"{e['collisions']}; mean delta-v {f(m['baseline'])} -> {f(m['system_incl_avoided'])} km/h "
+        f"{e['collisions']}{ci_text}{near}; mean delta-v {f(m['baseline'])} -> {f(m['system_incl_avoided'])} km/h "
         f"(excl. avoided {f(m['system_excl_avoided'])}), reduction {f(e['reduction_pct'])} %; "
         f"{e['sliding_remaining']} remaining collisions slide. Results in {args.out}/",
         file=sys.stderr,

@@ -24,7 +24,10 @@ from crashviz.case import case_files
 from crashviz.casetools import CaseError, load_case
 from crashviz.study.executor import RunSpec, StudyError, execute, read_rows, write_atomic
 from crashviz.study.metrics import (
+    BOOTSTRAP_RESAMPLES,
     SYSTEMS,
+    bootstrap_ci95,
+    clearance_table,
     effectivity,
     pair_situations,
     sensitivity,
@@ -33,6 +36,7 @@ from crashviz.study.metrics import (
 from crashviz.study.runs import make_specs, run_spec
 from crashviz.study.simulation import nominal_parameters
 from crashviz.study.sweep import NOMINAL, Variant, load_sweep
+from crashviz.study.uncertainty import DEFAULT_PLANE_RANGE_DEG, DEFAULT_SAMPLES, poi_uncertainty
 
 __all__ = [
     "RunSpec",
@@ -91,9 +95,12 @@ def _clean(x: Any) -> Any:
 
 
 def _effectivity_block(
-    rows: Sequence[Mapping[str, Any]], systems_: Sequence[str] = SYSTEMS
+    rows: Sequence[Mapping[str, Any]],
+    systems_: Sequence[str] = SYSTEMS,
+    clearance_margin: float = 0.0,
 ) -> dict[str, Any]:
-    return effectivity(pair_situations(rows, systems=systems_)).to_dict()
+    sits = pair_situations(rows, systems=systems_, clearance_margin=clearance_margin)
+    return effectivity(sits, clearance_margin=clearance_margin).to_dict()
 
 
 def _family_systems(study_systems: Sequence[str]) -> dict[str, tuple[str, ...]]:
@@ -109,11 +116,22 @@ def build_summary(
     cases: Sequence[Any],
     variants: Sequence[Variant] = (NOMINAL,),
     study_systems: Sequence[str] = systems.DEFAULT_STUDY,
+    *,
+    clearance_margin: float = 0.0,
+    poi_samples: int = DEFAULT_SAMPLES,
+    poi_plane_range_deg: float = DEFAULT_PLANE_RANGE_DEG,
+    bootstrap: int = BOOTSTRAP_RESAMPLES,
+    seed: int = 0,
 ) -> dict[str, Any]:
     """The summary.json document (the contract keys plus details) from the run table.
 
     ``effectivity`` is over the first system family of ``study_systems`` (the paper's CMS by
     default); with more than one family, ``effectivity_by_family`` has the same block for each.
+    ``effectivity.ci95`` holds accident-level bootstrap intervals (``bootstrap`` resamples,
+    ``seed``); ``clearance`` lists every avoided situation's closest approach, and runs closer
+    than ``clearance_margin`` [m] count as collisions; ``poi_uncertainty`` is
+    :func:`crashviz.study.uncertainty.poi_uncertainty` over the cases (``poi_samples`` draws
+    per case, planes within +-``poi_plane_range_deg``, ``seed``).
     """
     # Group once: a sweep of V variants then costs O(rows), not O(V x rows).
     by_variant: dict[str, list[Mapping[str, Any]]] = {}
@@ -121,7 +139,12 @@ def build_summary(
         by_variant.setdefault(str(r.get("variant")), []).append(r)
     fams = _family_systems(study_systems)
     headline = next(iter(fams.values()), SYSTEMS)
-    nominal = _effectivity_block(by_variant.get(NOMINAL.name, []), headline)
+    nominal_rows = by_variant.get(NOMINAL.name, [])
+    nominal = _effectivity_block(nominal_rows, headline, clearance_margin)
+    nominal_sits = pair_situations(
+        nominal_rows, systems=headline, clearance_margin=clearance_margin
+    )
+    nominal["ci95"] = bootstrap_ci95(nominal_sits, resamples=bootstrap, seed=seed)
     sens = sensitivity(sensitivity_points(rows))
     failed = [r for r in rows if r.get("error")]
     summary: dict[str, Any] = {
@@ -131,6 +154,13 @@ def build_summary(
         "failed_runs": len(failed),
         "effectivity": nominal,
         "sensitivity": sens,
+        "poi_uncertainty": poi_uncertainty(
+            cases, samples=poi_samples, plane_range_deg=poi_plane_range_deg, seed=seed
+        ),
+        "clearance": {
+            "margin_m": float(clearance_margin),
+            "avoided": clearance_table(nominal_sits),
+        },
         "parameters": nominal_parameters(),
         "definitions": {
             "situation": "one system run (CMS in vehicle 1 or in vehicle 2) of one case, paired with the case's baseline",
@@ -140,7 +170,11 @@ def build_summary(
             "delta_v_total": "magnitude of the vector sum of a vehicle's delta-v over all its impacts, secondary ones of the post-crash phase included (reported alongside)",
             "system_incl_avoided": "avoided situations count as 0 km/h",
             "reduction_pct": "100 * (1 - system_incl_avoided / baseline)",
+            "sensitivity": "the library's manual POIs are SYNTHETIC: the geometric rule's POI moved 0.1-0.6 m in a random direction and its plane turned by up to 8 deg (crashviz.casegen); manual-vs-rule deviations therefore measure that perturbation, not a reconstruction error (poi_uncertainty is the measure of the rule's sensitivity)",
             "sensitivity_split": "by the manual reconstruction's impact type (full or sliding)",
+            "near_miss": "a system run without contact whose outlines came closer than clearance.margin_m: counted as a collision with delta-v 0 (not avoided)",
+            "ci95": "percentile bootstrap over accidents (cases whose baseline collides, each with all its situations), resampled with replacement",
+            "per_accident": "accidents = cases whose baseline collides; avoided by the system in each vehicle, in either, in both",
             "casualties": "expected MAIS3+ occupants, one occupant per vehicle, summed over situations; avoided = 0",
             "separating_remaining": "remaining contacts without impulse (grazes): delta-v 0, counted as contacts, not avoided",
         },
@@ -148,7 +182,7 @@ def build_summary(
     summary["systems"] = list(study_systems)
     if len(fams) > 1:
         summary["effectivity_by_family"] = {
-            fam: _effectivity_block(by_variant.get(NOMINAL.name, []), names)
+            fam: _effectivity_block(nominal_rows, names, clearance_margin)
             for fam, names in fams.items()
         }
     if failed:
@@ -161,7 +195,9 @@ def build_summary(
                 "params": dict(v.params),
                 "effectivity": {
                     k: val
-                    for k, val in _effectivity_block(by_variant.get(v.name, []), headline).items()
+                    for k, val in _effectivity_block(
+                        by_variant.get(v.name, []), headline, clearance_margin
+                    ).items()
                     if k
                     in (
                         "situations",
@@ -174,6 +210,7 @@ def build_summary(
                         "mean_delta_v_total_kmh",
                         "reduction_total_pct",
                         "casualties",
+                        "near_miss_remaining",
                     )
                 },
             }
@@ -205,6 +242,10 @@ def run_study(
     report: ReportWriter | None = None,
     pool: Any = None,
     study_systems: Sequence[str] = systems.DEFAULT_STUDY,
+    clearance_margin: float = 0.0,
+    poi_samples: int = DEFAULT_SAMPLES,
+    bootstrap: int = BOOTSTRAP_RESAMPLES,
+    seed: int = 0,
 ) -> dict[str, Any]:
     """Run the study and write its outputs to ``out_dir``; returns the summary.
 
@@ -226,7 +267,16 @@ def run_study(
         progress=progress,
         pool=pool,
     )
-    summary = build_summary(rows, cases, variants, study_systems)
+    summary = build_summary(
+        rows,
+        cases,
+        variants,
+        study_systems,
+        clearance_margin=clearance_margin,
+        poi_samples=poi_samples,
+        bootstrap=bootstrap,
+        seed=seed,
+    )
     write_runs_csv(out / "runs.csv", rows)
     if report is not None:
         report(out, summary, rows, cases)

@@ -27,6 +27,13 @@ Definitions (docs/study.md explains them with the paper's numbers):
   ``reduction_total_pct`` are the same over the total delta-v (the magnitude of the vector sum
   over every impact of a vehicle, secondary impacts of the post-crash phase included), reported
   alongside; ``multi_impact_remaining`` counts remaining collisions with more than one impact.
+* ``clearance_margin`` [m] (``--clearance-margin``, default 0): a system run without contact whose
+  outlines came closer than the margin is a *near miss* and counts as a collision with delta-v 0
+  (``near_miss_remaining``): plain rectangles without mirrors or bumpers, and a reconstruction
+  with its own uncertainty, cannot resolve millimetres, so an avoidance by less than the margin
+  is not claimed. ``per_accident`` counts accidents (cases) rather than situations: avoided by the
+  system in vehicle 1, in vehicle 2, in either, in both. ``ci95`` (:func:`bootstrap_ci95`) gives
+  accident-level bootstrap intervals of the headline numbers.
 * Sensitivity: per case with a manual POI/CP, the manual reconstruction and the geometric rule are
   applied to the same collision configuration. Per case and vehicle: the POI distance and
   ``|dv_manual - dv_geometric|``. The full/sliding split follows the *manual* reconstruction's
@@ -96,15 +103,24 @@ class Situation:
     baseline_dv_total: tuple[float, float] = (float("nan"), float("nan"))
     dv_total: tuple[float, float] = (float("nan"), float("nan"))
     impacts: int = 0
+    clearance: float = float("nan")
+    near_miss: bool = False
 
 
 def pair_situations(
-    rows: Iterable[Row], *, variant: str | None = None, systems: Iterable[str] = SYSTEMS
+    rows: Iterable[Row],
+    *,
+    variant: str | None = None,
+    systems: Iterable[str] = SYSTEMS,
+    clearance_margin: float = 0.0,
 ) -> list[Situation]:
     """Pair each row of ``systems`` with the baseline row of the same case and variant.
 
     Rows with an ``error`` and system rows without a baseline are skipped (a half-finished sweep
     still gives metrics over what is complete). ``variant`` selects one variant (None: all).
+    A system run without contact whose outlines came closer than ``clearance_margin`` [m] is a
+    *near miss*: it counts as a collision (not avoided) with delta-v 0, like a graze (rows
+    without ``min_clearance_m``, written before it existed, are never near misses).
     """
     base: dict[tuple[str, str], Row] = {}
     runs: list[Row] = []
@@ -122,6 +138,8 @@ def pair_situations(
         if b is None:
             continue
         hit = bool(r["collision"])
+        clearance = _f(r.get("min_clearance_m")) if not hit else 0.0
+        near = (not hit) and clearance < clearance_margin  # NaN (unknown) compares False
         out.append(
             Situation(
                 variant=r["variant"],
@@ -139,6 +157,8 @@ def pair_situations(
                 baseline_dv_total=_total(b),
                 dv_total=_total(r) if hit else (0.0, 0.0),
                 impacts=int(r.get("impacts") or 0) if hit else 0,
+                clearance=clearance,
+                near_miss=near,
             )
         )
     return out
@@ -169,6 +189,9 @@ class Effectivity:
     mean_delta_v_total_kmh: dict[str, float] = field(default_factory=dict)
     reduction_total_pct: float = float("nan")
     multi_impact_remaining: int = 0
+    near_miss_remaining: int = 0
+    clearance_margin_m: float = 0.0
+    per_accident: dict[str, Any] = field(default_factory=dict)
     casualties: dict[str, dict[str, float]] = field(default_factory=dict)
     by_system: dict[str, dict[str, float]] = field(default_factory=dict)
     by_family: dict[str, dict[str, float]] = field(default_factory=dict)
@@ -184,7 +207,7 @@ def _nanmean(x: np.ndarray) -> float:
 def _core(sits: Sequence[Situation], aggregate: Aggregate) -> dict[str, Any]:
     sits = [s for s in sits if s.baseline_collision]
     n = len(sits)
-    hit = np.array([s.collision for s in sits], dtype=bool)
+    hit = np.array([s.collision or s.near_miss for s in sits], dtype=bool)
     bdv = np.array([s.baseline_dv for s in sits], dtype=float).reshape(-1, 2)
     sdv = np.array([s.dv for s in sits], dtype=float).reshape(-1, 2)
     base = situation_delta_v(bdv[:, 0], bdv[:, 1], aggregate)
@@ -207,6 +230,7 @@ def _core(sits: Sequence[Situation], aggregate: Aggregate) -> dict[str, Any]:
         },
         "reduction_total_pct": 100.0 * (1.0 - incl_t / bt) if bt > 0 else float("nan"),
         "multi_impact_remaining": int(sum(s.impacts > 1 for s in sits if s.collision)),
+        "near_miss_remaining": int(sum(s.near_miss for s in sits)),
         "situations": n,
         "collisions": n,
         "avoided": int(n - hit.sum()),
@@ -227,6 +251,7 @@ def effectivity(
     *,
     aggregate: Aggregate = "mean",
     curves: tuple[str, ...] = DEFAULT_CURVES,
+    clearance_margin: float = 0.0,
 ) -> Effectivity:
     """Effectivity metrics of paired situations (see the module docstring for definitions).
 
@@ -238,7 +263,10 @@ def effectivity(
     core = _core(situations, aggregate)
     valid = [s for s in situations if s.baseline_collision]
     bdv = np.array([s.baseline_dv for s in valid]).reshape(-1, 2)
-    sdv = np.array([s.dv if s.collision else (np.nan, np.nan) for s in valid]).reshape(-1, 2)
+    # a near miss is counted as a collision with delta-v 0: no injury risk to add
+    sdv = np.array(
+        [s.dv if s.collision else (0.0, 0.0) if s.near_miss else (np.nan, np.nan) for s in valid]
+    ).reshape(-1, 2)
     btype = classify_impact(np.array([s.baseline_pdof for s in valid]).reshape(-1, 2))
     stype = classify_impact(np.array([s.pdof for s in valid]).reshape(-1, 2))
     cb = expected_casualties(bdv, btype, curves)
@@ -282,10 +310,139 @@ def effectivity(
         mean_delta_v_total_kmh=core["mean_delta_v_total_kmh"],
         reduction_total_pct=core["reduction_total_pct"],
         multi_impact_remaining=core["multi_impact_remaining"],
+        near_miss_remaining=core["near_miss_remaining"],
+        clearance_margin_m=float(clearance_margin),
+        per_accident=per_accident(situations),
         casualties=casualties,
         by_system=by_system,
         by_family=by_family,
     )
+
+
+def _accidents(situations: Sequence[Situation]) -> dict[tuple[str, str], list[Situation]]:
+    """Situations grouped by accident (variant, case) -- only accidents whose baseline collides."""
+    out: dict[tuple[str, str], list[Situation]] = {}
+    for s in situations:
+        if s.baseline_collision:
+            out.setdefault((s.variant, s.case_id), []).append(s)
+    return out
+
+
+def per_accident(situations: Sequence[Situation]) -> dict[str, Any]:
+    """Counts per accident (a case whose baseline collides) rather than per situation.
+
+    ``avoided_by``: per system, the accidents that system avoids; ``avoided_by_either``: those
+    at least one of the systems avoids (e.g. the CMS in vehicle 1 or in vehicle 2);
+    ``avoided_by_both``: those every one of them avoids; ``avoided_by_none``: the rest. A near
+    miss (see :func:`pair_situations`) does not avoid.
+    """
+    acc = _accidents(situations)
+    names = sorted({s.system for sits in acc.values() for s in sits})
+
+    def avoided(s: Situation) -> bool:
+        return not (s.collision or s.near_miss)
+
+    by = {
+        n: sum(any(s.system == n and avoided(s) for s in sits) for sits in acc.values())
+        for n in names
+    }
+    either = sum(any(avoided(s) for s in sits) for sits in acc.values())
+    both = sum(
+        all(any(s.system == n and avoided(s) for s in sits) for n in names) for sits in acc.values()
+    )
+    return {
+        "accidents": len(acc),
+        "systems": names,
+        "avoided_by": by,
+        "avoided_by_either": either,
+        "avoided_by_both": both,
+        "avoided_by_none": len(acc) - either,
+    }
+
+
+BOOTSTRAP_RESAMPLES = 2000
+"""Default number of bootstrap resamples for :func:`bootstrap_ci95`."""
+
+
+def bootstrap_ci95(
+    situations: Sequence[Situation],
+    *,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = 0,
+    aggregate: Aggregate = "mean",
+) -> dict[str, Any]:
+    """Percentile-bootstrap 95 % intervals of the headline effectivity numbers.
+
+    The resampling unit is the *accident* (a case whose baseline collides, with all its
+    situations), not the situation: the two situations of one accident share the same crash and
+    are not independent, so resampling situations would understate the spread. Each of
+    ``resamples`` replicates draws as many accidents as there are, with replacement
+    (``numpy.random.default_rng(seed)``), and recomputes the avoided share, the mean delta-v of
+    the baseline and of the system (including and excluding avoided situations) and the reduction
+    exactly as :func:`effectivity` does; the interval is the 2.5-97.5 % percentile range. Keys:
+    ``avoided_share`` [0-1], ``mean_delta_v_kmh_baseline``,
+    ``mean_delta_v_kmh_system_incl_avoided``, ``mean_delta_v_kmh_system_excl_avoided`` [km/h],
+    ``reduction_pct``, each ``[lo, hi]`` (None without accidents), plus ``resamples``, ``seed``,
+    ``unit`` and ``accidents``.
+    """
+    acc = list(_accidents(situations).values())
+    k = len(acc)
+    meta = {"resamples": int(resamples), "seed": int(seed), "unit": "accident", "accidents": k}
+    keys = (
+        "avoided_share",
+        "mean_delta_v_kmh_baseline",
+        "mean_delta_v_kmh_system_incl_avoided",
+        "mean_delta_v_kmh_system_excl_avoided",
+        "reduction_pct",
+    )
+    if k == 0 or resamples < 1:
+        return {**{key: None for key in keys}, **meta}
+    # per accident: situations, collisions remaining, and the delta-v sums of _core
+    n = np.zeros(k)
+    rem = np.zeros(k)
+    base = np.zeros(k)
+    sys_sum = np.zeros(k)
+    for j, sits in enumerate(acc):
+        for s in sits:
+            hit = s.collision or s.near_miss
+            n[j] += 1
+            rem[j] += hit
+            base[j] += float(situation_delta_v(*s.baseline_dv, aggregate))
+            sys_sum[j] += float(situation_delta_v(*s.dv, aggregate)) if hit else 0.0
+    rng = np.random.default_rng(seed)
+    w = rng.multinomial(k, np.full(k, 1.0 / k), size=int(resamples)).astype(float)  # (B, K)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tot = w @ n
+        stats = {
+            "avoided_share": 1.0 - (w @ rem) / tot,
+            "mean_delta_v_kmh_baseline": ms_to_kmh((w @ base) / tot),
+            "mean_delta_v_kmh_system_incl_avoided": ms_to_kmh((w @ sys_sum) / tot),
+            "mean_delta_v_kmh_system_excl_avoided": ms_to_kmh((w @ sys_sum) / (w @ rem)),
+            "reduction_pct": 100.0 * (1.0 - (w @ sys_sum) / (w @ base)),
+        }
+    out: dict[str, Any] = {}
+    for key, v in stats.items():
+        v = v[np.isfinite(v)]
+        out[key] = [float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))] if v.size else None
+    return {**out, **meta}
+
+
+def clearance_table(situations: Sequence[Situation]) -> list[dict[str, Any]]:
+    """Every situation the system avoided or nearly avoided (a near miss), closest first:
+    ``case_id``, ``system``, ``variant``, ``min_clearance_m`` (None if unknown) and
+    ``near_miss`` (counted as a collision under the margin)."""
+    out = [
+        {
+            "case_id": s.case_id,
+            "system": s.system,
+            "variant": s.variant,
+            "min_clearance_m": s.clearance if np.isfinite(s.clearance) else None,
+            "near_miss": s.near_miss,
+        }
+        for s in situations
+        if s.baseline_collision and not s.collision
+    ]
+    return sorted(out, key=lambda r: (r["min_clearance_m"] is None, r["min_clearance_m"] or 0.0))
 
 
 def delta_v_cdfs(situations: Sequence[Situation]) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -11,8 +11,9 @@ Row columns (speeds m/s, times s on the case time axis, angles deg only where na
 * simulation rows: ``collision`` (bool), ``sliding``, ``separating``, ``delta_v_1/2``,
   ``impact_speed_1/2``, ``pdof_deg_1/2``, ``energy_loss`` [J], ``poi_x/poi_y`` [m],
   ``contact_plane_angle_deg``, ``collision_time``, ``trigger_time``, ``brake_time``,
-  ``min_distance`` [m] (None where the simulation does not say), plus the variant's parameters
-  as ``p_<name>`` columns
+  ``min_clearance_m`` / ``min_clearance_time`` (runs without collision: the smallest gap between
+  the outlines [m] and when [s]; None after a collision), plus the variant's parameters as
+  ``p_<name>`` columns
 * sensitivity rows: ``sliding_manual``, ``sliding_geometric``, ``poi_distance_m``,
   ``delta_v_manual_1/2``, ``delta_v_geometric_1/2``, ``contact_plane_dev_deg``
 """

@@ -154,6 +154,8 @@ def result_row(res: Any) -> dict[str, Any]:
             delta_v_total_1=None,
             delta_v_total_2=None,
             impacts=0,
+            min_clearance_m=_f(res.clearance[0]) if res.clearance is not None else None,
+            min_clearance_time=_f(res.clearance[1]) if res.clearance is not None else None,
         )
     if res.collision:
         total = res.delta_v_total()
