@@ -72,11 +72,18 @@ def _figure(width: float = 6.4, height: float = 4.0) -> Figure:
 
 
 def figure_sensitivity(points: Sequence[SensitivityPoint]) -> Figure:
-    """Paper Fig. 6: |delta-v deviation| [km/h] over POI distance [m], panels full and sliding.
+    """The layout of the paper's Fig. 6 -- |delta-v deviation| [km/h] over POI distance [m],
+    panels full and sliding -- for the study's manual-contact cases. On the shipped library the
+    manual POIs are synthetic perturbations of the rule, and the title says so.
 
     One marker per case and vehicle; the split follows the manual reconstruction's impact type.
     """
-    fig = _figure(9.0, 3.8)
+    fig = _figure(9.0, 4.1)
+    fig.suptitle(
+        "Manual POI/CP vs the geometric rule (library: synthetic perturbations of the rule, "
+        "not reconstructions)",
+        fontsize=10,
+    )
     axes = fig.subplots(1, 2, sharey=True)
     ymax = max([ms_to_kmh(p.abs_dev) for p in points] + [1.0]) * 1.1
     xmax = max([p.poi_distance_m for p in points] + [0.1]) * 1.1
@@ -103,6 +110,37 @@ def figure_sensitivity(points: Sequence[SensitivityPoint]) -> Figure:
         if pts:
             ax.legend(loc="upper left", frameon=False)
     axes[0].set_ylabel("|delta-v manual - geometric| [km/h]")
+    return fig
+
+
+def figure_poi_uncertainty(per_case: Sequence[Mapping[str, Any]]) -> Figure:
+    """Per case and vehicle the 5-95 % range of delta-v [km/h] over POIs drawn from the overlap
+    (line), its median (dot) and the geometric rule's value (cross), sorted by the range's width
+    and coloured by the rule's impact type."""
+    items = [
+        (p, i)
+        for p in per_case
+        if p.get("impact") in ("full", "sliding") and p.get("samples")
+        for i in (0, 1)
+    ]
+    items.sort(key=lambda t: t[0]["width_kmh"][t[1]])
+    fig = _figure(7.5, max(3.0, 0.16 * len(items) + 1.2))
+    ax = fig.subplots()
+    for y, (p, i) in enumerate(items):
+        color = SLIDING_COLOR if p["impact"] == "sliding" else FULL_COLOR
+        ax.plot([p["p05_kmh"][i], p["p95_kmh"][i]], [y, y], color=color, lw=2.2, alpha=0.8)
+        ax.plot(p["median_kmh"][i], y, "o", color=color, ms=3.5)
+        ax.plot(p["rule_delta_v_kmh"][i], y, "x", color="#222222", ms=4)
+    ax.set_yticks(range(len(items)))
+    ax.set_yticklabels([f"{p['case_id'][:2]} v{i + 1}" for p, i in items], fontsize=6)
+    ax.set_xlabel("delta-v [km/h]: 5-95 % range over POIs and planes drawn in the overlap")
+    ax.set_ylim(-1, max(len(items), 1))
+    ax.grid(True, axis="x", alpha=0.3)
+    for label, color in (("full (rule)", FULL_COLOR), ("sliding (rule)", SLIDING_COLOR)):
+        ax.plot([], [], color=color, lw=2.2, label=label)
+    ax.plot([], [], "x", color="#222222", label="geometric rule")
+    ax.legend(loc="lower right", frameon=False, fontsize=8)
+    ax.set_title("POI uncertainty per case and vehicle (sorted by width)", fontsize=10)
     return fig
 
 
@@ -316,13 +354,31 @@ def _findings(summary: Mapping[str, Any]) -> str:
         f"{esc(e['collisions'] - e['avoided'])} remaining collisions, {esc(e['sliding_remaining'])} of which slide "
         "(paper: 20 of 32, 31.8 to 8.8 km/h, 72 %, 22.9 km/h, 4 of 10).",
     ]
+    ci = e.get("ci95") or {}
+    if ci.get("avoided_share"):
+        lo, hi = ci["avoided_share"]
+        r = ci.get("reduction_pct") or [None, None]
+        items.append(
+            f"With {esc(ci['accidents'])} accidents the numbers are uncertain: the 95 % bootstrap "
+            f"interval of the avoided share is {_fmt(100 * lo, 0)}-{_fmt(100 * hi, 0)} % and of the "
+            f"reduction {_fmt(r[0], 0)}-{_fmt(r[1], 0)} % (resampling accidents)."
+        )
+    u = summary.get("poi_uncertainty") or {}
+    if u.get("full") and u.get("sliding"):
+        items.append(
+            "Where in the overlap the POI lies matters: over POIs drawn from the overlap and planes "
+            f"within {esc(u.get('method', {}).get('contact_plane', ''))}, each vehicle's 5-95 % "
+            f"delta-v range is {_fmt(u['full']['mean_width_kmh'])} km/h wide on average in full "
+            f"impacts (max {_fmt(u['full']['max_width_kmh'])}) and {_fmt(u['sliding']['mean_width_kmh'])} "
+            f"km/h in sliding impacts (max {_fmt(u['sliding']['max_width_kmh'])}); read the "
+            "remaining system delta-v against this spread."
+        )
     if s["full"]["cases"] or s["sliding"]["cases"]:
         items.append(
-            "The geometric POI rule, which the effectivity study must use, deviates from the manual "
-            f"reconstructions by {_fmt(s['full']['mean_abs_delta_v_dev_kmh'])} km/h on average in full impacts "
-            f"(max {_fmt(s['full']['max_abs_delta_v_dev_kmh'])}) and {_fmt(s['sliding']['mean_abs_delta_v_dev_kmh'])} "
-            f"km/h in sliding impacts (max {_fmt(s['sliding']['max_abs_delta_v_dev_kmh'])}); read the remaining "
-            "system delta-v against this error, as the paper's conclusion does (paper: 2.13 and 9.56 km/h)."
+            "The manual-vs-rule comparison below is over the study's manual-contact cases; on the "
+            "shipped library their manual POIs are synthetic perturbations of the rule, so it "
+            "measures that perturbation, not the rule's error, and is not comparable to the "
+            "paper's Fig. 6."
         )
     cas = e.get("casualties", {})
     red = [v["reduction_pct"] for v in cas.values() if v.get("reduction_pct") is not None]
@@ -361,48 +417,104 @@ def _header(summary: Mapping[str, Any]) -> list[str]:
     ]
 
 
+def _ci(e: Mapping[str, Any], key: str, scale: float = 1.0, digits: int = 1) -> Markup:
+    """A bootstrap interval of ``effectivity.ci95`` as "lo-hi", or a dash."""
+    v = (e.get("ci95") or {}).get(key)
+    if not v:
+        return DASH
+    return Markup(f"{_fmt(scale * v[0], digits)}&ndash;{_fmt(scale * v[1], digits)}")
+
+
 def _headline(e: Mapping[str, Any]) -> list[str]:
-    """The headline effectivity numbers next to the paper's."""
+    """The headline effectivity numbers with their bootstrap intervals, next to the paper's."""
     m = e["mean_delta_v_kmh"]
+    ci = e.get("ci95") or {}
+    share = e["avoided"] / e["collisions"] if e["collisions"] else float("nan")
     return [
         "<h2>Effectivity (nominal system)</h2>",
         _table(
-            ["metric", "this study", "paper"],
+            ["metric", "this study", "95 % interval", "paper"],
             [
-                ["accidents avoided", f"{e['avoided']} of {e['collisions']}", PAPER["avoided"]],
-                ["mean delta-v, baseline [km/h]", _fmt(m["baseline"]), _fmt(PAPER["baseline"])],
+                [
+                    "situations avoided",
+                    f"{e['avoided']} of {e['collisions']} ({_fmt(100 * share, 0)} %)",
+                    Markup(f"{_ci(e, 'avoided_share', 100.0, 0)} %"),
+                    PAPER["avoided"],
+                ],
+                [
+                    "mean delta-v, baseline [km/h]",
+                    _fmt(m["baseline"]),
+                    _ci(e, "mean_delta_v_kmh_baseline"),
+                    _fmt(PAPER["baseline"]),
+                ],
                 [
                     "mean delta-v, system incl. avoided as 0 [km/h]",
                     _fmt(m["system_incl_avoided"]),
+                    _ci(e, "mean_delta_v_kmh_system_incl_avoided"),
                     _fmt(PAPER["system_incl_avoided"]),
                 ],
                 [
                     "mean delta-v, system excl. avoided [km/h]",
                     _fmt(m["system_excl_avoided"]),
+                    _ci(e, "mean_delta_v_kmh_system_excl_avoided"),
                     _fmt(PAPER["system_excl_avoided"]),
                 ],
                 [
                     "reduction of mean delta-v [%]",
                     _fmt(e["reduction_pct"]),
+                    _ci(e, "reduction_pct"),
                     _fmt(PAPER["reduction_pct"], 0),
                 ],
                 [
                     "remaining collisions that slide",
                     f"{e['sliding_remaining']} of {e['collisions'] - e['avoided']}",
+                    DASH,
                     PAPER["sliding_remaining"],
                 ],
                 [
                     "remaining contacts without impulse (grazes)",
                     f"{e.get('separating_remaining', 0)} of {e['collisions'] - e['avoided']}",
                     DASH,
+                    DASH,
                 ],
-                *_total_rows(e),
+                [
+                    f"near misses (closer than {_fmt(e.get('clearance_margin_m', 0.0), 2)} m), "
+                    "counted as collisions",
+                    e.get("near_miss_remaining", 0),
+                    DASH,
+                    DASH,
+                ],
+                *[[*r[:2], DASH, *r[2:]] for r in _total_rows(e)],
             ],
         ),
+        "<p class='note'>95 % intervals: percentile bootstrap over accidents "
+        f"({esc(ci.get('resamples', '?'))} resamples, seed {esc(ci.get('seed', '?'))}); an accident's "
+        "situations are resampled together, since they share one crash.</p>",
+        *_per_accident(e),
         "<p class='note'>Delta-v above is the first impact's, as in the paper. The rows marked "
         "<em>all impacts</em> use each vehicle's total delta-v (the vector sum over the first "
         "impact and the secondary impacts of the post-crash phase); they depend on the post-crash "
         "assumptions (wheel states, obstacles).</p>",
+    ]
+
+
+def _per_accident(e: Mapping[str, Any]) -> list[str]:
+    """Counts per accident: avoided by the system in each vehicle, in either, in both."""
+    a = e.get("per_accident") or {}
+    if not a.get("accidents"):
+        return []
+    names = list(a.get("systems", []))
+    rows = [
+        [systems.get(n).label if n in systems.names() else n, a["avoided_by"][n]] for n in names
+    ]
+    rows += [
+        ["in either", a["avoided_by_either"]],
+        ["in both", a["avoided_by_both"]],
+        ["in neither", a["avoided_by_none"]],
+    ]
+    return [
+        f"<p>Per accident ({esc(a['accidents'])} accidents, each giving one situation per system):</p>",
+        _table(["accidents avoided by", "count"], rows),
     ]
 
 
@@ -548,10 +660,16 @@ def _effectivity_by_family(summary: Mapping[str, Any]) -> list[str]:
 def _sensitivity(s: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
     """Manual vs geometric POI/CP per impact type, next to the paper's, and its Fig. 6."""
     parts = [
-        "<h2>Sensitivity to the point of impact and contact plane</h2>",
+        "<h2>Manual POI/CP vs the geometric rule</h2>",
         "<p>For each case with a manually placed POI/CP, delta-v with the manual placement "
         "(reference) vs with the geometric rule (test) at the same collision configuration. The "
-        "split follows the manual reconstruction's impact type; the deviation is per vehicle.</p>",
+        "split follows the manual reconstruction's impact type; the deviation is per vehicle. "
+        "<strong>On the shipped library the manual POIs are synthetic</strong>: the rule's POI "
+        "moved 0.1-0.6 m in a random direction, its plane turned up to 8 deg. The rows below then "
+        "measure that perturbation, not the error of the rule against real reconstructions, "
+        "which is what the paper's Fig. 6 measures; the paper's numbers are not shown beside "
+        "them for that reason (paper, 16 reconstructed CEDATU cases: mean deviation 2.13 km/h "
+        "full, 9.56 km/h sliding). The POI-uncertainty section is the measure to use.</p>",
         _table(
             [
                 "impact type",
@@ -562,33 +680,91 @@ def _sensitivity(s: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
                 "max |delta-v dev.| [km/h]",
             ],
             [
-                row
+                [
+                    split,
+                    "this study",
+                    s[split]["cases"],
+                    *(_fmt(s[split][k], 2) for k in _SENS_KEYS),
+                ]
                 for split in ("full", "sliding")
-                for row in (
-                    [
-                        split,
-                        "this study",
-                        s[split]["cases"],
-                        *(_fmt(s[split][k], 2) for k in _SENS_KEYS),
-                    ],
-                    [
-                        "",
-                        Markup("<span class='note'>paper</span>"),
-                        PAPER[split]["cases"],
-                        *(_fmt(PAPER[split][k], 2) for k in _SENS_KEYS),
-                    ],
-                )
             ],
             cls="sens",
         ),
     ]
     if "sensitivity" in figures:
         parts.append(
-            f"<figure>{figures['sensitivity']}<figcaption>Paper Fig. 6: change of delta-v against "
-            "the distance between the manual and the geometric POI, per case and vehicle (filled: "
-            "vehicle 1, open: vehicle 2).</figcaption></figure>"
+            f"<figure>{figures['sensitivity']}<figcaption>In the layout of the paper's Fig. 6: "
+            "change of delta-v against the distance between the manual and the geometric POI, per "
+            "case and vehicle (filled: vehicle 1, open: vehicle 2). On the library the manual POIs "
+            "are synthetic perturbations of the rule.</figcaption></figure>"
         )
     return parts
+
+
+def _poi_uncertainty(summary: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
+    """The spread of delta-v over POIs and planes drawn in the overlap, per impact type and case."""
+    u = summary.get("poi_uncertainty")
+    if not u:
+        return []
+    meth = u.get("method", {})
+    parts = [
+        "<h2>POI uncertainty</h2>",
+        f"<p>For every case: {esc(meth.get('samples_per_case', '?'))} POIs drawn "
+        f"{esc(meth.get('poi', ''))}, contact planes {esc(meth.get('contact_plane', ''))} (seed "
+        f"{esc(meth.get('seed', '?'))}), each run through the impact model with the case's "
+        "restitution and friction. Per impact type (the rule's): the width of each vehicle's "
+        "5-95 % delta-v range and the share of draws whose impact type differs from the rule's.</p>",
+        _table(
+            [
+                "impact type",
+                "cases",
+                "mean width [km/h]",
+                "max width [km/h]",
+                "mean share of draws changing type",
+            ],
+            [
+                [
+                    k,
+                    u[k]["cases"],
+                    _fmt(u[k]["mean_width_kmh"]),
+                    _fmt(u[k]["max_width_kmh"]),
+                    _fmt(u[k]["mean_type_changed_share"], 2),
+                ]
+                for k in ("full", "sliding")
+            ],
+        ),
+    ]
+    if "poi_uncertainty" in figures:
+        parts.append(
+            f"<figure>{figures['poi_uncertainty']}<figcaption>Per case and vehicle: 5-95 % range of "
+            "delta-v over the draws (line), median (dot), the geometric rule's value (cross); "
+            "colour: the rule's impact type.</figcaption></figure>"
+        )
+    return parts
+
+
+def _clearance(summary: Mapping[str, Any]) -> list[str]:
+    """Every avoided (or nearly avoided) situation with its closest approach."""
+    c = summary.get("clearance")
+    if not c or not c.get("avoided"):
+        return []
+    margin = c.get("margin_m", 0.0)
+    rows = [
+        [
+            r["case_id"],
+            systems.get(r["system"]).label if r["system"] in systems.names() else r["system"],
+            _fmt(None if r["min_clearance_m"] is None else 1000.0 * r["min_clearance_m"], 0),
+            "near miss: counted as collision" if r["near_miss"] else "avoided",
+        ]
+        for r in c["avoided"]
+    ]
+    return [
+        "<h2>Clearance of the avoided situations</h2>",
+        f"<p>The smallest gap between the two outlines (plain rectangles) over each run the system "
+        f"did not collide in, closest first. Runs closer than the clearance margin "
+        f"({_fmt(margin, 2)} m, <code>--clearance-margin</code>) count as collisions.</p>",
+        _table(["case", "system", "min. clearance [mm]", "counted as"], rows, cls="cases"),
+    ]
 
 
 _SWEEP_ROWS = 200
@@ -682,6 +858,8 @@ def render_html(
         _casualties(e, system),
         _effectivity_figures(figures, system),
         _effectivity_by_family(summary),
+        _poi_uncertainty(summary, figures),
+        _clearance(summary),
         _sensitivity(summary["sensitivity"], figures),
         _sweep(summary, figures),
         _cases(case_rows, study_systems(summary)),
@@ -813,6 +991,11 @@ def write_report(
             "avoided_by_family",
         ),
     }
+    per_case = (summary.get("poi_uncertainty") or {}).get("per_case")
+    if per_case:
+        svgs["poi_uncertainty"] = save_figure(
+            figure_poi_uncertainty(per_case), fig_dir, "poi_uncertainty"
+        )
     if summary.get("sweep"):
         f = figure_sweep(summary["sweep"])
         if f is not None:

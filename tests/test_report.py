@@ -240,7 +240,9 @@ def test_a_study_with_the_fcw_reports_it_by_system_and_per_case(tmp_path):
             f"{e['reduction_pct']:.1f}",
         ]
     # the headline stays the paper's CMS: its family row repeats the headline numbers
-    assert s["effectivity_by_family"]["cms"] == s["effectivity"]
+    # (the bootstrap intervals are computed for the headline only)
+    headline = {k: v for k, v in s["effectivity"].items() if k != "ci95"}
+    assert s["effectivity_by_family"]["cms"] == headline
     assert "four situations (CMS in vehicle 1, CMS in vehicle 2, FCW in vehicle 1, FCW in" in page
 
 

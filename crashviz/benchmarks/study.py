@@ -6,6 +6,9 @@
   long-lived service or a sweep; pool start-up is reported separately). Target: <= 2 s on 2 cores.
 * ``library_study_serial_s``: the same in one process (no pool).
 * ``library_study_report_s``: figures and report.html for that study (matplotlib).
+* ``poi_uncertainty_s``: the summary's POI uncertainty alone (1000 draws per library case
+  through the batch impact kernel; part of ``library_study_s``). Target: well under 1 s.
+* ``bootstrap_ci_s``: the summary's bootstrap intervals alone (2000 resamples of the accidents).
 * ``pool_startup_s``: creating the process pool and running one trivial task on each worker.
 * ``sweep_sims_per_s``: forward simulations per second in a random sweep over the library
   (CMS and sensor parameters, speed scaling), pool of all cores, streamed to disk.
@@ -25,8 +28,10 @@ from crashviz.case import library_dir
 from crashviz.report import write_report
 from crashviz.study import build_summary, load_study_cases, run_study
 from crashviz.study.executor import execute, write_atomic
+from crashviz.study.metrics import bootstrap_ci95, pair_situations
 from crashviz.study.runs import make_specs, run_spec
 from crashviz.study.sweep import NOMINAL, parse_sweep
+from crashviz.study.uncertainty import poi_uncertainty
 
 
 def _noop(x: int) -> int:
@@ -66,6 +71,13 @@ def run(quick: bool = False) -> dict[str, float]:
             write_atomic(d / "summary.json", json.dumps(summary))
 
         out["library_study_s"] = median_time(study, repeats=repeats)
+        out["poi_uncertainty_s"] = median_time(lambda: poi_uncertainty(cases), repeats=repeats)
+        rows = list(
+            execute(specs, by, Path(tmp) / "ci" / "runs.jsonl", runner=run_spec, pool=pool,
+                    workers=1, progress=False)
+        )  # fmt: skip
+        sits = pair_situations([r for r in rows if r.get("variant") == NOMINAL.name])
+        out["bootstrap_ci_s"] = median_time(lambda: bootstrap_ci95(sits), repeats=repeats)
         out["library_study_serial_s"] = median_time(
             lambda: study(None), repeats=max(1, repeats // 2)
         )
