@@ -20,7 +20,17 @@ from crashviz.case import case_files
 from crashviz.formats import FORMATS
 from crashviz.resources import library_dir
 
-COMMANDS = ("impact", "bench", "validate", "cases", "simulate", "fit", "study", "view")
+COMMANDS = (
+    "impact",
+    "bench",
+    "validate",
+    "cases",
+    "simulate",
+    "fit",
+    "study",
+    "view",
+    "validation",
+)
 
 
 class UsageError(Exception):

@@ -19,6 +19,23 @@ KMH = 1.0 / 3.6
 MPH = 0.44704
 """One mile per hour in m/s (exact, international mile)."""
 
+# US customary units of published crash tests (crashviz.validation reads them; exact definitions
+# of the international yard and pound, 1959, and the standard acceleration of gravity):
+FT = 0.3048
+"""One foot in m (exact)."""
+
+INCH = 0.0254
+"""One inch in m (exact)."""
+
+LB = 0.45359237
+"""One pound (mass) in kg (exact); a weight in pounds-force is this mass in pounds."""
+
+LBF = LB * G
+"""One pound-force in N (the weight of one pound under standard gravity, exact)."""
+
+SLUG_FT2 = LBF / FT * FT * FT
+"""One slug ft^2 (yaw inertia; slug = lbf s^2 / ft) in kg m^2."""
+
 
 def kmh_to_ms(v_kmh):
     """km/h -> m/s (works on floats and numpy arrays)."""

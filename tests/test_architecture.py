@@ -41,6 +41,7 @@ LAYERS: dict[str, int] = {
     "crashviz.casegen": 3,
     "crashviz.study": 3,
     "crashviz.reconstruct": 3,
+    "crashviz.validation": 3,
     # 4 front ends: app, report, CLI, benchmarks
     "crashviz.app": 4,
     "crashviz.report": 4,

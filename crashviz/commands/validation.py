@@ -1,0 +1,48 @@
+"""crashviz validation [--json]: crashviz's impact model against 25 real crash tests.
+
+21 IIHS small-overlap barrier tests with measured delta-v and yaw-rate change (Beauchamp et al.,
+SAE 2019-01-0418) and four NHTSA oblique vehicle-to-vehicle tests with the analysts' published
+impact-mechanics results (Rose, Fenton, Beauchamp, SAE 2006-01-0908), both as transcribed in the
+public repository joe-cormier/pycrash. Each test is run with the published parameters; the
+output lists per test the published numbers, crashviz's and the deviations, then the mean and
+max absolute deviations. docs/validation.md explains the set-up and what the differences mean.
+
+--json prints the list of rows instead: {"test", "kind": "barrier" or "vehicle", "title",
+"source", "inputs", "published", "crashviz", "deviation"}, key names carrying their unit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+NAME = "validation"
+HELP = (
+    "compare the impact model with 25 published real crash tests (IIHS barrier, NHTSA car-to-car)"
+)
+# The docstring doubles as the --help text, so it is plain text (no reST markup).
+DESCRIPTION = (__doc__ or "").split("\n", 1)[1]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--json", action="store_true", help="print the rows as a JSON list instead of the table"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+
+    # the parser imports every command module for --help: the validation loads with the command
+    from crashviz.cli import UsageError, one_line
+    from crashviz.errors import InputError
+    from crashviz.validation import format_table, run_validation, validation_summary
+
+    try:
+        rows = run_validation()
+    except InputError as exc:
+        raise UsageError(one_line(exc.messages)) from exc
+    if args.json:
+        print(json.dumps(rows, indent=2, allow_nan=False))
+        return 0
+    print(format_table(rows, validation_summary(rows)))
+    return 0
