@@ -31,3 +31,16 @@ def test_package_data_covers_the_library_and_the_mesh():
             rel = f.relative_to(lib)
             assert any(rel.match(p) for p in patterns), f"{rel}: not shipped"
     assert (ROOT / "assets" / "car.glb").is_file() and "*.glb" in data["crashviz.assets"]
+
+
+def test_package_data_covers_the_validation_set():
+    # crashviz.validation reads crash_tests.toml through importlib.resources: a wheel without it
+    # would fail `crashviz validation`
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    patterns = cfg["package-data"]["crashviz.validation"]
+    folder = ROOT / "crashviz" / "validation"
+    data = [f for f in folder.rglob("*") if f.is_file() and f.suffix not in (".py", ".pyc")]
+    assert any(f.name == "crash_tests.toml" for f in data)
+    for f in data:
+        rel = f.relative_to(folder)
+        assert any(rel.match(p) for p in patterns), f"{rel}: not shipped"
