@@ -14,6 +14,7 @@ import dataclasses
 import json
 import math
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +32,7 @@ from crashviz.validation import (
     brach_critical_ratio,
     data_file,
     load_crash_tests,
+    markdown_tables,
     run_validation,
     sign_convention_check,
     validation_summary,
@@ -558,3 +560,12 @@ def test_cli_prints_the_table_and_json(capsys):
     assert main(["validation", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert len(rows) == 25 and {r["test"] for r in rows} == IIHS | NHTSA
+
+
+def test_the_docs_tables_are_the_commands_output(rows):
+    # docs/validation.md's deviation tables are generated (crashviz validation --markdown), never
+    # typed: they must be the current output
+    text = (Path(__file__).resolve().parents[1] / "docs" / "validation.md").read_text()
+    begin, end = "<!-- validation-tables:begin -->\n", "\n<!-- validation-tables:end -->"
+    block = text[text.index(begin) + len(begin) : text.index(end)]
+    assert block == markdown_tables(rows)

@@ -7,7 +7,8 @@ public repository joe-cormier/pycrash. Each test is run with the published param
 output lists per test the published numbers, crashviz's and the deviations, then the mean and
 max absolute deviations. docs/validation.md explains the set-up and what the differences mean.
 
---json prints the list of rows instead: {"test", "kind": "barrier" or "vehicle", "title",
+--markdown prints the deviation tables of docs/validation.md. --json prints the list of rows
+instead: {"test", "kind": "barrier" or "vehicle", "title",
 "source", "inputs", "published", "crashviz", "deviation"}, key names carrying their unit.
 """
 
@@ -25,8 +26,14 @@ DESCRIPTION = (__doc__ or "").split("\n", 1)[1]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
+    out = p.add_mutually_exclusive_group()
+    out.add_argument(
         "--json", action="store_true", help="print the rows as a JSON list instead of the table"
+    )
+    out.add_argument(
+        "--markdown",
+        action="store_true",
+        help="print the deviation tables of docs/validation.md (Markdown) instead",
     )
 
 
@@ -35,7 +42,12 @@ def run(args: argparse.Namespace) -> int:
     # the parser imports every command module for --help: the validation loads with the command
     from crashviz.cli import UsageError, one_line
     from crashviz.errors import InputError
-    from crashviz.validation import format_table, run_validation, validation_summary
+    from crashviz.validation import (
+        format_table,
+        markdown_tables,
+        run_validation,
+        validation_summary,
+    )
 
     try:
         rows = run_validation()
@@ -44,5 +56,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(rows, indent=2, allow_nan=False))
         return 0
-    print(format_table(rows, validation_summary(rows)))
+    summary = validation_summary(rows)
+    print(markdown_tables(rows, summary) if args.markdown else format_table(rows, summary))
     return 0

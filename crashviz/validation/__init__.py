@@ -77,6 +77,7 @@ __all__ = [
     "data_file",
     "format_table",
     "load_crash_tests",
+    "markdown_tables",
     "run_validation",
     "sign_convention_check",
     "validation_summary",
@@ -972,3 +973,85 @@ def format_table(rows: list[dict], summary: dict | None = None) -> str:
             f"{g['plane_angle_difference_deg']['max_abs']:.1f} deg"
         )
     return "\n".join(lines)
+
+
+def markdown_tables(rows: list[dict], summary: dict | None = None) -> str:
+    """The deviation tables of docs/validation.md (``crashviz validation --markdown``).
+
+    Deviations are crashviz minus published: delta-v in km/h, yaw-rate change in deg/s.
+    """
+    summary = validation_summary(rows) if summary is None else summary
+    out = [
+        "Barrier tests (published = measured; dv against hypot(dvx, dvy), dv listed = against "
+        "the listed dv):",
+        "",
+        "| test | COR | mu % | measured dv km/h | dw deg/s | ks: dv dev | ks: dw dev "
+        "| brach: dv dev | brach: dv listed dev | brach: dw dev |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if r["kind"] != "barrier":
+            continue
+        i, p, d = r["inputs"], r["published"], r["deviation"]
+        ks, br = d["ks_critical"], d["brach_critical"]
+        out.append(
+            f"| {r['test']} | {i['restitution']:.3f} | {i['impulse_ratio_pct']:.1f} "
+            f"| {p['delta_v_hypot_kmh']:.1f} | {p['yaw_rate_change_deg_s']:.1f} "
+            f"| {ks['delta_v_kmh']:+.1f} | {ks['yaw_rate_change_deg_s']:+.1f} "
+            f"| {br['delta_v_kmh']:+.1f} | {br['delta_v_listed_kmh']:+.1f} "
+            f"| {br['yaw_rate_change_deg_s']:+.1f} |"
+        )
+    out += [
+        "",
+        "Vehicle-to-vehicle tests (published = the analysts' impact mechanics; per vehicle 1 / 2):",
+        "",
+        "| test | published dv km/h | published dw deg/s | full: dv dev | full: dw dev "
+        "| crit: dv dev | crit: dw dev | geo full: dv dev | geo full: dw dev "
+        "| geo crit: dv dev | geo crit: dw dev | POI distance m | plane diff deg |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def pair(d: dict | None, q: str) -> str:
+        if d is None:
+            return "-"
+        a, b = (v[q] for v in d["vehicles"])
+        return f"{a:+.1f} / {b:+.1f}"
+
+    for r in rows:
+        if r["kind"] != "vehicle":
+            continue
+        pv, d = r["published"]["vehicles"], r["deviation"]
+        out.append(
+            f"| {r['test']} | {pv[0]['delta_v_kmh']:.1f} / {pv[1]['delta_v_kmh']:.1f} "
+            f"| {pv[0]['yaw_rate_change_deg_s']:.0f} / {pv[1]['yaw_rate_change_deg_s']:.0f} "
+            + " ".join(
+                f"| {pair(d[v], 'delta_v_kmh')} | {pair(d[v], 'yaw_rate_change_deg_s')}"
+                for v in ("full", "critical_ratio", "geometric_full", "geometric_critical_ratio")
+            )
+            + f" | {_f(d['poi_distance_m'], '.2f')} | {_f(d['plane_angle_difference_deg'], '+.1f')} |"
+        )
+    out += [
+        "",
+        "Summary (mean / max absolute deviation):",
+        "",
+        "| kind | variant | n | dv km/h | dw deg/s |",
+        "|---|---|---|---|---|",
+    ]
+    for kind in ("barrier", "vehicle"):
+        for variant, qs in summary[kind].items():
+            dv, dw = qs["delta_v_kmh"], qs["yaw_rate_change_deg_s"]
+            out.append(
+                f"| {kind} | {variant} | {dv['n']} | {_f(dv['mean_abs'], '.1f')} / "
+                f"{_f(dv['max_abs'], '.1f')} | {_f(dw['mean_abs'], '.1f')} / "
+                f"{_f(dw['max_abs'], '.1f')} |"
+            )
+    g = summary["geometric_poi"]
+    if g["poi_distance_m"]["n"]:
+        out += [
+            "",
+            f"Geometric POI to the analysts' impact centre: {g['poi_distance_m']['mean_abs']:.2f} / "
+            f"{g['poi_distance_m']['max_abs']:.2f} m (mean / max); plane angle "
+            f"{g['plane_angle_difference_deg']['mean_abs']:.1f} / "
+            f"{g['plane_angle_difference_deg']['max_abs']:.1f} deg.",
+        ]
+    return "\n".join(out)
