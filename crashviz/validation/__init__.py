@@ -393,7 +393,8 @@ def load_crash_tests(path: str | Path | None = None) -> CrashTests:
         scalars = {
             k: r.number(t, k, p) for k in ("normal_deg", "restitution", "critical_impulse_ratio")
         }
-        pub = {**{k: list(pairs[k]) for k in ("delta_v_mph", "yaw_rate_change_deg_s")}, **scalars}
+        pub: dict[str, Any] = {k: list(pairs[k]) for k in ("delta_v_mph", "yaw_rate_change_deg_s")}
+        pub.update(scalars)
         if len(pair_specs) != 2:
             continue
         tests.append(
@@ -411,12 +412,16 @@ def load_crash_tests(path: str | Path | None = None) -> CrashTests:
                 published=pub,
             )
         )
-    for kind, items in (("barrier.tests", barrier), ("vehicle_tests", tests)):
+    ids: tuple[tuple[str, list[str]], ...] = (
+        ("barrier.tests", [b.id for b in barrier]),
+        ("vehicle_tests", [v.id for v in tests]),
+    )
+    for kind, names in ids:
         seen: set[str] = set()
-        for i, item in enumerate(items):
-            if item.id in seen:
-                r.bad(f"{kind}[{i}].id", f"duplicate id {item.id!r}")
-            seen.add(item.id)
+        for i, test_id in enumerate(names):
+            if test_id in seen:
+                r.bad(f"{kind}[{i}].id", f"duplicate id {test_id!r}")
+            seen.add(test_id)
     if r.problems:
         raise InputError(r.problems)
     return CrashTests(
