@@ -393,8 +393,10 @@ def load_crash_tests(path: str | Path | None = None) -> CrashTests:
         scalars = {
             k: r.number(t, k, p) for k in ("normal_deg", "restitution", "critical_impulse_ratio")
         }
-        pub: dict[str, Any] = {k: list(pairs[k]) for k in ("delta_v_mph", "yaw_rate_change_deg_s")}
-        pub.update(scalars)
+        outputs: dict[str, Any] = {
+            k: list(pairs[k]) for k in ("delta_v_mph", "yaw_rate_change_deg_s")
+        }
+        outputs.update(scalars)
         if len(pair_specs) != 2:
             continue
         tests.append(
@@ -409,7 +411,7 @@ def load_crash_tests(path: str | Path | None = None) -> CrashTests:
                 restitution=_si("restitution", scalars["restitution"]),
                 critical_impulse_ratio=scalars["critical_impulse_ratio"],
                 source=r.source(t, p, sources),
-                published=pub,
+                published=outputs,
             )
         )
     ids: tuple[tuple[str, list[str]], ...] = (
