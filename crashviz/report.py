@@ -35,6 +35,7 @@ from crashviz.study.metrics import (
     sensitivity_points,
 )
 from crashviz.units import ms_to_kmh
+from crashviz.validation import run_validation, validation_summary
 
 # The paper's results, for side-by-side orientation (its cases are CEDATU accidents, not ours).
 PAPER: dict[str, Any] = {
@@ -837,12 +838,112 @@ def _assumptions(items: Sequence[tuple[str, str]]) -> list[str]:
     ]
 
 
+_VALIDATION_VARIANTS = {
+    "barrier": (
+        ("brach_critical", "impulse ratio = published % of Brach's critical ratio"),
+        ("ks_critical", "impulse ratio = published % of the Kudlich-Slibar critical ratio"),
+    ),
+    "vehicle": (
+        ("critical_ratio", "friction = |published critical impulse ratio| (sliding)"),
+        ("full", "full impact (Kudlich-Slibar)"),
+        ("geometric_full", "geometric POI/plane on the undeformed outlines, full impact"),
+        ("geometric_critical_ratio", "geometric POI/plane, Brach's critical ratio there"),
+    ),
+}
+
+
+def _validation(rows: Sequence[Mapping[str, Any]] | None) -> list[str]:
+    """The impact model against 25 published crash-test analyses (``crashviz validation``)."""
+    if not rows:
+        return []
+    summ = validation_summary(list(rows))
+    table = []
+    for kind, variants in _VALIDATION_VARIANTS.items():
+        for key, text in variants:
+            st = summ.get(kind, {}).get(key)
+            if not st:
+                continue
+            dv, dw = st["delta_v_kmh"], st["yaw_rate_change_deg_s"]
+            table.append(
+                [
+                    "IIHS barrier (measured)"
+                    if kind == "barrier"
+                    else "NHTSA car-to-car (analysts')",
+                    text,
+                    dv["n"],
+                    Markup(f"{_fmt(dv['mean_abs'])} / {_fmt(dv['max_abs'])}"),
+                    Markup(f"{_fmt(dw['mean_abs'], 0)} / {_fmt(dw['max_abs'], 0)}"),
+                ]
+            )
+    per_test = []
+    for r in rows:
+        if r["kind"] == "barrier":
+            pub, dev = r["published"], r["deviation"]["brach_critical"]
+            per_test.append(
+                [
+                    r["test"],
+                    "barrier",
+                    _fmt(pub["delta_v_hypot_kmh"]),
+                    _fmt(dev["delta_v_kmh"]),
+                    _fmt(pub["yaw_rate_change_deg_s"], 0),
+                    _fmt(dev["yaw_rate_change_deg_s"], 0),
+                ]
+            )
+        else:
+            pv = r["published"]["vehicles"]
+            dev = r["deviation"]["critical_ratio"]["vehicles"]
+            for i in (0, 1):
+                per_test.append(
+                    [
+                        f"{r['test']} v{i + 1}",
+                        "vehicle",
+                        _fmt(pv[i]["delta_v_kmh"]),
+                        _fmt(dev[i]["delta_v_kmh"]),
+                        _fmt(pv[i]["yaw_rate_change_deg_s"], 0),
+                        _fmt(dev[i]["yaw_rate_change_deg_s"], 0),
+                    ]
+                )
+    return [
+        "<h2>Validation against real crash tests</h2>",
+        "<p>Independent of this study's cases: the impact model on 21 IIHS small-overlap barrier "
+        "tests with <em>measured</em> delta-v (Beauchamp et al., SAE 2019-01-0418) and four NHTSA "
+        "oblique car-to-car tests whose published numbers are the analysts' planar impact-mechanics "
+        "results (Rose, Fenton, Beauchamp, SAE 2006-01-0908), with the published inputs "
+        "(<code>crashviz validation</code>; conventions in docs/validation.md). Deviation = "
+        "crashviz - published, magnitudes.</p>",
+        _table(
+            [
+                "tests",
+                "crashviz run",
+                "n",
+                "|dev. delta-v| mean / max [km/h]",
+                "|dev. yaw-rate change| mean / max [deg/s]",
+            ],
+            table,
+        ),  # fmt: skip
+        "<p class='note'>Per test (barrier: Brach critical-ratio variant against the measured "
+        "hypot(dvx, dvy); NHTSA: the critical-ratio variant):</p>",
+        _table(
+            [
+                "test",
+                "kind",
+                "published delta-v [km/h]",
+                "deviation [km/h]",
+                "published yaw-rate change [deg/s]",
+                "deviation [deg/s]",
+            ],
+            per_test,
+        ),  # fmt: skip
+    ]
+
+
 def render_html(
     summary: Mapping[str, Any],
     *,
     figures: Mapping[str, str],
     case_rows: Sequence[Sequence[Any]],
     assumptions: Sequence[tuple[str, str]],
+    validation: Sequence[Mapping[str, Any]] | None = None,
 ) -> str:
     """The report page: headline tables next to the paper's numbers, figures, per-case table,
     assumptions. ``figures``: name -> inline SVG markup (drawn by this module); ``case_rows``
@@ -862,6 +963,7 @@ def render_html(
         _clearance(summary),
         _sensitivity(summary["sensitivity"], figures),
         _sweep(summary, figures),
+        _validation(validation),
         _cases(case_rows, study_systems(summary)),
         _assumptions(assumptions),
     )
@@ -1028,6 +1130,7 @@ def write_report(
         figures=svgs,
         case_rows=case_rows,
         assumptions=assumptions(summary.get("parameters", {}), names),
+        validation=run_validation(),
     )
     write_atomic(out / "report.html", page)
     return {k: str(fig_dir / k) for k in svgs}

@@ -271,3 +271,28 @@ def test_no_document_compares_the_perturbed_pois_with_the_papers_fig6():
     readme = (root / "README.md").read_text(encoding="utf-8")
     assert "| sensitivity, full" not in readme and "| sensitivity, sliding" not in readme
     assert "synthetic" in (root / "cases" / "README.md").read_text(encoding="utf-8").lower()
+
+
+def test_report_shows_intervals_uncertainty_clearance_and_validation(tmp_path):
+    import re
+
+    from crashviz.report import write_report
+    from crashviz.validation import run_validation
+
+    rows = _rows(0.3)
+    cases = [_library_case("15_")]
+    summary = build_summary(rows, cases, poi_samples=50, bootstrap=200)
+    write_report(tmp_path, summary, rows, cases)
+    page = (tmp_path / "report.html").read_text(encoding="utf-8")
+    assert (tmp_path / "figures" / "poi_uncertainty.svg").is_file()
+    lo, hi = summary["effectivity"]["ci95"]["avoided_share"]
+    assert f"{100 * lo:.0f}&ndash;{100 * hi:.0f} %" in page
+    section = page[page.index("<h2>Clearance of the avoided situations</h2>") :]
+    assert "<td>300</td>" in section.split("</table>")[0]  # 0.3 m, in mm
+    assert "<h2>POI uncertainty</h2>" in page
+    assert "synthetic perturbations" in page
+    # the validation section lists every published test (21 barrier, 4 x 2 vehicles)
+    val = page[page.index("<h2>Validation against real crash tests</h2>") :]
+    per_test = val.split("<table")[2].split("</table>")[0]
+    assert len(re.findall("<tr>", per_test)) == 1 + 21 + 8
+    assert len(run_validation()) == 25
