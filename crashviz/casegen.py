@@ -17,8 +17,9 @@ How one case is built (the same for every family):
    motion (overlap grid at 5 ms to find the first overlapping step, then bisection, as the forward
    simulation does), then both poses advanced by the penetration time (30 ms) with
    :func:`crashviz.contact.advance_pose` at the CoG velocities and yaw rates of ``t_fc``.
-5. The contact rule: geometric, or a manual POI 0.1-0.6 m from the geometric POI with the
-   contact plane turned by up to 8 deg (a reconstructionist's hand placement).
+5. The contact rule: geometric, or a SYNTHETIC "manual" POI 0.1-0.6 m from the geometric POI with
+   the contact plane turned by up to 8 deg (a random perturbation of the rule standing in for a
+   reconstructionist's hand placement; labelled synthetic in every case file).
 6. Full vs sliding is *computed* with :func:`crashviz.impact.impact` on the case's own POI and
    contact plane. Each slot of the library asks for one (family, obstruction, rule, full/sliding)
    combination in the proportions of the paper's Table 1; the slot's generator keeps drawing
@@ -857,8 +858,9 @@ def build_case(slot: Slot, cat: dict[str, VehicleEntry], max_draws: int = 600) -
             continue
         assert geo.poi is not None and geo.contact_plane_angle is not None
         if slot.rule == "manual":
-            # a reconstructionist's hand placement: 0.1-0.6 m from the geometric POI, plane turned
-            # by up to 8 deg (the paper's manual POIs were on average 0.21-0.26 m from the rule's)
+            # a synthetic stand-in for a hand placement: 0.1-0.6 m from the geometric POI, plane
+            # turned by up to 8 deg (the paper's manual POIs were on average 0.21-0.26 m from the
+            # rule's); labelled SYNTHETIC in the case file, it measures nothing about the rule
             r = float(rng.uniform(0.1, 0.6))
             phi = float(rng.uniform(-math.pi, math.pi))
             poi = (

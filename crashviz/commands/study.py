@@ -19,7 +19,9 @@ Run the paper's two studies on a set of cases and write the results to --out:
                (forward simulation, geometric POI rule); avoided k of n, mean delta-v baseline vs
                system (incl./excl. avoided), reduction, sliding collisions, delta-v CDFs and
                expected MAIS3+ casualties under several injury-risk curves
-  sensitivity: every case with a manual POI/CP, manual vs geometric rule (paper Fig. 6)
+  sensitivity: every case with a manual POI/CP, manual vs geometric rule (the layout of the
+  paper's Fig. 6; the library's manual POIs are synthetic perturbations of the rule); the
+  summary's poi_uncertainty measures how much the POI choice matters on every case
 
 Outputs: summary.json, runs.jsonl (streamed, one row per run), runs.csv, figures/*.png|svg,
 report.html (self-contained). Rerunning into the same --out resumes an interrupted study: runs

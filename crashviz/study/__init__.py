@@ -171,7 +171,7 @@ def build_summary(
             "system_incl_avoided": "avoided situations count as 0 km/h",
             "reduction_pct": "100 * (1 - system_incl_avoided / baseline)",
             "sensitivity": "the library's manual POIs are SYNTHETIC: the geometric rule's POI moved 0.1-0.6 m in a random direction and its plane turned by up to 8 deg (crashviz.casegen); manual-vs-rule deviations therefore measure that perturbation, not a reconstruction error (poi_uncertainty is the measure of the rule's sensitivity)",
-            "sensitivity_split": "by the manual reconstruction's impact type (full or sliding)",
+            "sensitivity_split": "by the impact type of the case's own (manual) POI/CP (full or sliding)",
             "near_miss": "a system run without contact whose outlines came closer than clearance.margin_m: counted as a collision with delta-v 0 (not avoided)",
             "ci95": "percentile bootstrap over accidents (cases whose baseline collides, each with all its situations), resampled with replacement",
             "per_accident": "accidents = cases whose baseline collides; avoided by the system in each vehicle, in either, in both",
