@@ -88,6 +88,7 @@ SYSTEMS: tuple[str, ...] = systems.names()
 """Every registered system (:mod:`crashviz.systems`), baseline first."""
 EVENT_KINDS = (
     "detected",
+    "lost",
     *systems.trigger_events(),
     "brake_start",
     "brake_full",
@@ -560,15 +561,20 @@ def _collide(sc: Scenario, run: _Run) -> _Collision | None:
 
 
 def _system_events(spec: SystemSpec, run: _Run, t_end_pre: float) -> list[Event]:
-    """Detections of the equipped vehicle (rising edges, ``detected``), its act
-    (``spec.trigger_event``), and the brake's start, full deceleration and rest."""
+    """Detections of the equipped vehicle (rising edges, ``detected``; falling edges, ``lost``:
+    the first frame the sensor no longer sees the other vehicle, hidden by an occluder, out of
+    range or out of the field of view), its act (``spec.trigger_event``), and the brake's start,
+    full deceleration and rest."""
     events: list[Event] = []
     who = None if spec.vehicle is None else spec.vehicle + 1
     t = run.fr.t
     det = run.det
     if det is not None and len(det):
-        rising = np.flatnonzero(det & ~np.concatenate([[False], det[:-1]]))
+        before = np.concatenate([[False], det[:-1]])
+        rising = np.flatnonzero(det & ~before)
+        falling = np.flatnonzero(~det & before)
         events.extend(Event(float(t[k]), "detected", who) for k in rising)
+        events.extend(Event(float(t[k]), "lost", who) for k in falling)
     braked = run.braked
     if braked is not None and run.t_act is not None:
         events.append(Event(run.t_act, spec.trigger_event, who))

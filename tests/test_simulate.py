@@ -224,6 +224,44 @@ def test_occluded_vehicle_is_detected_only_when_it_emerges():
     assert r_occ.trigger_time >= late[0]
 
 
+def _sees_other(sc, tr, k, building):
+    """Independent line-of-sight check with shapely: some ray of frame k reaches vehicle 2
+    before it crosses the building (rays re-cast to 150 m along their recorded directions)."""
+    o = tr.ray_origin[tr.sensor_frame[k]]
+    car = shapely.Polygon(sc.vehicles[1].outline(*tr.pose[k, 1]))
+    bld = shapely.Polygon(building)
+    for d in tr.ray_end[tr.sensor_frame[k]] - o:
+        ray = shapely.LineString([o, o + d / np.linalg.norm(d) * 150.0])
+        hit_car = ray.intersection(car.exterior)
+        if hit_car.is_empty:
+            continue
+        hit_b = ray.intersection(bld.exterior)
+        d_car = shapely.Point(o).distance(hit_car)
+        if hit_b.is_empty or shapely.Point(o).distance(hit_b) > d_car:
+            return True
+    return False
+
+
+def test_lost_events_mark_where_the_occluder_hides_the_other_vehicle():
+    # seen at the start, hidden by the corner building, seen again: detected, lost, detected
+    building = [[-30.0, -40.0], [-4.0, -40.0], [-4.0, -4.0], [-30.0, -4.0]]
+    sc = crossing(occluders=[building])
+    r = simulate(sc, "cms-1", SimParams())
+    seen = [e for e in r.events if e.kind in ("detected", "lost")]
+    assert [e.kind for e in seen][:3] == ["detected", "lost", "detected"]
+    # the log alternates (a vehicle is lost only after it was seen) and concerns vehicle 1
+    assert all(a.kind != b.kind for a, b in zip(seen, seen[1:], strict=False))
+    assert {e.vehicle for e in seen} == {1}
+    tr = r.trajectory
+    for e in _events(r, "lost"):
+        k = int(np.argmin(np.abs(tr.t - e.t)))
+        assert tr.t[k] == pytest.approx(e.t)
+        assert not tr.detected[tr.sensor_frame[k]] and tr.detected[tr.sensor_frame[k - 1]]
+        assert _sees_other(sc, tr, k - 1, building) and not _sees_other(sc, tr, k, building)
+    # without the building nothing is ever lost before the trigger
+    assert not _events(simulate(crossing(), "cms-1", FAST), "lost")
+
+
 def test_only_detected_objects_trigger_the_cms():
     # a sensor pointing backwards never sees vehicle 2: no trigger, same crash as the baseline
     p = SimParams(record=False, sensor=SensorParams(yaw_deg=180.0))
