@@ -6,17 +6,28 @@ any viser ``SceneApi``; :class:`ReplayPanel` is the GUI of one session; :func:`e
 records the replay with viser's scene serializer into one self-contained HTML file.
 
 Ray colours: red rays end on the other vehicle (a detection), dark grey rays end on an occluder
-(sight blocked), light rays hit nothing within range.
+(sight blocked); rays that hit nothing within range are thin and pale blue, fainter than the
+ground grid's lines, so they cannot be taken for it.
+
+The camera (:func:`replay_framing`, a pure function of the state and the viewport) looks straight
+down and frames both vehicles and the part of every occluder that lies between them at the
+cursor's time, so a sight obstruction is always in view; *Camera follows* keeps it doing so as
+the time moves. The plot (:func:`plot_series`) carries the time cursor and one marker series per
+event kind (detected, lost, the system's act, brake start, impact).
 """
 
 from __future__ import annotations
 
+import io
+import math
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+import shapely
 
 from crashviz import systems
 from crashviz.app.scene import (
@@ -27,10 +38,10 @@ from crashviz.app.scene import (
     add_road,
     yaw_wxyz,
 )
+from crashviz.app.speedunit import speed_value
 from crashviz.app.state import SYSTEM_LABELS, SYSTEMS, AppState
 from crashviz.app.viserhost import stop_server, viser_server
 from crashviz.htmltext import esc
-from crashviz.units import ms_to_kmh
 
 if TYPE_CHECKING:
     import viser
@@ -38,8 +49,37 @@ if TYPE_CHECKING:
 RAY_COLOURS = {
     "vehicle": (220, 30, 30),
     "occluder": (70, 70, 70),
-    "none": (170, 200, 230),
+    "none": (222, 233, 246),
 }
+"""Rays by what they hit first; ``none`` is paler than the ground grid's cell lines (viser's
+default (200, 200, 200) on white) and blue, not grey."""
+RAY_THICKNESS = {"hit": 0.05, "none": 0.015}
+"""Line thickness [m]: rays that end on something, rays that hit nothing."""
+PANEL_INSET = 0.3
+"""Fraction of the canvas width, on the right, that the camera keeps free for viser's control
+panel floating over the scene."""
+FRAME_MARGIN = 0.15
+"""Relative margin around what the replay camera frames."""
+FRAME_MIN = 24.0
+"""Smallest ground extent [m] the replay camera frames (both vehicles in contact are not
+filled into the whole screen)."""
+OCCLUDER_REACH = 4.0
+"""How far [m] around the hull of the two vehicles an occluder counts as between them."""
+CAMERA_TILT = 0.01
+"""Horizontal offset of the camera per metre of height: a straight-down view, tilted just
+enough that the orbit controls keep +y as the screen's up."""
+EVENT_MARKERS = (
+    ("detected", "detected", "#2ca02c"),
+    ("lost", "lost", "#9467bd"),
+    ("act", "system acts", "#d62728"),
+    ("brake_start", "brake start", "#8c564b"),
+    ("collision", "impact", "#111111"),
+)
+"""Plot marker series: (key, label, colour); ``act`` is the system's decision event
+(``triggered`` or ``warning``), ``collision`` the first impact."""
+CURSOR_COLOUR = "#555555"
+PLOT_POINTS = 700
+"""At most about this many frames go into the plot (decimated; phase changes and markers kept)."""
 GHOST_OPACITY = 0.3
 FRAME_INTERVAL = 0.05
 """Wall-clock seconds between replay frames while playing (viser shows about 20 updates/s)."""
@@ -83,6 +123,8 @@ class ReplayScene:
     rays: viser.LineSegmentsHandle | None
     paths: list[viser.SceneNodeHandle]
     labels: list[viser.LabelHandle]
+    misses: viser.LineSegmentsHandle | None = None
+    prefix: str = "/replay"
 
     @classmethod
     def build(
@@ -111,7 +153,7 @@ class ReplayScene:
             )
             for i, v in enumerate(sc.vehicles)
         ]
-        out = cls(scene, cars, ghost, None, extra, labels)
+        out = cls(scene, cars, ghost, None, extra, labels, None, prefix)
         out.update(state)
         return out
 
@@ -139,36 +181,53 @@ class ReplayScene:
                 car.visible = False
         seg = ray_segments(run, k)
         if seg is None:
-            if self.rays is not None:
-                self.rays.visible = False
-        elif self.rays is None or len(self.rays.points) != len(seg[0]):
-            if self.rays is not None:
-                self.rays.remove()
-            self.rays = self.scene.add_line_segments("/replay/rays", seg[0], seg[1], thickness=0.04)
-        else:
-            self.rays.points = seg[0]
-            self.rays.colors = seg[1]
-            self.rays.visible = True
+            for h in (self.rays, self.misses):
+                if h is not None:
+                    h.visible = False
+            return
+        pts, colours = seg
+        miss = np.all(colours[:, 0] == RAY_COLOURS["none"], axis=1)
+        self.rays = self._set_rays(self.rays, "rays", pts[~miss], colours[~miss], "hit")
+        self.misses = self._set_rays(self.misses, "misses", pts[miss], colours[miss], "none")
+
+    def _set_rays(self, handle, name: str, pts: np.ndarray, colours: np.ndarray, kind: str):
+        """One line-segments node (rays that hit something, or rays that hit nothing)."""
+        if len(pts) == 0:
+            if handle is not None:
+                handle.visible = False
+            return handle
+        if handle is None or len(handle.points) != len(pts):
+            if handle is not None:
+                handle.remove()
+            return self.scene.add_line_segments(
+                f"{self.prefix}/{name}", pts, colours, thickness=RAY_THICKNESS[kind]
+            )
+        handle.points = pts
+        handle.colors = colours
+        handle.visible = True
+        return handle
 
     def set_visible(self, visible: bool, state: AppState) -> None:
         for h in (*self.cars, *self.labels, *self.paths):
             h.visible = visible
         for h in self.ghost_cars:
             h.visible = visible and state.replay.ghost is not None
-        if self.rays is not None:
-            self.rays.visible = visible and self.rays.visible
+        for h in (self.rays, self.misses):
+            if h is not None:
+                h.visible = visible and h.visible
 
     def remove(self) -> None:
         for h in (*self.cars, *self.ghost_cars, *self.paths, *self.labels):
             h.remove()
-        if self.rays is not None:
-            self.rays.remove()
+        for h in (self.rays, self.misses):
+            if h is not None:
+                h.remove()
 
 
-def plot_data(run) -> tuple[np.ndarray, ...]:
-    """uPlot series of one run: time [s], speed of both vehicles [km/h], deceleration of both
-    [m/s^2] (minus the time derivative of speed within each phase; the collision's jump in speed
-    is not a deceleration and is left out)."""
+def plot_data(run, unit: str = "km/h") -> tuple[np.ndarray, ...]:
+    """uPlot series of one run on its frames: time [s], speed of both vehicles [``unit``],
+    deceleration of both [m/s^2] (minus the time derivative of speed within each phase; the
+    collision's jump in speed is not a deceleration and is left out)."""
     tr = run.trajectory
     t = np.asarray(tr.t, dtype=float)
     speed = np.asarray(tr.speed, dtype=float)
@@ -179,24 +238,248 @@ def plot_data(run) -> tuple[np.ndarray, ...]:
         if len(idx) >= 2:
             decel[idx] = -np.gradient(speed[idx], t[idx], axis=0)
     decel = np.clip(decel, -20.0, 20.0)
-    return (t, ms_to_kmh(speed[:, 0]), ms_to_kmh(speed[:, 1]), decel[:, 0], decel[:, 1])
+    factor = speed_value(1.0, unit)
+    return (t, factor * speed[:, 0], factor * speed[:, 1], decel[:, 0], decel[:, 1])
+
+
+def marker_times(run) -> dict[str, list[float]]:
+    """Times [s] of the plot's event markers (keys of :data:`EVENT_MARKERS`): the run's
+    ``detected`` / ``lost`` events, its system's act, ``brake_start`` and the first impact."""
+    act = systems.get(run.system).trigger_event
+    out: dict[str, list[float]] = {key: [] for key, _, _ in EVENT_MARKERS}
+    for e in run.events:
+        key = "act" if e.kind == act else e.kind
+        if key == "collision":
+            if run.time is not None and abs(e.t - run.time) < 1e-9:
+                out[key].append(float(e.t))
+        elif key in out:
+            out[key].append(float(e.t))
+    return out
+
+
+def plot_series(run, cursor: float, unit: str = "km/h") -> tuple[np.ndarray, ...]:
+    """The replay plot's data: :func:`plot_data` (decimated to about :data:`PLOT_POINTS` frames,
+    phase changes kept) plus one 0/1 series per event marker and one for the time cursor.
+
+    uPlot takes no gaps in numeric arrays and needs strictly increasing x, so a marker at time
+    ``te`` is three samples ``te - eps, te, te + eps`` with 0, 1, 0 (a vertical line on a scale
+    from 0 to 1) and the other series are interpolated there."""
+    t, *ys = plot_data(run, unit)
+    n = len(t)
+    step = max(1, int(math.ceil(n / PLOT_POINTS)))
+    keep = np.zeros(n, bool)
+    keep[::step] = True
+    keep[-1] = True
+    change = np.flatnonzero(np.diff(np.asarray(run.trajectory.phase)) != 0)
+    keep[change] = keep[change + 1] = True
+    marks = marker_times(run)
+    eps = 1e-6
+    spikes = sorted({*(x for v in marks.values() for x in v), float(cursor)})
+    extra = np.array([x + d for x in spikes for d in (-eps, 0.0, eps)])
+    x = np.union1d(t[keep], extra)
+    cols = [np.interp(x, t, y) for y in ys]
+    # a value exactly at the impact frame is the configuration's, not a blend across the jump
+    for i, y in enumerate(ys):
+        exact = np.searchsorted(t, x)
+        hit = (exact < n) & (t[np.minimum(exact, n - 1)] == x)
+        cols[i][hit] = y[exact[hit]]
+
+    def spike_series(times: list[float]) -> np.ndarray:
+        out = np.zeros(len(x))
+        for te in times:
+            out[np.abs(x - te) < 0.5 * eps] = 1.0
+        return out
+
+    markers = [spike_series(marks[key]) for key, _, _ in EVENT_MARKERS]
+    return (x, *cols, *markers, spike_series([float(cursor)]))
+
+
+def _hex(rgb) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
+def plot_config(state: AppState) -> tuple[tuple, tuple, dict]:
+    """uPlot series, axes and scales of the replay plot in :attr:`AppState.speed_unit`."""
+    import viser.uplot as uplot
+
+    assert state.scenario is not None
+    unit = state.speed_unit
+    names = [esc(v.name) for v in state.scenario.vehicles]
+    c1, c2 = _hex(VEHICLE_COLOURS[0]), _hex(VEHICLE_COLOURS[1])
+    act = systems.get(state.replay.system).trigger_event
+    no_points = uplot.Series_Points(show=False)
+    series = [
+        uplot.Series(label="t [s]"),
+        uplot.Series(label=f"{names[0]} speed [{unit}]", stroke=c1, width=2, scale="v"),
+        uplot.Series(label=f"{names[1]} speed [{unit}]", stroke=c2, width=2, scale="v"),
+        uplot.Series(
+            label=f"{names[0]} decel [m/s^2]", stroke=c1, width=1, dash=(4.0, 3.0), scale="ms2"
+        ),
+        uplot.Series(
+            label=f"{names[1]} decel [m/s^2]", stroke=c2, width=1, dash=(4.0, 3.0), scale="ms2"
+        ),
+    ]
+    for key, label, colour in EVENT_MARKERS:
+        text = act if key == "act" and state.replay.system != "baseline" else label
+        series.append(
+            uplot.Series(
+                label=f"| {text}", stroke=colour, width=1.5, scale="mark", points=no_points
+            )
+        )
+    series.append(
+        uplot.Series(
+            label="| time cursor",
+            stroke=CURSOR_COLOUR,
+            width=2,
+            dash=(2.0, 2.0),
+            scale="mark",
+            points=no_points,
+        )  # fmt: skip
+    )
+    axes = (
+        uplot.Axis(label="t [s]"),
+        uplot.Axis(scale="v", label=unit),
+        uplot.Axis(scale="ms2", label="m/s^2", side=1, grid=uplot.Axis_Grid(show=False)),
+    )
+    scales = {
+        "x": uplot.Scale(time=False),
+        "v": uplot.Scale(),
+        "ms2": uplot.Scale(),
+        "mark": uplot.Scale(range=(0.0, 1.0)),
+    }
+    return tuple(series), axes, scales
+
+
+# ---------------------------------------------------------------------------------- camera
+@dataclass(frozen=True)
+class Framing:
+    """A straight-down camera: ``position`` and ``look_at`` [m] (z up), the vertical ``fov``
+    [rad], and the ground box (``lo``, ``hi``) it was computed to show."""
+
+    position: tuple[float, float, float]
+    look_at: tuple[float, float, float]
+    fov: float
+    lo: tuple[float, float]
+    hi: tuple[float, float]
+
+
+def occluders_between(outlines, occluders) -> list[np.ndarray]:
+    """The parts (exterior rings, (V, 2)) of the occluders that lie between the vehicles: their
+    intersection with the convex hull of all outlines grown by :data:`OCCLUDER_REACH`."""
+    hull = shapely.MultiPoint(np.concatenate([np.asarray(o) for o in outlines])).convex_hull
+    zone = hull.buffer(OCCLUDER_REACH)
+    out = []
+    for poly in occluders:
+        part = shapely.Polygon(np.asarray(poly, dtype=float)).intersection(zone)
+        for g in getattr(part, "geoms", [part]):
+            if isinstance(g, shapely.Polygon) and not g.is_empty:
+                out.append(np.asarray(g.exterior.coords, dtype=float))
+    return out
+
+
+def framed_points(state: AppState, t: float | Sequence[float]) -> np.ndarray:
+    """Ground points (n, 2) [m] the replay camera must show at time ``t`` (or at each of
+    several times): both vehicles' outlines in the primary run (and the ghost run) and the
+    occluder parts between them."""
+    sc = state.scenario
+    assert sc is not None and state.replay_runs
+    runs = [state.replay.system] + ([state.replay.ghost] if state.replay.ghost else [])
+    pts = []
+    for tk in np.atleast_1d(np.asarray(t, dtype=float)):
+        outlines = []
+        for system in runs:
+            tr = state.replay_runs[system].trajectory
+            k = int(np.searchsorted(tr.t, tk + 1e-9, side="right")) - 1
+            k = min(max(k, 0), len(tr.t) - 1)
+            for i, v in enumerate(sc.vehicles):
+                outlines.append(v.vehicle.outline(*(float(a) for a in tr.pose[k, i])))
+        pts += outlines + occluders_between(outlines, [occ[2] for occ in sc.occluders])
+    return np.concatenate(pts)
+
+
+def replay_framing(
+    state: AppState,
+    t: float | Sequence[float],
+    *,
+    aspect: float,
+    fov: float,
+    inset: float = PANEL_INSET,
+    margin: float = FRAME_MARGIN,
+    min_size: float = FRAME_MIN,
+) -> Framing:
+    """The straight-down camera that shows :func:`framed_points` at time ``t`` in a viewport
+    of ``aspect`` (width / height) and vertical ``fov`` [rad], keeping the right ``inset`` of
+    the width free (the control panel), with ``margin`` around and at least ``min_size`` m."""
+    pts = framed_points(state, t)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    half = np.maximum(0.5 * (hi - lo), 0.5 * min_size) * (1.0 + margin)
+    tan = math.tan(0.5 * fov)
+    usable = max(1.0 - inset, 0.1)
+    height = max(half[1] / tan, half[0] / (tan * aspect * usable))
+    # the box is centred in the free part of the screen: shift the view right by the inset
+    shift = height * tan * aspect * inset
+    x0, y0 = float(centre[0] + shift), float(centre[1])
+    return Framing(
+        position=(x0, float(y0 - CAMERA_TILT * height), float(height)),
+        look_at=(x0, y0, 0.0),
+        fov=float(fov),
+        lo=(float(lo[0]), float(lo[1])),
+        hi=(float(hi[0]), float(hi[1])),
+    )
+
+
+def apply_framing(client, framing: Framing) -> bool:
+    """Point a viser client's camera as ``framing`` says; False (nothing sent) while the
+    client has not reported its camera yet."""
+    try:
+        client.camera.position = framing.position
+        client.camera.look_at = framing.look_at
+    except AssertionError:  # viser: the client's camera state is not known yet
+        return False
+    return True
+
+
+# ---------------------------------------------------------------------------------- readouts
+def table_markdown(state: AppState) -> str:
+    """The baseline-vs-system table of the case (:meth:`AppState.replay_table`) as markdown."""
+    rows = state.replay_table()
+    if not rows or state.scenario is None:
+        return ""
+    n1, n2 = (esc(v.name) for v in state.scenario.vehicles)
+    head = (
+        "| System | Outcome | Impact speed 1 | Impact speed 2 | Delta-v 1 | Delta-v 2 |\n"
+        "|---|---|---|---|---|---|"
+    )
+    body = [
+        f"| {r['label']} | {r['outcome']} | {r['speed_1']} | {r['speed_2']} | "
+        f"{r['delta_v_1']} | {r['delta_v_2']} |"
+        for r in rows
+    ]
+    return "\n".join(
+        [f"**Baseline vs system** (1: {n1}, 2: {n2}; delta-v of the first impact)", "", head, *body]
+    )
 
 
 def replay_markdown(state: AppState) -> str:
+    """The replay readouts at the cursor as markdown (names escaped: viser renders raw HTML)."""
+    state.sync_replay_readouts()
     r = state.replay_readouts
     if not r:
         return f"_{esc(state.message or 'No replay yet.')}_"
     lines = [
-        f"**{r['system']}** - {r['time']}",
+        f"**{esc(r['system'])}** - {r['time']}",
         "",
-        f"Speeds: {r['speeds']}",
+        f"Speeds: {esc(r['speeds'])}",
         "",
-        r["cms"],
+        esc(r["cms"]),
         "",
-        f"**{r['outcome']}**",
+        f"**{esc(r['outcome'])}**",
         "",
-        f"Events: {r['events']}",
     ]
+    if r.get("dv_note"):
+        lines += [f"_{esc(r['dv_note'])}_", ""]
+    lines.append(f"Events: {esc(r['events'])}")
     return "\n".join(lines)
 
 
@@ -220,8 +503,14 @@ class ReplayPanel:
             self.play = gui.add_button("Play")
             self.speed = gui.add_slider("Speed", min=0.1, max=3.0, step=0.1, initial_value=1.0)
             self.to_impact = gui.add_button("Jump to impact")
+            self.follow = gui.add_checkbox(
+                "Camera follows",
+                initial_value=True,
+                hint="Top-down view that keeps both vehicles and the occluder between them in view",
+            )
             self.info = gui.add_markdown("")
             self.plot_holder = gui.add_markdown("")
+            self.table = gui.add_markdown("")
             self.export = gui.add_button(
                 "Export", hint="Write this replay as one offline HTML file"
             )
@@ -234,6 +523,9 @@ class ReplayPanel:
         self.play.on_click(lambda _e: self.toggle_play())
         self.to_impact.on_click(lambda _e: session._run(self._jump_to_impact))
         self.export.on_click(lambda e: self._export(e.client))
+        self.follow.on_update(g(lambda: None))
+        self._framed: Framing | None = None
+        self._plot_key: tuple | None = None
 
     @property
     def state(self) -> AppState:
@@ -331,6 +623,8 @@ class ReplayPanel:
         if self.plot is not None:
             self.plot.remove()
             self.plot = None
+        self._plot_key = None
+        self._framed = None
 
     def set_active(self, active: bool) -> None:
         s = self.session
@@ -345,57 +639,63 @@ class ReplayPanel:
                 self._update_plot()
         if self.scene_handles is not None:
             self.scene_handles.set_visible(active, s.state)
-        client = s.client
-        if client is not None and s.state.loaded:
-            # The replay covers tens of metres before the junction: step back; the explorer
-            # looks closely at the contact.
-            fx, fy = _focus_point(s.state) if active else s.state.poi
-            back, up = (28.0, 30.0) if active else (7.0, 15.0)
-            client.camera.look_at = (fx, fy, 0.0)
-            client.camera.position = (fx - 0.2 * back, fy - back, up)
+        self._framed = None
+        if active:
+            self.frame_camera()
         if not active and s.state.replay.playing:
             self.toggle_play()
+
+    def frame_camera(self) -> Framing | None:
+        """Point the tab's camera at the replay (:func:`replay_framing` at the cursor, for the
+        tab's own viewport); returns the framing applied, or None."""
+        s = self.session
+        client = s.client
+        if client is None or not s.state.replay_runs:
+            return None
+        try:
+            aspect, fov = float(client.camera.aspect), float(client.camera.fov)
+        except AssertionError:  # the client has not reported its camera yet
+            return None
+        framing = replay_framing(s.state, s.state.replay.time, aspect=aspect, fov=fov)
+        old = self._framed
+        if old is not None and np.allclose(old.position, framing.position, atol=0.05):
+            return old
+        if apply_framing(client, framing):
+            self._framed = framing
+            return framing
+        return None
 
     def refresh(self) -> None:
         """Push the replay state into the widgets and the scene."""
         s = self.state
         self.info.content = replay_markdown(s)
+        self.table.content = table_markdown(s)
         if s.replay_runs:
             self.time.value = round(s.replay.time, 2)
         if self.scene_handles is not None and self.session.mode == "Replay":
             self.scene_handles.update(s)
+            self._update_plot()
+            if self.follow.value:
+                self.frame_camera()
 
     def _update_plot(self) -> None:
+        """Draw or update the plot: data with the cursor at the replay time, series and axes
+        in the speed unit (sent only when something changed)."""
         s = self.state
-        if not s.replay_runs:
+        if not s.replay_runs or s.scenario is None:
             return
-        import viser.uplot as uplot
-
-        assert s.scenario is not None  # replay runs exist only for a loaded case
-        data = plot_data(s.replay_runs[s.replay.system])
-        names = [v.name for v in s.scenario.vehicles]
-        c1 = "#{:02x}{:02x}{:02x}".format(*VEHICLE_COLOURS[0])
-        c2 = "#{:02x}{:02x}{:02x}".format(*VEHICLE_COLOURS[1])
-        series = (
-            uplot.Series(label="t [s]"),
-            uplot.Series(label=f"{names[0]} speed [km/h]", stroke=c1, width=2, scale="kmh"),
-            uplot.Series(label=f"{names[1]} speed [km/h]", stroke=c2, width=2, scale="kmh"),
-            uplot.Series(
-                label=f"{names[0]} decel [m/s^2]", stroke=c1, width=1, dash=(4.0, 3.0), scale="ms2"
-            ),
-            uplot.Series(
-                label=f"{names[1]} decel [m/s^2]", stroke=c2, width=1, dash=(4.0, 3.0), scale="ms2"
-            ),
-        )
-        axes = (
-            uplot.Axis(),
-            uplot.Axis(scale="kmh", label="km/h"),
-            uplot.Axis(scale="ms2", label="m/s^2", side=1, grid=uplot.Axis_Grid(show=False)),
-        )
-        scales = {"x": uplot.Scale(time=False), "kmh": uplot.Scale(), "ms2": uplot.Scale()}
+        run = s.replay_runs[s.replay.system]
+        key = (s.replay.system, s.speed_unit, round(s.replay.time, 3))
+        if key == self._plot_key and self.plot is not None:
+            return
+        data = plot_series(run, s.replay.time, s.speed_unit)
+        series, axes, scales = plot_config(s)
         if self.plot is not None:
+            if self._plot_key is None or self._plot_key[:2] != key[:2]:
+                self.plot.series = series
+                self.plot.axes = axes
             self.plot.data = data
-            self.plot.series = series
+            self._plot_key = key
             return
         with self.folder:
             self.plot = self.session.gui.add_uplot(
@@ -403,19 +703,103 @@ class ReplayPanel:
                 series,
                 axes=axes,
                 scales=scales,
-                title="Speed and deceleration",
-                aspect=1.6,
+                title="Speed and deceleration (| markers: events, dashed grey: now)",
+                aspect=1.4,
                 order=self.plot_holder.order,
             )
+        self._plot_key = key
 
     def stop(self) -> None:
         self._stop.set()
         self.state.replay.playing = False
 
 
-def _focus_point(state: AppState) -> tuple[float, float]:
-    """Where a replay camera looks: the collision point of the case (its POI)."""
-    return (float(state.poi[0]), float(state.poi[1]))
+def plot_svg(state: AppState, system: str | None = None) -> str:
+    """Speed [speed unit] and deceleration [m/s^2] against time of a run, with its event
+    markers, as an inline SVG (matplotlib, no pyplot state)."""
+    from matplotlib.figure import Figure
+
+    assert state.scenario is not None
+    run = state.replay_runs[system or state.replay.system]
+    unit = state.speed_unit
+    t, v1, v2, d1, d2 = plot_data(run, unit)
+    names = [v.name for v in state.scenario.vehicles]
+    fig = Figure(figsize=(7.0, 3.4))
+    ax = fig.add_subplot()
+    c = [tuple(x / 255.0 for x in col) for col in VEHICLE_COLOURS]
+    ax.plot(t, v1, color=c[0], lw=2, label=f"{names[0]} speed")
+    ax.plot(t, v2, color=c[1], lw=2, label=f"{names[1]} speed")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(f"speed [{unit}]")
+    ax2 = ax.twinx()
+    ax2.plot(t, d1, color=c[0], lw=1, ls="--", label=f"{names[0]} decel")
+    ax2.plot(t, d2, color=c[1], lw=1, ls="--", label=f"{names[1]} decel")
+    ax2.set_ylabel("deceleration [m/s^2]")
+    act = systems.get(run.system).trigger_event
+    for key, label, colour in EVENT_MARKERS:
+        for k, te in enumerate(marker_times(run)[key]):
+            text = act if key == "act" else label
+            ax.axvline(te, color=colour, lw=1.2, label=f"| {text}" if k == 0 else None)
+    ax.set_title(f"{SYSTEM_LABELS[run.system]}: speed and deceleration")
+    lines = ax.get_legend_handles_labels()
+    more = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="lower left")
+    fig.tight_layout()
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg")
+    text = buf.getvalue()
+    return text[text.index("<svg") :]
+
+
+def readouts_html(state: AppState) -> str:
+    """The replay panel's readouts (at the cursor), the event log, the delta-v note and the
+    baseline-vs-system table as one HTML block (every text escaped)."""
+    state.sync_replay_readouts()
+    r = state.replay_readouts
+    assert state.scenario is not None
+    run = state.replay_runs[state.replay.system]
+    n1, n2 = (esc(v.name) for v in state.scenario.vehicles)
+    parts = [
+        f"<h3>{esc(state.scenario.title)}</h3>",
+        f"<p><b>{esc(r.get('system', ''))}</b> - readouts at {esc(r.get('time', ''))}</p>",
+        f"<p>Speeds: {esc(r.get('speeds', ''))}</p>",
+        f"<p>{esc(r.get('cms', ''))}</p>",
+        f"<p><b>{esc(r.get('outcome', ''))}</b></p>",
+    ]
+    if r.get("dv_note"):
+        parts.append(f"<p><i>{esc(r['dv_note'])}</i></p>")
+    log = ", ".join(
+        f"{e.kind}{'' if e.vehicle is None else ' ' + str(e.vehicle)} {e.t:.2f} s"
+        for e in run.events
+    )
+    parts.append(f"<p>Events (whole run): {esc(log or 'none')}</p>")
+    rows = "".join(
+        "<tr>"
+        + "".join(
+            f"<td>{esc(row[k])}</td>"
+            for k in ("label", "outcome", "speed_1", "speed_2", "delta_v_1", "delta_v_2")
+        )
+        + "</tr>"
+        for row in state.replay_table()
+    )
+    parts.append(
+        f"<p><b>Baseline vs system</b> (1: {n1}, 2: {n2}; delta-v of the first impact)</p>"
+        "<table border='1' cellspacing='0' cellpadding='3'><tr><th>System</th><th>Outcome</th>"
+        "<th>Impact speed 1</th><th>Impact speed 2</th><th>Delta-v 1</th><th>Delta-v 2</th>"
+        f"</tr>{rows}</table>"
+    )
+    return "\n".join(parts)
+
+
+def _export_overlay(state: AppState) -> str:
+    """The readouts and the plot as a fixed panel over the right of the exported page (the
+    part :data:`PANEL_INSET` keeps free of the scene)."""
+    return (
+        "<div id='crashviz-readouts' style='position:fixed;top:0;right:0;bottom:0;"
+        f"width:{100 * PANEL_INSET:.0f}%;overflow:auto;z-index:1000;padding:8px;"
+        "background:rgba(255,255,255,0.94);font:13px sans-serif;color:#222'>"
+        f"{readouts_html(state)}<div id='crashviz-plot'>{plot_svg(state)}</div></div>"
+    )
 
 
 def export_html(state: AppState, *, fps: float = 20.0) -> str:
@@ -434,9 +818,13 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
         t = run.trajectory.t
         centre = tuple(np.mean(run.trajectory.pose[:, :, :2].reshape(-1, 2), axis=0))
         add_ground(server.scene, (float(centre[0]), float(centre[1])), size=120.0)
-        focus = _focus_point(state)
-        server.initial_camera.position = (focus[0] - 6.0, focus[1] - 30.0, 35.0)
-        server.initial_camera.look_at = (focus[0], focus[1], 0.0)
+        # A fixed top-down view (an export cannot follow): the vehicles and the occluder
+        # between them over the last seconds before the impact (or the closest approach).
+        t_ref = run.time if run.time is not None else float(t[-1])
+        times = np.linspace(max(float(t[0]), t_ref - 3.0), t_ref, 7)
+        framing = replay_framing(state, times, aspect=16.0 / 9.0, fov=server.initial_camera.fov)
+        server.initial_camera.position = framing.position
+        server.initial_camera.look_at = framing.look_at
         # A copy of the state so the export's cursor does not move the user's replay.
         shadow = AppState(
             scenario=state.scenario,
@@ -456,6 +844,9 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
             shadow.replay.time = float(tk)
             rs.update(shadow)
             serializer.insert_sleep(step)
-        return serializer.as_html()
+        html = serializer.as_html()
     finally:
         stop_server(server)
+    body = html.find("<body")
+    at = html.index(">", body) + 1 if body >= 0 else len(html)
+    return html[:at] + _export_overlay(state) + html[at:]

@@ -26,6 +26,7 @@ from typing import Any, Literal
 import numpy as np
 
 from crashviz import reconstruct, systems
+from crashviz.app.speedunit import speed_text
 from crashviz.case import CollisionVehicle, default_case_path
 from crashviz.casetools import load_case
 from crashviz.contact import geometric_contact
@@ -1024,47 +1025,55 @@ class AppState:
         self.message = ""
         self.replay_readouts = self._make_replay_readouts()
 
+    def sync_replay_readouts(self) -> None:
+        """Recompute the replay readouts if :attr:`speed_unit` changed since they were made
+        (the unit switch need not know about the replay)."""
+        if self.replay_readouts and self.replay_readouts.get("unit") != self.speed_unit:
+            self.replay_readouts = self._make_replay_readouts()
+
     def _make_replay_readouts(self) -> dict[str, str]:
+        """The replay's text at the cursor: time, speeds, the system's sensor and brake state,
+        the outcome (and, from the impact on, its delta-v with the note why it differs from the
+        explorer's), the event log so far. Every speed is in :attr:`speed_unit`."""
         if not self.replay_runs or self.scenario is None:
             return {}
         view = self.replay
         run = self.replay_runs[view.system]
         tr = run.trajectory
         k = self.replay_frame()
+        unit = self.speed_unit
         names = [v.name for v in self.scenario.vehicles]
-        out: dict[str, str] = {}
+        out: dict[str, str] = {"unit": unit}
         out["system"] = SYSTEM_LABELS[view.system] + (
             f" (ghost: {SYSTEM_LABELS[view.ghost]})" if view.ghost else ""
         )
         out["time"] = f"t = {float(tr.t[k]):.2f} s"
-        out["speeds"] = ", ".join(f"{names[i]} {_fmt_kmh(float(tr.speed[k, i]))}" for i in range(2))
+        out["speeds"] = ", ".join(
+            f"{names[i]} {speed_text(float(tr.speed[k, i]), unit)}" for i in range(2)
+        )
         spec = systems.get(view.system)
         equipped = spec.vehicle
         if equipped is None:
+            out["sensor"] = out["brake"] = ""
             out["cms"] = "No CMS (baseline)"
         else:
-            sf = int(tr.sensor_frame[k])
-            if sf >= 0:
-                ttc = float(tr.ttc[sf])
-                ttc_txt = f"{ttc:.2f} s" if math.isfinite(ttc) else "none (not on collision course)"
-                det = "yes" if bool(tr.detected[sf]) else "no"
-            else:
-                ttc_txt, det = "-", "-"
-            b = float(tr.brake[k])
-            brake = f"braking {b:.1f} m/s^2" if b > 0.0 else "not braking"
+            out["sensor"] = _sensor_text(tr, k)
+            out["brake"] = _brake_text(run, k, equipped)
             acted = "warned" if spec.trigger_event == "warning" else spec.trigger_event
             trig = "" if run.trigger_time is None else f", {acted} at {run.trigger_time:.2f} s"
             who = spec.family.upper()
-            out["cms"] = f"{who} in {names[equipped]}: TTC {ttc_txt}, detected {det}, {brake}{trig}"
+            out["cms"] = f"{who} in {names[equipped]}: {out['sensor']}; {out['brake']}{trig}"
+        out["dv_note"] = ""
         if not run.collision:
             out["outcome"] = "Collision avoided"
         elif run.time is not None and float(tr.t[k]) >= run.time - 1e-9:
             r = run.impact
-            dv = ", ".join(f"{names[i]} {_fmt_kmh(r.delta_v_abs[i])}" for i in range(2))
+            dv = ", ".join(f"{names[i]} {speed_text(r.delta_v_abs[i], unit)}" for i in range(2))
             kind = "sliding" if r.sliding else "full"
             out["outcome"] = (
                 f"Impact at {run.time:.2f} s: delta-v {dv} ({kind}, {r.energy_loss / 1000.0:.1f} kJ lost)"
             )
+            out["dv_note"] = self._delta_v_note(run)
         else:
             out["outcome"] = f"Impact ahead at {run.time:.2f} s"
         passed = [e for e in run.events if e.t <= float(tr.t[k]) + 1e-9]
@@ -1076,6 +1085,93 @@ class AppState:
             or "none yet"
         )
         return out
+
+    def _delta_v_note(self, run: Any) -> str:
+        """Why the replay's delta-v is not the explorer's: the simulation applies the geometric
+        rule at its own first-contact configuration (first contact + the penetration time), the
+        explorer evaluates the case's reconstructed configuration; both numbers, in the unit."""
+        ref = self.reference
+        if self.scenario is None or ref is None or run.contact is None:
+            return ""
+        unit = self.speed_unit
+        names = [v.name for v in self.scenario.vehicles]
+        poi = run.contact.poi
+        cpa = run.contact.contact_plane_angle
+        where = (
+            ""
+            if poi is None or cpa is None
+            else (f" (POI ({poi[0]:.2f}, {poi[1]:.2f}) m, plane {float(deg(cpa)):.1f} deg)")
+        )
+        rp, rc = self._reconstruction_poi_plane()
+        sim = ", ".join(
+            f"{names[i]} {speed_text(run.impact.delta_v_abs[i], unit)}" for i in range(2)
+        )
+        exp = ", ".join(f"{names[i]} {speed_text(ref.delta_v_abs[i], unit)}" for i in range(2))
+        return (
+            f"Delta-v of the simulation: {sim}, from the geometric rule at the simulation's own "
+            f"first-contact configuration (first contact + penetration time){where}. "
+            f"Explorer (case configuration, POI ({rp[0]:.2f}, {rp[1]:.2f}) m, plane "
+            f"{float(deg(rc)):.1f} deg): {exp}."
+        )
+
+    def replay_table(self) -> list[dict[str, str]]:
+        """The baseline-vs-system table of the case: one row per replay system with the outcome
+        (collision or avoided), the impact speeds and the delta-v per vehicle (in
+        :attr:`speed_unit`; "-" when avoided). Empty before the replay runs exist."""
+        rows = []
+        unit = self.speed_unit
+        for system in SYSTEMS:
+            run = self.replay_runs.get(system)
+            if run is None:
+                continue
+            hit = run.collision and run.impact is not None and run.impact_speeds is not None
+            row = {
+                "system": system,
+                "label": SYSTEM_LABELS[system],
+                "outcome": f"collision at {run.time:.2f} s" if run.collision else "avoided",
+            }
+            for i in range(2):
+                row[f"speed_{i + 1}"] = speed_text(run.impact_speeds[i], unit) if hit else "-"
+                row[f"delta_v_{i + 1}"] = (
+                    speed_text(run.impact.delta_v_abs[i], unit) if hit else "-"
+                )
+            rows.append(row)
+        return rows
+
+
+def _sensor_text(tr: Any, k: int) -> str:
+    """What the equipped vehicle's sensor reports at frame ``k``. The TTC the CMS acts on is
+    the swept TTC of the true outlines (ground truth), and only for a detected object: before
+    detection (or after the object is lost) the system sees no TTC, so the page says so and
+    names the ground-truth TTC as such."""
+    sf = int(tr.sensor_frame[k])
+    if sf < 0:
+        return "no sensor scan (from first contact on)"
+    ttc = float(tr.ttc[k])
+    if bool(tr.detected[sf]):
+        if not math.isfinite(ttc):
+            return "detected yes, not on collision course (ground truth, from the true states)"
+        return f"detected yes, TTC {ttc:.2f} s (ground truth, from the true states)"
+    gt = f"ground-truth TTC {ttc:.2f} s" if math.isfinite(ttc) else "not on collision course"
+    return f"detected no: the system sees no TTC ({gt})"
+
+
+def _brake_text(run: Any, k: int, equipped: int) -> str:
+    """The system's brake at frame ``k``. The impact frame (the collision configuration) shows
+    the brake as simulated up to the impact: the command at first contact (the trajectory's
+    brake is NaN from the configuration on, as the system no longer acts after the impact);
+    run-out frames name the wheel setting the equipped vehicle runs out with."""
+    tr = run.trajectory
+    phase = int(tr.phase[k])
+    if phase == 0:
+        b = float(tr.brake[k])
+        return f"braking {b:.1f} m/s^2" if b > 0.0 else "not braking"
+    pre = np.flatnonzero(np.asarray(tr.phase) == 0)
+    b = float(tr.brake[int(pre[-1])]) if len(pre) else 0.0
+    at = f"braking {b:.1f} m/s^2 at the impact" if b > 0.0 else "not braking at the impact"
+    if phase == 1 or run.wheels is None:
+        return at
+    return f"{at}; run-out: {run.wheels[equipped].describe()}"
 
 
 def _fit_text(result: reconstruct.FitResult) -> str:
