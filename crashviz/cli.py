@@ -30,6 +30,7 @@ COMMANDS = (
     "study",
     "view",
     "validation",
+    "export",
 )
 
 

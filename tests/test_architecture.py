@@ -42,6 +42,7 @@ LAYERS: dict[str, int] = {
     "crashviz.study": 3,
     "crashviz.reconstruct": 3,
     "crashviz.validation": 3,
+    "crashviz.openscenario": 3,
     # 4 front ends: app, report, CLI, benchmarks
     "crashviz.app": 4,
     "crashviz.report": 4,
@@ -80,6 +81,7 @@ LAZY_OK = {
     "trimesh",
     "pyarrow",
     "tqdm",
+    "xmlschema",  # the XSD validation of OpenSCENARIO files only (a test-extra dependency)
 }
 # The CLI builds its parser by importing every command module (importlib), so a command module
 # imports what its command needs inside run(); that keeps `crashviz --help` fast.

@@ -1,5 +1,11 @@
 """crashviz cases [--summary] [DIR]: list the cases of a folder (default: the shipped library).
 
+--complete FILE computes a hand-written case's collision configuration; --import FILE.xosc turns
+a trajectory-based ASAM OpenSCENARIO scenario (two vehicles placed by WorldPosition, moved by
+FollowTrajectoryAction and/or SpeedAction) into a case with its collision configuration computed
+the same way (docs/openscenario.md); both print the case or write it with --out. What crashviz
+cannot represent exits 2 with one line naming the element and its line.
+
 --summary prints the Table-1-like mix (full vs sliding x manual POI vs geometric rule) with full
 vs sliding computed by the impact model on each case's own POI and contact plane, never read from
 a label.
@@ -30,7 +36,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="compute a hand-written case's collision configuration (first contact + penetration) "
         "from its pre-crash motion and print the completed case (or write it with --out)",
     )
-    p.add_argument("--out", default=None, help="with --complete: write here (.toml or .json)")
+    p.add_argument(
+        "--import",
+        dest="import_file",
+        metavar="FILE",
+        default=None,
+        help="turn a trajectory-based OpenSCENARIO file (.xosc) into a case, its collision "
+        "configuration computed from the motion; print it (or write it with --out)",
+    )
+    p.add_argument(
+        "--out", default=None, help="with --complete or --import: write here (.toml or .json)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,7 +62,9 @@ def run(args: argparse.Namespace) -> int:
     )
     from crashviz.cli import UsageError, one_line
 
-    if args.complete:
+    if args.complete and args.import_file:
+        raise UsageError("--complete and --import: give one of them")
+    if args.complete or args.import_file:
         return _complete(args)
     folder = Path(args.dir) if args.dir else library_dir()
     if folder.is_file():
@@ -112,18 +130,22 @@ def _complete(args: argparse.Namespace) -> int:
     from crashviz.cli import UsageError, input_file, one_line, output_file
     from crashviz.errors import InputError
     from crashviz.formats import read_table
+    from crashviz.openscenario import import_scenario
 
-    src = input_file(args.complete, "--complete")
+    flag = "--complete" if args.complete else "--import"
+    src = input_file(args.complete or args.import_file, flag)
     if args.out:
         output_file(args.out, "--out")
+        if Path(args.out).suffix.lower() not in (".toml", ".json"):
+            raise UsageError(f"--out {args.out}: use a .toml or .json file name")
     try:
-        raw = read_table(src, what="case")
-        case = complete_case(raw, name=str(src))
+        if args.complete:
+            case = complete_case(read_table(src, what="case"), name=str(src))
+        else:
+            case = import_scenario(src)
     except InputError as exc:
         raise UsageError(one_line(exc.messages)) from exc
     if args.out:
-        if Path(args.out).suffix.lower() not in (".toml", ".json"):
-            raise UsageError(f"--out {args.out}: use a .toml or .json file name")
         save_case(case, args.out)
         c = case.collision
         print(

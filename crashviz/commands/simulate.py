@@ -14,7 +14,10 @@ Output: a short text summary, or with --json the result object
 {"case", "system", "collision", "time", "impact", "impact_speeds", "impacts", "delta_v_total",
 "events", "rest", ...}.
 --trajectory FILE also writes the replay time series (.npz for numpy arrays, anything else
-JSON; format in docs/simulation.md). Bad input exits 2 naming the file and field.
+JSON; format in docs/simulation.md). --openscenario FILE writes the run as ASAM OpenSCENARIO 1.2
+(one trajectory vertex per replay frame: pre-crash motion with the system's braking, collision
+and run-out; plus FILE with suffix .xodr for the road lines), so it replays in esmini
+(docs/openscenario.md). Bad input exits 2 naming the file and field.
 """
 
 from __future__ import annotations
@@ -52,6 +55,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--trajectory", metavar="FILE", help="write the replay time series (.npz or JSON)"
     )
+    p.add_argument(
+        "--openscenario",
+        metavar="FILE",
+        help="write the simulated run as OpenSCENARIO 1.2 (.xosc; road lines to FILE.xodr)",
+    )
     p.add_argument("--settings", metavar="FILE", help="TOML/JSON file with a [simulation] table")
     # one flag per parameter, generated from the one schema (crashviz.params)
     params_schema.add_flags(p)
@@ -88,6 +96,10 @@ def run(args: argparse.Namespace) -> int:
     case, where = _resolve_case(args.case)
     if args.trajectory:
         output_file(args.trajectory, "--trajectory")
+    if args.openscenario:
+        output_file(args.openscenario, "--openscenario")
+        if Path(args.openscenario).suffix.lower() != ".xosc":
+            raise UsageError(f"--openscenario {args.openscenario}: use a .xosc file name")
     try:
         params = params_from_mapping(case.simulation, where=f"{where}: simulation")
         if args.settings:
@@ -97,10 +109,12 @@ def run(args: argparse.Namespace) -> int:
         params = params_schema.flag_values(args, params)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    params = msgspec.structs.replace(params, record=bool(args.trajectory))
+    params = msgspec.structs.replace(params, record=bool(args.trajectory or args.openscenario))
     result = simulate_scenario(scenario(case), args.system, params)
     if args.trajectory:
         _write_trajectory(args.trajectory, result)
+    if args.openscenario:
+        _write_openscenario(args.openscenario, case, result)
     if args.json:
         print(json.dumps(_finite(result.to_dict()), indent=2))
     else:
@@ -144,6 +158,16 @@ def _write_trajectory(path: str, result) -> None:
             Path(path).write_text(json.dumps(doc, separators=(",", ":")))
     except OSError as exc:
         raise UsageError(f"{path}: cannot write ({exc.strerror})") from None
+
+
+def _write_openscenario(path: str, case, result) -> None:
+    from crashviz.openscenario import export_run
+
+    try:
+        files = export_run(case, result, path)
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    print(f"wrote {', '.join(str(f) for f in files)}", file=sys.stderr)
 
 
 def _print_summary(r) -> None:
