@@ -761,11 +761,23 @@ def _segments(length, k0, k1, dh) -> list[dict[str, Any]]:
     return out
 
 
-def _phases(t, ds, v0: float) -> tuple[float, list[dict[str, Any]]]:
-    """Speed phases through the timed samples: one constant-acceleration piece per interval
-    (speed never negative; a stop inside an interval holds at rest), then equal ones merged."""
+def _quad_slope(t: np.ndarray, s: np.ndarray, a, b, c, at) -> np.ndarray:
+    """Slope at ``t[at]`` of the parabola through the samples ``a``, ``b``, ``c`` (index arrays)."""
+    ta, tb, tc, tk = t[a], t[b], t[c], t[at]
+    return (
+        s[a] * (2 * tk - tb - tc) / ((ta - tb) * (ta - tc))
+        + s[b] * (2 * tk - ta - tc) / ((tb - ta) * (tb - tc))
+        + s[c] * (2 * tk - ta - tb) / ((tc - ta) * (tc - tb))
+    )
+
+
+def _pieces_exact(t, ds, v0: float) -> tuple[list[tuple[float, float, float]], np.ndarray]:
+    """One constant-acceleration piece per interval, each covering its distance exactly from
+    the speed the previous one reached (exact when the acceleration only changes at vertices;
+    a stop inside an interval holds at rest). Returns the pieces and the vertex speeds."""
     pieces: list[tuple[float, float, float]] = []  # (duration, acceleration, distance)
     v = max(v0, 0.0)
+    speeds = [v]
     for dt, s in zip(np.diff(t).tolist(), np.asarray(ds, dtype=float).tolist(), strict=True):
         v1 = 2.0 * s / dt - v
         if abs(v1) < 1e-9:
@@ -778,18 +790,62 @@ def _phases(t, ds, v0: float) -> tuple[float, list[dict[str, Any]]]:
             pieces.append((t_stop, -v / t_stop, s))
             pieces.append((dt - t_stop, 0.0, 0.0))
             v = 0.0
+        speeds.append(v)
+    return pieces, np.array(speeds)
+
+
+def _pieces_smooth(t, ds, v0: float) -> list[tuple[float, float, float]]:
+    """Two constant-acceleration halves per interval, reaching the vertex speeds of the local
+    parabolas through the samples and covering each interval's distance exactly (for timing
+    whose acceleration changes between vertices, e.g. a NURBS in time)."""
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    n = len(t)
+    k = np.arange(1, n - 1)
+    v = np.empty(n)
+    v[0] = v0
+    v[1:-1] = _quad_slope(t, s, k - 1, k, k + 1, k)
+    v[-1] = _quad_slope(t, s, np.array([n - 3]), np.array([n - 2]), np.array([n - 1]),
+                        np.array([n - 1]))[0]  # fmt: skip
+    v = np.maximum(v, 0.0)
+    pieces = []
+    for i in range(n - 1):
+        tau = 0.5 * (t[i + 1] - t[i])
+        total = (v[i + 1] - v[i]) / tau
+        a1 = (ds[i] - 2.0 * tau * v[i]) / tau**2 - 0.5 * total
+        pieces.append((float(tau), float(a1), float(v[i] * tau + 0.5 * a1 * tau**2)))
+        pieces.append((float(tau), float(total - a1), float(ds[i] - pieces[-1][2])))
+    return pieces
+
+
+def _phases(t, ds, v0: float) -> tuple[float, list[dict[str, Any]]]:
+    """Speed phases through the timed samples, equal consecutive accelerations merged.
+
+    If the exact per-interval pieces agree at every inner vertex with the parabola through that
+    vertex and its two neighbours on one side, the acceleration changes only at vertices and
+    they are exact; otherwise (timing that accelerates smoothly) two halves per interval."""
+    pieces, speeds = _pieces_exact(t, ds, v0)
+    n = len(t)
+    if n >= 4 and all(p[0] > 0 for p in pieces):
+        s = np.concatenate([[0.0], np.cumsum(ds)])
+        k = np.arange(2, n - 2)
+        left = _quad_slope(t, s, k - 2, k - 1, k, k)
+        right = _quad_slope(t, s, k, k + 1, k + 2, k)
+        tol = 1e-6 * np.maximum(1.0, np.abs(speeds[k]))
+        exact = (np.abs(left - speeds[k]) < tol) | (np.abs(right - speeds[k]) < tol)
+        if not np.all(exact):
+            pieces = _pieces_smooth(t, np.asarray(ds, dtype=float), max(v0, 0.0))
     runs: list[list[float]] = []  # [duration, acceleration of the first piece, distance]
-    for dt, a, s in pieces:
+    for dt, a, dist in pieces:
         if runs and abs(a - runs[-1][1]) < _A_TOL:
             runs[-1][0] += dt
-            runs[-1][2] += s
+            runs[-1][2] += dist
         else:
-            runs.append([dt, a, s])
+            runs.append([dt, a, dist])
     phases = []
     v = max(v0, 0.0)
-    for dt, _, s in runs:
-        a = 2.0 * (s - v * dt) / (dt * dt)  # the run's own distance, exactly
-        if abs(a) < _A_ZERO or (v == 0.0 and s == 0.0):
+    for dt, _, dist in runs:
+        a = 2.0 * (dist - v * dt) / (dt * dt)  # the run's own distance, exactly
+        if abs(a) < _A_ZERO or (v == 0.0 and dist == 0.0):
             a = 0.0
         if v + a * dt < 0.0:  # rounding at a standstill
             a = -v / dt
@@ -983,6 +1039,7 @@ class _Reader:
             if not init:
                 raise self.unsupported(act, "a TeleportAction after the start")
             actor.teleport = self.need(act, "Position")
+            self.world(actor.teleport)  # a position crashviz cannot read fails here
         elif act.tag == "LongitudinalAction":
             speed = self.only(act)
             if speed.tag != "SpeedAction":
@@ -1231,12 +1288,15 @@ def _motion_data(r: _Reader, actor: _Actor) -> dict[str, Any]:
             raise r.unsupported(follow, f"a trajectory that starts at t = {t[0]:g} s; crashviz's "
                                 "motion starts with the scenario at t = 0")  # fmt: skip
         t = t - t[0]
-        if v0 is None:  # from the first two intervals at one acceleration
-            s = np.cumsum(length)
-            if len(t) > 2 and t[2] > t[1]:
-                v0 = (s[0] * t[2] ** 2 - s[1] * t[1] ** 2) / (t[1] * t[2] * (t[2] - t[1]))
-            else:
-                v0 = float(s[0] / t[1])
+        # the speed at t = 0 from the first two intervals at one acceleration (exact for
+        # piecewise-constant acceleration); an Init SpeedAction only where it agrees with that
+        s = np.cumsum(length)
+        if len(t) > 2 and t[2] > t[1]:
+            est = (s[0] * t[2] ** 2 - s[1] * t[1] ** 2) / (t[1] * t[2] * (t[2] - t[1]))
+        else:
+            est = float(s[0] / t[1])
+        if v0 is None or abs(v0 - est) > 1e-6 * max(1.0, abs(est)):
+            v0 = float(est)
         initial, phases = _phases(t, length, float(v0))
     else:
         if v0 is None:
