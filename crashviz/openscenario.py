@@ -1014,8 +1014,9 @@ class _Reader:
             for act in story.all("Act"):
                 t_act = self.start_time(act, 0.0)
                 for group in act.all("ManeuverGroup"):
-                    if group.first("CatalogReference") is not None:
-                        raise self.unsupported(group.first("CatalogReference"), "catalogs")
+                    catalog = group.first("CatalogReference")
+                    if catalog is not None:
+                        raise self.unsupported(catalog, "catalogs")
                     refs = self.need(group, "Actors").all("EntityRef")
                     targets = [self._actor(r, r.attrib.get("entityRef", ""), by_name) for r in refs]
                     for man in group.all("Maneuver"):
