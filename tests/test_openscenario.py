@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import re
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -63,9 +64,9 @@ def test_the_schemas_are_the_asam_ones_from_the_installed_package():
     odr = schema_file("OpenDRIVE").read_text(encoding="utf-8")
     assert "ASAM OpenSCENARIO V1.2.0" in osc
     assert "ASAM OpenDRIVE V1.7.0" in odr
-    assert "site-packages" in str(schema_file("OpenSCENARIO")) or "dist-packages" in str(
-        schema_file("OpenSCENARIO")
-    )
+    repo = Path(__file__).resolve().parents[1]
+    for tag in ("OpenSCENARIO", "OpenDRIVE"):  # read from the installed package, not a copy here
+        assert not schema_file(tag).resolve().is_relative_to(repo)
 
 
 def test_every_library_export_validates_against_the_asam_xsds(library, exports):
