@@ -78,7 +78,10 @@ def test_study_runs_the_fcw_from_the_command_line(tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     assert s["systems"] == ["baseline", "cms-1", "cms-2", "fcw-1", "fcw-2"]
     assert set(s["effectivity_by_family"]) == {"cms", "fcw"}
-    assert s["effectivity_by_family"]["cms"] == s["effectivity"]
+    # the bootstrap intervals are computed for the headline family only
+    assert s["effectivity_by_family"]["cms"] == {
+        k: v for k, v in s["effectivity"].items() if k != "ci95"
+    }
     assert s["effectivity_by_family"]["fcw"]["situations"] == 2
     rows = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
     assert {r["system"] for r in rows} >= {"fcw-1", "fcw-2"}
