@@ -35,6 +35,7 @@ LAYERS: dict[str, int] = {
     "crashviz.brake": 1,
     # 2 simulation
     "crashviz.simulate": 2,
+    "crashviz.batch": 2,
     "crashviz.systems": 2,
     # 3 study and case tools
     "crashviz.casetools": 3,

@@ -350,7 +350,8 @@ def test_library_style_study_writes_the_contract(case_dir, tmp_path):
     from crashviz.cli import main
 
     out = tmp_path / "out"
-    assert main(["study", str(case_dir), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    assert main(["study", str(case_dir), "--out", str(out), "--workers", "1", "--no-progress",
+                 "--csv", "--jsonl"]) == 0  # fmt: skip
     s = json.loads((out / "summary.json").read_text())
     assert s["cases"] == 3 and s["situations"] == 6
     e = s["effectivity"]
@@ -501,6 +502,8 @@ def test_killed_sweep_resumes_without_losing_or_duplicating_runs(case_dir, tmp_p
         "--workers",
         "2",
         "--no-progress",
+        "--store",
+        "jsonl",
     ]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen(

@@ -71,7 +71,7 @@ def test_fcw_warns_then_the_driver_brakes_after_the_reaction_time(case):
 def test_study_runs_the_fcw_from_the_command_line(tmp_path, capsys):
     out = tmp_path / "r"
     code = main(["study", DEFAULT, "--out", str(out), "--workers", "1", "--no-progress",
-                 "--systems", "baseline,cms-1,cms-2,fcw-1,fcw-2"])  # fmt: skip
+                 "--systems", "baseline,cms-1,cms-2,fcw-1,fcw-2", "--jsonl"])  # fmt: skip
     assert code == 0
     import json
 

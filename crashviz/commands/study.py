@@ -11,7 +11,7 @@ from crashviz.systems import DEFAULT_STUDY, parse_list
 from crashviz.systems import names as system_names
 
 NAME = "study"
-HELP = "effectivity + sensitivity study (and parameter sweeps) -> summary.json, runs.csv, figures, report.html"
+HELP = "effectivity + sensitivity study (and parameter sweeps) -> summary.json, runs.parquet, figures, report.html"
 DESCRIPTION = """\
 Run the paper's two studies on a set of cases and write the results to --out:
 
@@ -21,9 +21,10 @@ Run the paper's two studies on a set of cases and write the results to --out:
                expected MAIS3+ casualties under several injury-risk curves
   sensitivity: every case with a manual POI/CP, manual vs geometric rule (paper Fig. 6)
 
-Outputs: summary.json, runs.jsonl (streamed, one row per run), runs.csv, figures/*.png|svg,
-report.html (self-contained). Rerunning into the same --out resumes an interrupted study: runs
-already in runs.jsonl are not redone.
+Outputs: summary.json, runs.parquet/ (streamed, one row per run; --store jsonl: runs.jsonl),
+with --csv / --jsonl also runs.csv / runs.jsonl, figures/*.png|svg, report.html
+(self-contained). Rerunning into the same --out resumes an interrupted study: runs already in
+the store are not redone.
 
 --sweep FILE (TOML or JSON) adds a grid or seeded random sample of CMS / sensor parameters and
 case variations; each variant is a full effectivity study (format: docs/study.md).
@@ -99,7 +100,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=0,
         help="seed of the POI-uncertainty draws and the bootstrap (default 0)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument(
+        "--store",
+        choices=("parquet", "jsonl"),
+        default="parquet",
+        help=(
+            "where runs stream as they finish: runs.parquet/ (default; Parquet parts, bounded "
+            "memory, for sweeps of millions of runs) or runs.jsonl (JSON lines)"
+        ),
+    )
+    p.add_argument(
+        "--csv", action="store_true", help="also write runs.csv at the end (small studies)"
+    )
+    p.add_argument(
+        "--jsonl",
+        action="store_true",
+        help="also write runs.jsonl at the end when the store is Parquet (small studies)",
+    )
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress report on stderr (default: a bar with runs/s and ETA on a terminal, "
+        "one summary line otherwise)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -141,7 +164,9 @@ def run(args: argparse.Namespace) -> int:
             sweep=args.sweep,
             scheduler=args.scheduler,
             workers=args.workers,
-            progress=not args.no_progress and sys.stderr.isatty(),
+            progress=False if args.no_progress else ("bar" if sys.stderr.isatty() else "line"),
+            store=args.store,
+            tables=[t for t, on in (("csv", args.csv), ("jsonl", args.jsonl)) if on],
             study_systems=study_systems,
             report=write_report,
             clearance_margin=args.clearance_margin,
@@ -179,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
     if summary.get("failed_runs"):
         first = (summary.get("errors") or ["?"])[0]
         print(
-            f"warning: {summary['failed_runs']} runs failed (column 'error' of runs.csv); first: {first}",
+            f"warning: {summary['failed_runs']} runs failed (column 'error' of the run table); first: {first}",
             file=sys.stderr,
         )
         return 1

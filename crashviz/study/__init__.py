@@ -2,7 +2,9 @@
 
 :func:`run_study` is the whole pipeline behind ``crashviz study``: load cases, expand the sweep
 into run specs, execute them (resumably, locally or on Dask), compute the metrics and write
-``summary.json``, ``runs.csv``, ``runs.jsonl``, the figures and ``report.html``.
+``summary.json``, the run store (``runs.parquet/``, or ``runs.jsonl``), on request ``runs.csv`` /
+``runs.jsonl``, the figures and ``report.html``. The summary is computed from the store without
+loading it whole (:func:`summary_from_store`).
 
 Submodules: :mod:`.metrics` (pure functions over the run table), :mod:`.executor` (run specs,
 streaming, resuming, pools), :mod:`.sweep` (sweep files), :mod:`.runs` (the row of one run),
@@ -22,7 +24,7 @@ from typing import Any
 from crashviz import systems
 from crashviz.case import case_files
 from crashviz.casetools import CaseError, load_case
-from crashviz.study.executor import RunSpec, StudyError, execute, read_rows, write_atomic
+from crashviz.study.executor import RunSpec, StudyError, execute, write_atomic
 from crashviz.study.metrics import (
     BOOTSTRAP_RESAMPLES,
     SYSTEMS,
@@ -33,8 +35,9 @@ from crashviz.study.metrics import (
     sensitivity,
     sensitivity_points,
 )
-from crashviz.study.runs import make_specs, run_spec
+from crashviz.study.runs import make_specs, run_spec, run_specs
 from crashviz.study.simulation import nominal_parameters
+from crashviz.study.store import JsonlStore, Store, open_store, rows_by_key, write_jsonl
 from crashviz.study.sweep import NOMINAL, Variant, load_sweep
 from crashviz.study.uncertainty import DEFAULT_PLANE_RANGE_DEG, DEFAULT_SAMPLES, poi_uncertainty
 
@@ -137,20 +140,77 @@ def build_summary(
     by_variant: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
         by_variant.setdefault(str(r.get("variant")), []).append(r)
+    headline = _headline(study_systems)
+    sweep = {
+        v.name: _effectivity_block(by_variant.get(v.name, []), headline, clearance_margin)
+        for v in variants
+        if v.name != NOMINAL.name
+    }
+    return _summary(
+        by_variant.get(NOMINAL.name, []),
+        len(rows),
+        [r for r in rows if r.get("error")],
+        sweep,
+        cases,
+        variants,
+        study_systems,
+        clearance_margin=clearance_margin,
+        poi_samples=poi_samples,
+        poi_plane_range_deg=poi_plane_range_deg,
+        bootstrap=bootstrap,
+        seed=seed,
+    )
+
+
+def _headline(study_systems: Sequence[str]) -> tuple[str, ...]:
+    return next(iter(_family_systems(study_systems).values()), SYSTEMS)
+
+
+SWEEP_KEYS = (
+    "situations",
+    "collisions",
+    "avoided",
+    "remaining",
+    "sliding_remaining",
+    "mean_delta_v_kmh",
+    "reduction_pct",
+    "mean_delta_v_total_kmh",
+    "reduction_total_pct",
+    "casualties",
+    "near_miss_remaining",
+)
+"""The effectivity keys each sweep variant reports in ``summary.json``."""
+
+
+def _summary(
+    nominal_rows: Sequence[Mapping[str, Any]],
+    n_runs: int,
+    failed: Sequence[Mapping[str, Any]],
+    sweep_effectivity: Mapping[str, Mapping[str, Any]],
+    cases: Sequence[Any],
+    variants: Sequence[Variant],
+    study_systems: Sequence[str],
+    *,
+    clearance_margin: float,
+    poi_samples: int,
+    poi_plane_range_deg: float,
+    bootstrap: int,
+    seed: int,
+) -> dict[str, Any]:
+    """The summary from the nominal rows (and the sensitivity rows, which are nominal), the run
+    and failure counts and each sweep variant's effectivity block."""
     fams = _family_systems(study_systems)
-    headline = next(iter(fams.values()), SYSTEMS)
-    nominal_rows = by_variant.get(NOMINAL.name, [])
+    headline = _headline(study_systems)
     nominal = _effectivity_block(nominal_rows, headline, clearance_margin)
     nominal_sits = pair_situations(
         nominal_rows, systems=headline, clearance_margin=clearance_margin
     )
     nominal["ci95"] = bootstrap_ci95(nominal_sits, resamples=bootstrap, seed=seed)
-    sens = sensitivity(sensitivity_points(rows))
-    failed = [r for r in rows if r.get("error")]
+    sens = sensitivity(sensitivity_points(nominal_rows))
     summary: dict[str, Any] = {
         "cases": len(cases),
         "situations": nominal["situations"],
-        "runs": len(rows),
+        "runs": n_runs,
         "failed_runs": len(failed),
         "effectivity": nominal,
         "sensitivity": sens,
@@ -194,24 +254,7 @@ def build_summary(
                 "variant": v.name,
                 "params": dict(v.params),
                 "effectivity": {
-                    k: val
-                    for k, val in _effectivity_block(
-                        by_variant.get(v.name, []), headline, clearance_margin
-                    ).items()
-                    if k
-                    in (
-                        "situations",
-                        "collisions",
-                        "avoided",
-                        "remaining",
-                        "sliding_remaining",
-                        "mean_delta_v_kmh",
-                        "reduction_pct",
-                        "mean_delta_v_total_kmh",
-                        "reduction_total_pct",
-                        "casualties",
-                        "near_miss_remaining",
-                    )
+                    k: val for k, val in sweep_effectivity[v.name].items() if k in SWEEP_KEYS
                 },
             }
             for v in sweep
@@ -231,6 +274,81 @@ def write_runs_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
     write_atomic(path, buf.getvalue())
 
 
+SUMMARY_VARIANT_BLOCK = 256
+"""Sweep variants read from the Parquet store per scan when building the summary."""
+
+
+def summary_from_store(
+    store: Store,
+    specs: Sequence[RunSpec],
+    cases: Sequence[Any],
+    variants: Sequence[Variant] = (NOMINAL,),
+    study_systems: Sequence[str] = systems.DEFAULT_STUDY,
+    **options: Any,
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The summary (:func:`build_summary`'s) and the nominal rows (what the report draws),
+    computed from a run store without loading it whole: one projected scan for the run and
+    failure counts, then the nominal rows, then the sweep variants a block of
+    :data:`SUMMARY_VARIANT_BLOCK` at a time. Rows of keys not in ``specs`` (an edited case, an
+    older crashviz) are ignored. A JSON-lines store is small by nature: it is read whole."""
+    keys = {s.key for s in specs}
+    if isinstance(store, JsonlStore):
+        have = rows_by_key(store, [s.key for s in specs])
+        rows = [have[s.key] for s in specs if s.key in have]
+        summary = build_summary(rows, cases, variants, study_systems, **options)
+        return summary, [r for r in rows if r.get("variant") == NOMINAL.name]
+    import pyarrow as pa
+    import pyarrow.dataset as ds
+
+    seen: set[str] = set()
+    failed: list[dict[str, Any]] = []
+    for b in store.batches(["key", "error"]):
+        names = b.schema.names
+        ks = b.column(names.index("key")).to_pylist()
+        errs = b.column(names.index("error")).to_pylist() if "error" in names else [None] * len(ks)
+        for k, e in zip(ks, errs, strict=True):
+            if k in keys and k not in seen:
+                seen.add(k)
+                if e:
+                    failed.append({"key": k, "error": e})
+    n_runs = len(seen)
+    del seen
+
+    def rows_of(names: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
+        where = ds.field("variant").isin(pa.array(list(names), type=pa.string()))
+        out: dict[str, list[dict[str, Any]]] = {}
+        for r in store.rows(where):
+            if r["key"] in keys:
+                out.setdefault(r["variant"], []).append(r)
+        return out
+
+    nominal_rows = rows_of([NOMINAL.name]).get(NOMINAL.name, [])
+    margin = float(options.get("clearance_margin", 0.0))
+    headline = _headline(study_systems)
+    names = [v.name for v in variants if v.name != NOMINAL.name]
+    sweep: dict[str, Any] = {}
+    for i in range(0, len(names), SUMMARY_VARIANT_BLOCK):
+        block = names[i : i + SUMMARY_VARIANT_BLOCK]
+        got = rows_of(block)
+        for name in block:
+            sweep[name] = _effectivity_block(got.get(name, []), headline, margin)
+    summary = _summary(
+        nominal_rows,
+        n_runs,
+        failed,
+        sweep,
+        cases,
+        variants,
+        study_systems,
+        clearance_margin=margin,
+        poi_samples=int(options.get("poi_samples", DEFAULT_SAMPLES)),
+        poi_plane_range_deg=float(options.get("poi_plane_range_deg", DEFAULT_PLANE_RANGE_DEG)),
+        bootstrap=int(options.get("bootstrap", BOOTSTRAP_RESAMPLES)),
+        seed=int(options.get("seed", 0)),
+    )
+    return summary, nominal_rows
+
+
 def run_study(
     case_paths: Sequence[str | Path],
     out_dir: str | Path,
@@ -238,7 +356,7 @@ def run_study(
     sweep: str | Path | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
-    progress: bool = True,
+    progress: bool | str = True,
     report: ReportWriter | None = None,
     pool: Any = None,
     study_systems: Sequence[str] = systems.DEFAULT_STUDY,
@@ -246,29 +364,47 @@ def run_study(
     poi_samples: int = DEFAULT_SAMPLES,
     bootstrap: int = BOOTSTRAP_RESAMPLES,
     seed: int = 0,
+    store: str = "parquet",
+    tables: Sequence[str] = (),
+    store_options: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run the study and write its outputs to ``out_dir``; returns the summary.
 
-    ``report`` writes the figures and report.html (:func:`crashviz.report.write_report`; the
-    report layer sits above the study, so the caller passes it in). Rerunning into the same
-    ``out_dir`` resumes: runs already in ``runs.jsonl`` are not redone.
+    ``store``: where runs stream, ``"parquet"`` (``runs.parquet/``, the default) or ``"jsonl"``
+    (``runs.jsonl``). ``tables``: extra copies of the run table written at the end, in spec
+    order, for small studies: ``"csv"`` (``runs.csv``), ``"jsonl"`` (``runs.jsonl``, when the
+    store is Parquet). ``report`` writes the figures and report.html
+    (:func:`crashviz.report.write_report`; the report layer sits above the study, so the caller
+    passes it in). Rerunning into the same ``out_dir`` resumes: runs already in the store are
+    not redone.
     """
+    if store not in STORES:
+        raise StudyError(f"store: must be one of {', '.join(STORES)}, got {store!r}")
+    for t in tables:
+        if t not in ("csv", "jsonl"):
+            raise StudyError(f"tables: must be csv or jsonl, got {t!r}")
     out = Path(out_dir)
     cases = load_study_cases(case_paths)
     variants = [NOMINAL, *(load_sweep(sweep) if sweep else [])]
     specs = make_specs(cases, variants, study_systems)
-    rows = execute(
+    runs_path = out / STORES[store]
+    execute(
         specs,
         {c.id: c for c in cases},
-        out / "runs.jsonl",
+        runs_path,
         runner=run_spec,
+        batch=run_specs,
         workers=workers,
         scheduler=scheduler,
         progress=progress,
         pool=pool,
+        collect=False,
+        store_options=store_options,
     )
-    summary = build_summary(
-        rows,
+    st = open_store(runs_path)
+    summary, nominal_rows = summary_from_store(
+        st,
+        specs,
         cases,
         variants,
         study_systems,
@@ -277,13 +413,29 @@ def run_study(
         bootstrap=bootstrap,
         seed=seed,
     )
-    write_runs_csv(out / "runs.csv", rows)
+    if tables:
+        have = rows_by_key(st, [s.key for s in specs])
+        rows = [have[s.key] for s in specs if s.key in have]
+        if "csv" in tables:
+            write_runs_csv(out / "runs.csv", rows)
+        if "jsonl" in tables and store != "jsonl":
+            write_jsonl(out / "runs.jsonl", rows)
+        del rows, have
     if report is not None:
-        report(out, summary, rows, cases)
+        report(out, summary, nominal_rows, cases)
     write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 
+STORES = {"parquet": "runs.parquet", "jsonl": "runs.jsonl"}
+"""Run stores of a study by name, and their file (folder) in the output folder."""
+
+
 def load_runs(out_dir: str | Path) -> list[dict[str, Any]]:
-    """Rows of a study's ``runs.jsonl`` (for notebooks and the app)."""
-    return list(read_rows(Path(out_dir) / "runs.jsonl").values())
+    """Rows of a study's run store, ``runs.parquet`` or ``runs.jsonl`` (for notebooks and the
+    app; the whole table in memory)."""
+    out = Path(out_dir)
+    for name in STORES.values():
+        if (out / name).exists():
+            return open_store(out / name).rows()
+    raise StudyError(f"{out}: no run store ({', '.join(STORES.values())})")

@@ -3,14 +3,20 @@
 * :class:`RunSpec` names one run; its ``key`` is stable across processes and restarts (a hash of
   the case id, the case content digest, the system and the variant's parameters), so a restarted
   sweep recognises the runs it already has.
-* :func:`execute` runs the specs that are not yet in the JSON-lines file, on a local process pool
-  (both cores by default) or on a Dask distributed cluster when a scheduler address is given, and
-  appends each finished row to the file immediately (one ``write`` + ``flush`` per row), so a
-  killed sweep loses at most the runs in flight. On restart a truncated last line (the process
-  was killed mid-write) is cut off and redone; rows are deduplicated by key.
-* Work is shipped in chunks of specs (one task per chunk) because one simulation takes well under
-  a millisecond of compute and per-task overhead would otherwise dominate, on a pool and on Dask.
-  Cases travel with the tasks (pickled ``Case`` values), so Dask workers need no shared files.
+* :func:`execute` runs the specs that are not yet in the run store (:mod:`crashviz.study.store`:
+  a Parquet folder by default, JSON lines on request), on a local process pool (both cores by
+  default) or on a Dask distributed cluster when a scheduler address is given, and appends the
+  rows of each finished task to the store, so a killed sweep loses at most the runs in flight
+  and in the store's buffer. On restart the stored keys are read and only the missing specs run;
+  rows are deduplicated by key.
+* Work is shipped in tasks of many runs because one simulation takes milliseconds and per-task
+  overhead would otherwise matter, on a pool and on Dask. On the batched path
+  (:func:`crashviz.study.runs.run_specs`) a task is a block of up to
+  :data:`MAX_BATCH_VARIANTS` variants of one case, every system (about 100 runs, a fraction of
+  a second to a few seconds of work): the batched simulation shares work between the variants
+  of a case, and a Dask scheduler handling thousands of tasks per second is then nowhere near
+  the bottleneck (docs/study.md). Cases travel with the tasks (pickled ``Case`` values, scattered
+  once per Dask worker), so Dask workers need no shared files.
 
 Final files are written with :func:`write_atomic` (temp file in the same directory + ``os.replace``)
 so a reader never sees a half-written ``summary.json`` or ``runs.csv``.
@@ -24,24 +30,30 @@ import math
 import os
 import re
 import sys
-import tempfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from crashviz import __version__
-from crashviz.errors import InputError
+
+# the file helpers live in crashviz.study.store; imported from here by earlier code and tests
+from crashviz.study.store import (  # noqa: F401
+    StudyError,
+    _jsonable,
+    open_store,
+    read_rows,
+    row_line,
+    rows_by_key,
+    write_atomic,
+)
 
 Row = dict[str, Any]
 
 
-class StudyError(InputError):
-    """A study input or output file is unusable (message names the file)."""
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RunSpec:
     """One run: case ``case_id`` (content digest ``case_digest``), ``system`` in baseline | cms-1 |
     cms-2 | sensitivity, parameter variant ``variant`` with its ``params`` (sorted name/value pairs,
@@ -75,92 +87,52 @@ class RunSpec:
         return dict(self.params)
 
 
-def _jsonable(x: Any) -> Any:
-    """Row value -> JSON value; NaN and inf become null (JSON has no NaN)."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if hasattr(x, "item") and callable(x.item):  # numpy scalar
-        return _jsonable(x.item())
-    return x
-
-
-def row_line(row: Mapping[str, Any]) -> str:
-    """One JSON-lines record (no newline) of a row."""
-    return json.dumps(_jsonable(dict(row)), separators=(",", ":"), allow_nan=False)
-
-
-def read_rows(path: Path, *, repair: bool = False) -> dict[str, Row]:
-    """Rows of a JSON-lines run file by key (first occurrence wins).
-
-    A last line without its newline is a write cut short by a kill: it is ignored and, with
-    ``repair``, cut off the file so appending continues on a clean line boundary. A malformed line
-    anywhere else is corruption, not an interruption, and raises :class:`StudyError`.
-    """
-    path = Path(path)
-    if not path.exists():
-        return {}
-    data = path.read_bytes()
-    end = data.rfind(b"\n") + 1
-    if repair and end < len(data):
-        with open(path, "r+b") as f:
-            f.truncate(end)
-    rows: dict[str, Row] = {}
-    for i, line in enumerate(data[:end].splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-            key = row["key"]
-        except (ValueError, KeyError, TypeError) as exc:
-            raise StudyError(f"{path}: line {i}: not a run row ({exc})") from None
-        rows.setdefault(key, row)
-    return rows
-
-
-def write_atomic(path: Path, text: str | bytes) -> None:
-    """Write a file so readers see either the old or the complete new content."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(text.encode() if isinstance(text, str) else text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 Runner = Callable[[RunSpec, Any], Row]
+BatchRunner = Callable[[Sequence[RunSpec], Any], list[Row]]
+"""Runs many specs of one case at once (:func:`crashviz.study.runs.run_specs`)."""
 
 
-def run_chunk(specs: Sequence[RunSpec], cases: Mapping[str, Any], runner: Runner) -> list[Row]:
+def _finish(row: Row, spec: RunSpec) -> Row:
+    row.setdefault("error", None)
+    row.update(key=spec.key, case_id=spec.case_id, system=spec.system, variant=spec.variant)
+    return row
+
+
+def run_chunk(
+    specs: Sequence[RunSpec],
+    cases: Mapping[str, Any],
+    runner: Runner,
+    batch: BatchRunner | None = None,
+) -> list[Row]:
     """Run specs in this process; a run that raises becomes a row with ``error`` set.
 
     Catching per run keeps one bad variant (say, a case variation that puts a vehicle off its
     path) from taking down a million-run sweep; the error is in the table for the user to see.
+    With ``batch``, the specs of each case go to it together (the batched simulation); if that
+    raises, those specs run one by one through ``runner`` so each error lands on its own run.
     """
     out = []
-    for spec in specs:
-        try:
-            row = runner(spec, cases[spec.case_id])
-            row.setdefault("error", None)
-        except Exception as exc:  # noqa: BLE001 - reported in the row, see docstring
-            row = {"error": _error_text(exc)}
-        row.update(
-            key=spec.key,
-            case_id=spec.case_id,
-            system=spec.system,
-            variant=spec.variant,
-        )
-        out.append(row)
+    groups: dict[str, list[RunSpec]] = {}
+    if batch is not None:
+        for spec in specs:
+            groups.setdefault(spec.case_id, []).append(spec)
+    else:
+        groups = {"": list(specs)}
+    for group in groups.values():
+        if batch is not None:
+            try:
+                rows = batch(group, cases[group[0].case_id])
+            except Exception:  # noqa: BLE001 - rerun one by one to attribute the error
+                rows = None
+            if rows is not None:
+                out.extend(_finish(r, s) for r, s in zip(rows, group, strict=True))
+                continue
+        for spec in group:
+            try:
+                row = runner(spec, cases[spec.case_id])
+            except Exception as exc:  # noqa: BLE001 - reported in the row, see docstring
+                row = {"error": _error_text(exc)}
+            out.append(_finish(row, spec))
     return out
 
 
@@ -180,6 +152,33 @@ def _chunks(items: Sequence[RunSpec], workers: int, max_chunk: int) -> list[list
     return [list(items[i : i + size]) for i in range(0, len(items), size)]
 
 
+MAX_BATCH_VARIANTS = 32
+"""Variants of one case per task on the batched path (x the systems: about 100 runs)."""
+
+
+def batch_chunks(
+    items: Sequence[RunSpec], workers: int, max_variants: int = MAX_BATCH_VARIANTS
+) -> list[list[RunSpec]]:
+    """Tasks of the batched path: the runs of one case in a block of consecutive variants.
+
+    The block holds at most ``max_variants`` variants and is smaller when that would leave fewer
+    than about four tasks per worker. Tasks go out block by block (every case of variants 0-31,
+    then of 32-63, ...), so rows of one variant land close together in the store, and the
+    summary's per-variant reads touch few parts.
+    """
+    order: dict[str, int] = {}
+    cases: dict[str, None] = {}
+    for s in items:
+        order.setdefault(s.variant, len(order))
+        cases.setdefault(s.case_id, None)
+    n_var, n_case = max(1, len(order)), max(1, len(cases))
+    size = max(1, min(max_variants, (n_var * n_case) // max(1, 4 * workers)))
+    groups: dict[tuple[int, str], list[RunSpec]] = {}
+    for s in items:
+        groups.setdefault((order[s.variant] // size, s.case_id), []).append(s)
+    return list(groups.values())
+
+
 def default_workers() -> int:
     return max(1, os.cpu_count() or 1)
 
@@ -190,91 +189,133 @@ def execute(
     runs_path: Path,
     *,
     runner: Runner,
+    batch: BatchRunner | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
-    progress: bool = True,
+    progress: bool | str = True,
     max_chunk: int = 64,
     pool: Any = None,
-) -> list[Row]:
-    """Run every spec not already in ``runs_path``; return the rows of all specs, in spec order.
+    collect: bool = True,
+    store_options: Mapping[str, Any] | None = None,
+) -> list[Row] | None:
+    """Run every spec not already in the run store ``runs_path``; return the rows of all specs,
+    in spec order (``collect=False``: return None and keep no row in memory).
 
+    ``runs_path``: a ``.parquet`` folder (:class:`crashviz.study.store.ParquetStore`) or a
+    ``.jsonl`` file. ``runner`` runs one spec; ``batch`` (optional) runs many specs of one case
+    at once, and then tasks are blocks of variants of one case (:func:`batch_chunks`).
     ``workers``: local processes (default: all cores; 1 runs in this process, no pool).
     ``scheduler``: a Dask distributed scheduler address (``tcp://host:8786``); when given, work
     goes to that cluster instead of local processes. ``pool``: an existing
     ``concurrent.futures.Executor`` to reuse (benchmarks), overriding ``workers``.
-    Rows stream to ``runs_path`` as chunks finish; rows of other keys already in the file are kept
-    in the file but not returned.
+    ``progress``: True or ``"bar"`` a progress bar (runs/s, ETA) on stderr, ``"line"`` one
+    summary line at the end, False nothing.
+    Rows stream to the store as tasks finish; rows of other keys already in it are kept there
+    but not returned.
     """
-    runs_path = Path(runs_path)
-    runs_path.parent.mkdir(parents=True, exist_ok=True)
-    done = read_rows(runs_path, repair=True)
-    todo: list[RunSpec] = []
-    queued: set[str] = set()
-    for s in specs:  # each missing key once, in spec order
-        if s.key not in done and s.key not in queued:
-            queued.add(s.key)
-            todo.append(s)
-    if todo:
-        with open(runs_path, "a", encoding="utf-8") as sink:
+    store = open_store(runs_path, **dict(store_options or {}))
+    store.open()
+    try:
+        done = store.keys()
+        todo: list[RunSpec] = []
+        queued: set[str] = set()
+        for s in specs:  # each missing key once, in spec order
+            if s.key not in done and s.key not in queued:
+                queued.add(s.key)
+                todo.append(s)
+        del queued
+        if todo:
             bar = _progress(len(todo), progress)
 
-            def emit(rows: Iterable[Row]) -> None:
-                for row in rows:
-                    sink.write(row_line(row) + "\n")
-                    sink.flush()
-                    done[row["key"]] = row
-                    bar.update(1)
+            def emit(rows: Sequence[Row]) -> None:
+                store.append(rows)
+                bar.update(len(rows))
+
+            if pool is not None:
+                n = getattr(pool, "_max_workers", 2)
+            else:
+                n = workers or default_workers()
+
+            def chunks(n_workers: int) -> list[list[RunSpec]]:
+                if batch is not None:
+                    return batch_chunks(todo, n_workers)
+                return _chunks(todo, n_workers, max_chunk)
 
             try:
                 if scheduler:
-                    _run_dask(todo, cases, runner, scheduler, max_chunk, emit)
+                    _run_dask(todo, cases, runner, batch, scheduler, chunks, emit)
                 elif pool is not None:
-                    _run_pool(
-                        pool, todo, cases, runner, getattr(pool, "_max_workers", 2), max_chunk, emit
-                    )
+                    _run_pool(pool, cases, runner, batch, chunks(n), emit)
+                elif n <= 1 or len(todo) <= 1:
+                    for chunk in chunks(1):
+                        emit(run_chunk(chunk, cases, runner, batch))
                 else:
-                    n = workers or default_workers()
-                    if n <= 1 or len(todo) <= 1:
-                        for chunk in _chunks(todo, 1, max_chunk):
-                            emit(run_chunk(chunk, cases, runner))
-                    else:
-                        ex = ProcessPoolExecutor(max_workers=n)
-                        try:
-                            _run_pool(ex, todo, cases, runner, n, max_chunk, emit)
-                        except BaseException:
-                            # Ctrl-C or a failure: drop the queued chunks instead of waiting for
-                            # them; what finished is already on disk and a rerun resumes.
-                            ex.shutdown(wait=False, cancel_futures=True)
-                            raise
-                        ex.shutdown(wait=True)
+                    ex = ProcessPoolExecutor(max_workers=n)
+                    try:
+                        _run_pool(ex, cases, runner, batch, chunks(n), emit)
+                    except BaseException:
+                        # Ctrl-C or a failure: drop the queued chunks instead of waiting for
+                        # them; what finished is already on disk and a rerun resumes.
+                        ex.shutdown(wait=False, cancel_futures=True)
+                        raise
+                    ex.shutdown(wait=True)
             finally:
+                store.close()
                 bar.close()
-    return [_jsonable(done[s.key]) if s.key in done else None for s in specs]  # type: ignore[misc]
+    finally:
+        store.close()
+    if not collect:
+        return None
+    have = rows_by_key(store, (s.key for s in specs))
+    return [_jsonable(have[s.key]) if s.key in have else None for s in specs]  # type: ignore[misc]
 
 
-def _progress(total: int, enabled: bool):
-    from tqdm import tqdm
+class _Line:
+    """The non-terminal progress report: one line when the runs are done."""
 
-    return tqdm(
-        total=total,
-        unit="run",
-        file=sys.stderr,
-        disable=not enabled,
-        dynamic_ncols=True,
-        leave=False,
-    )
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.n, self.enabled = total, 0, enabled
+        self.t0 = time.perf_counter()
+
+    def update(self, k: int) -> None:
+        self.n += k
+
+    def close(self) -> None:
+        if self.enabled:
+            dt = max(time.perf_counter() - self.t0, 1e-9)
+            print(
+                f"crashviz study: {self.n} of {self.total} runs in {dt:.1f} s "
+                f"({self.n / dt:.0f} runs/s)",
+                file=sys.stderr,
+            )
+            self.enabled = False
 
 
-def _run_pool(ex, todo, cases, runner, n, max_chunk, emit) -> None:
+def _progress(total: int, mode: bool | str):
+    if mode is True or mode == "bar":
+        from tqdm import tqdm
+
+        return tqdm(
+            total=total,
+            unit="run",
+            file=sys.stderr,
+            dynamic_ncols=True,
+            leave=False,
+            smoothing=0.1,
+        )
+    return _Line(total, mode == "line")
+
+
+def _run_pool(ex, cases, runner, batch, chunks, emit) -> None:
     futs = []
-    for chunk in _chunks(todo, n, max_chunk):
+    for chunk in chunks:
         sub = {s.case_id: cases[s.case_id] for s in chunk}
-        futs.append(ex.submit(run_chunk, chunk, sub, runner))
+        futs.append(ex.submit(run_chunk, chunk, sub, runner, batch))
     for fut in as_completed(futs):
         emit(fut.result())
 
 
-def _run_dask(todo, cases, runner, address, max_chunk, emit) -> None:
+def _run_dask(todo, cases, runner, batch, address, chunks, emit) -> None:
     try:
         from distributed import Client, as_completed
     except ImportError as exc:  # pragma: no cover - distributed is a dependency
@@ -287,9 +328,11 @@ def _run_dask(todo, cases, runner, address, max_chunk, emit) -> None:
         n = max(1, sum(client.nthreads().values()))
         # One copy of the cases per worker instead of one per task.
         [shared] = client.scatter([dict(cases)], broadcast=True, hash=False)
+        # A task whose worker dies is rerun elsewhere by the scheduler (its result was never
+        # delivered, so nothing is written twice); allow a few such losses per task.
         futs = [
-            client.submit(run_chunk, chunk, shared, runner, pure=False)
-            for chunk in _chunks(todo, n, max_chunk)
+            client.submit(run_chunk, chunk, shared, runner, batch, pure=False, retries=3)
+            for chunk in chunks(n)
         ]
         for fut in as_completed(futs):
             emit(fut.result())

@@ -31,7 +31,7 @@ import numpy as np
 from crashviz import systems
 from crashviz.casetools import case_impact
 from crashviz.study.executor import RunSpec
-from crashviz.study.simulation import simulate_row
+from crashviz.study.simulation import simulate_row, simulate_rows
 from crashviz.study.sweep import NOMINAL, Variant
 from crashviz.units import deg, wrap_angle
 
@@ -108,3 +108,22 @@ def run_spec(spec: RunSpec, case: Any) -> dict[str, Any]:
     for k, v in spec.params:
         row[f"p_{k}"] = v
     return row
+
+
+def run_specs(specs: Sequence[RunSpec], case: Any) -> list[dict[str, Any]]:
+    """The rows of many specs of one case, in order (the executor's batched runner): the
+    simulation runs through :func:`crashviz.study.simulation.simulate_rows` (the batched
+    simulation), the sensitivity runs through :func:`run_spec`. Each row equals
+    :func:`run_spec`'s."""
+    sims = [i for i, s in enumerate(specs) if s.system != "sensitivity"]
+    rows = simulate_rows(case, [(specs[i].system, specs[i].param_dict) for i in sims])
+    out: list[dict[str, Any]] = [{} for _ in specs]
+    for i, row in zip(sims, rows, strict=True):
+        row["family"] = case.family
+        for k, v in specs[i].params:
+            row[f"p_{k}"] = v
+        out[i] = row
+    for i, s in enumerate(specs):
+        if s.system == "sensitivity":
+            out[i] = run_spec(s, case)
+    return out

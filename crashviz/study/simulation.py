@@ -25,15 +25,16 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import msgspec
 import numpy as np
 
 from crashviz import params as params_schema
+from crashviz.batch import simulate_batch
 from crashviz.motion import LineSegment
-from crashviz.simulate import simulate
+from crashviz.simulate import scenario, simulate
 from crashviz.study.executor import StudyError
 from crashviz.units import deg
 
@@ -184,3 +185,26 @@ def simulate_row(case: Any, system: str, params: Mapping[str, Any]) -> dict[str,
     """One forward simulation of a (possibly varied) case as a table row."""
     varied = vary_case(case, params)
     return result_row(simulate(varied, system, sim_params(case, params)))
+
+
+def _variation(params: Mapping[str, Any]) -> tuple[float, float, int]:
+    """What :func:`vary_case` reads from a variant: runs with equal values drive the same case."""
+    sigma = float(params.get("position_jitter_m", 0.0))
+    seed = int(params.get("seed", 0)) if sigma > 0.0 else 0
+    return float(params.get("speed_scale", 1.0)), sigma, seed
+
+
+def simulate_rows(case: Any, runs: Sequence[tuple[str, Mapping[str, Any]]]) -> list[dict[str, Any]]:
+    """Rows of many ``(system, variant params)`` runs of one case, in order: the runs that share a
+    case variation go to :func:`crashviz.batch.simulate_batch` together. Each row equals
+    :func:`simulate_row`'s for the same run (``tests/test_batch.py``)."""
+    groups: dict[tuple[float, float, int], list[int]] = {}
+    for i, (_, params) in enumerate(runs):
+        groups.setdefault(_variation(params), []).append(i)
+    out: list[dict[str, Any]] = [{} for _ in runs]
+    for idx in groups.values():
+        sc = scenario(vary_case(case, runs[idx[0]][1]))
+        jobs = [(runs[i][0], sim_params(case, runs[i][1])) for i in idx]
+        for i, res in zip(idx, simulate_batch(sc, jobs), strict=True):
+            out[i] = result_row(res)
+    return out

@@ -84,11 +84,18 @@ def ray_sensor(inp: SenseInput, params: SimParams) -> Detections:
     return Detections(scan, np.any(scan.hit == 0, axis=1))
 
 
+@dataclass(frozen=True, eq=False)
+class TTCBelow:
+    """The decide stage :func:`ttc_below` builds. Its ``threshold`` is public so that the batched
+    simulation (:mod:`crashviz.batch`) can decide many variants at once over the same frames."""
+
+    threshold: Callable[[SimParams], float]
+
+    def __call__(self, ttc: np.ndarray, det: Detections, params: SimParams) -> int:
+        return first_trigger(ttc, det.detected, self.threshold(params))
+
+
 def ttc_below(threshold: Callable[[SimParams], float]) -> DecideFn:
     """A decide stage: act at the first frame with the other vehicle detected at a TTC below
     ``threshold(params)`` [s]."""
-
-    def decide(ttc: np.ndarray, det: Detections, params: SimParams) -> int:
-        return first_trigger(ttc, det.detected, threshold(params))
-
-    return decide
+    return TTCBelow(threshold)
