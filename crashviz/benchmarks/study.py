@@ -11,7 +11,14 @@
 * ``bootstrap_ci_s``: the summary's bootstrap intervals alone (2000 resamples of the accidents).
 * ``pool_startup_s``: creating the process pool and running one trivial task on each worker.
 * ``sweep_sims_per_s``: forward simulations per second in a random sweep over the library
-  (CMS and sensor parameters, speed scaling), pool of all cores, streamed to disk.
+  (CMS and sensor parameters, speed scaling), batched (:mod:`crashviz.batch`), pool of all
+  cores, end to end: tasks, rows streamed to a fresh Parquet store, store closed.
+* ``sweep_single_sims_per_s``: the same sweep one simulation per call (the path before the
+  batched simulation), same pool and store; ``sweep_batch_ratio`` = batched / one at a time,
+  measured in the same run.
+* ``sweep_system_sims_per_s``: batched, a sweep of CMS and sensor parameters only (latency
+  instead of speed scaling): every variant of a case drives the case's own motion, so the
+  variants share the pre-crash frames and the baseline, as in a system assessment.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from crashviz.report import write_report
 from crashviz.study import build_summary, load_study_cases, run_study
 from crashviz.study.executor import execute, write_atomic
 from crashviz.study.metrics import bootstrap_ci95, pair_situations
-from crashviz.study.runs import make_specs, run_spec
+from crashviz.study.runs import make_specs, run_spec, run_specs
 from crashviz.study.sweep import NOMINAL, parse_sweep
 from crashviz.study.uncertainty import poi_uncertainty
 
@@ -92,32 +99,53 @@ def run(quick: bool = False) -> dict[str, float]:
         out["library_study_report_s"] = max(0.0, t_full - out["library_study_s"])
 
         samples = 4 if quick else 16
-        variants = parse_sweep(
+
+        def sweep_specs_of(parameters: dict) -> list:
+            variants = parse_sweep(
+                {"mode": "random", "samples": samples, "seed": 1, "parameters": parameters}
+            )
+            return [s for s in make_specs(cases, variants) if s.variant != NOMINAL.name]
+
+        # the sweep of the earlier figures: CMS and sensor parameters and a case variation, so
+        # every variant drives its own motion (only the runs of one variant share it)
+        sweep_specs = sweep_specs_of(
             {
-                "mode": "random",
-                "samples": samples,
-                "seed": 1,
-                "parameters": {
-                    "ttc_threshold": {"min": 1.0, "max": 2.5},
-                    "deceleration": {"min": 4.0, "max": 10.0},
-                    "rays": {"min": 30, "max": 145},
-                    "speed_scale": {"min": 0.9, "max": 1.1},
-                },
+                "ttc_threshold": {"min": 1.0, "max": 2.5},
+                "deceleration": {"min": 4.0, "max": 10.0},
+                "rays": {"min": 30, "max": 145},
+                "speed_scale": {"min": 0.9, "max": 1.1},
             }
         )
-        sweep_specs = [s for s in make_specs(cases, variants) if s.variant != NOMINAL.name]
+        # a system assessment: CMS and sensor parameters only, every variant on the case motion
+        system_specs = sweep_specs_of(
+            {
+                "ttc_threshold": {"min": 1.0, "max": 2.5},
+                "deceleration": {"min": 4.0, "max": 10.0},
+                "latency": {"min": 0.0, "max": 0.3},
+                "rays": {"min": 30, "max": 145},
+            }
+        )
 
-        def sweep() -> None:
+        def sweep(specs_, batched: bool) -> None:
+            # end to end: tasks on the pool, rows streamed to a fresh Parquet store, closed
             n[0] += 1
             execute(
-                sweep_specs,
+                specs_,
                 by,
-                Path(tmp) / f"sw{n[0]}.jsonl",
+                Path(tmp) / f"sw{n[0]}.parquet",
                 runner=run_spec,
+                batch=run_specs if batched else None,
                 pool=pool,
                 progress=False,
+                collect=False,
             )
 
-        t = median_time(sweep, repeats=max(1, repeats // 3))
-        out["sweep_sims_per_s"] = len(sweep_specs) / t
+        reps = max(1, repeats // 3)
+        t_batch = median_time(lambda: sweep(sweep_specs, True), repeats=reps)
+        t_single = median_time(lambda: sweep(sweep_specs, False), repeats=reps)
+        out["sweep_sims_per_s"] = len(sweep_specs) / t_batch
+        out["sweep_single_sims_per_s"] = len(sweep_specs) / t_single
+        out["sweep_batch_ratio"] = t_single / t_batch
+        t_sys = median_time(lambda: sweep(system_specs, True), repeats=reps)
+        out["sweep_system_sims_per_s"] = len(system_specs) / t_sys
     return out

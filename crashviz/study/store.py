@@ -18,9 +18,9 @@ range is outside the block asked for). DuckDB and polars would add a second engi
 scans, and neither is installed here.
 
 Column types of a part are inferred from the row values (bool, int64, float64, string; a column
-whose values are all None in a part is left out of it); the dataset schema is the union of the
-parts' schemas, so a column that only some runs have (sensitivity columns, ``p_<name>``) is null
-elsewhere.
+whose values are all None in a part is a null column there, a text one for the key columns);
+the dataset schema is the union of the parts' schemas, so a column that only some runs have
+(sensitivity columns, ``p_<name>``) is null elsewhere.
 """
 
 from __future__ import annotations
@@ -109,7 +109,11 @@ def write_atomic(path: Path, text: str | bytes) -> None:
 FLUSH_ROWS = 4096
 """Rows per Parquet part (at most; a part is also written every ``FLUSH_SECONDS``)."""
 FLUSH_SECONDS = 2.0
-"""Longest time rows wait in the buffer: what a kill can cost, in run time."""
+"""Longest time rows wait in the buffer: what a kill can cost, in run time (the environment
+variable ``CRASHVIZ_STORE_FLUSH_SECONDS`` overrides it, for tests that kill a study)."""
+
+
+_TEXT = ("key", "variant", "case_id", "family", "system", "error")
 
 
 def _kind(values: Iterable[Any]) -> str | None:
@@ -144,10 +148,12 @@ class ParquetStore:
         path: str | Path,
         *,
         flush_rows: int = FLUSH_ROWS,
-        flush_seconds: float = FLUSH_SECONDS,
+        flush_seconds: float | None = None,
     ):
         self.path = Path(path)
         self.flush_rows = int(flush_rows)
+        if flush_seconds is None:
+            flush_seconds = float(os.environ.get("CRASHVIZ_STORE_FLUSH_SECONDS", FLUSH_SECONDS))
         self.flush_seconds = float(flush_seconds)
         self._buf: list[Row] = []
         self._last = time.monotonic()
@@ -188,13 +194,13 @@ class ParquetStore:
         for name in cols:
             values = [r.get(name) for r in rows]
             kind = _kind(values)
-            if kind is None:
-                continue
+            if kind is None:  # all None here: a null column, typed by the parts that have values
+                kind = "string" if name in _TEXT else "null"
             if kind == "string":
                 values = [None if v is None else str(v) for v in values]
             elif kind == "float64":
                 values = [None if v is None else float(v) for v in values]
-            fields.append(pa.field(name, getattr(pa, "bool_" if kind == "bool" else kind)()))
+            fields.append(pa.field(name, getattr(pa, {"bool": "bool_"}.get(kind, kind))()))
             arrays.append(pa.array(values, type=fields[-1].type))
         table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
         name = f"part-{self._session}-{self._parts:05d}.parquet"
