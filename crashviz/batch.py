@@ -46,7 +46,6 @@ import numpy as np
 from numba import njit
 
 from crashviz import systems
-from crashviz.contact import outlines_overlap_batch
 from crashviz.params import SimParams
 from crashviz.sensor import mount_point_world
 from crashviz.simulate import (
@@ -60,17 +59,16 @@ from crashviz.simulate import (
     _decision_end,
     _Frames,
     _intervene,
-    _outlines,
     _Run,
     _run_out,
-    _states,
     _system_events,
+    min_clearance,
     simulate_scenario,
     wheel_settings,
 )
 from crashviz.systems.base import TTCBelow, ray_sensor
 
-__all__ = ["batchable", "min_clearance", "simulate_batch"]
+__all__ = ["batchable", "simulate_batch"]
 
 
 def batchable(system: str, params: SimParams) -> bool:
@@ -215,64 +213,6 @@ def _first_triggers(det, ttc, cfg, threshold):
                 out[v] = k
                 break
     return out
-
-
-@njit(cache=True)
-def _distance_kernel(o1, o2):
-    """(B,) smallest vertex-to-edge distance both ways between outlines (B, n, 2) and (B, m, 2):
-    the arithmetic of :func:`crashviz.contact.outline_distance_batch` (before its overlap
-    test), element by element in the same order."""
-    b = o1.shape[0]
-    out = np.empty(b)
-    for k in range(b):
-        best = np.inf
-        for side in range(2):
-            p = o1 if side == 0 else o2
-            q = o2 if side == 0 else o1
-            m = q.shape[1]
-            dmin = np.inf
-            for i in range(p.shape[1]):
-                for e in range(m):
-                    e2 = e + 1 if e + 1 < m else 0
-                    ax = q[k, e, 0]
-                    ay = q[k, e, 1]
-                    abx = q[k, e2, 0] - ax
-                    aby = q[k, e2, 1] - ay
-                    apx = p[k, i, 0] - ax
-                    apy = p[k, i, 1] - ay
-                    den = max(abx * abx + aby * aby, 1e-300)
-                    u = min(max((apx * abx + apy * aby) / den, 0.0), 1.0)
-                    rx = apx - u * abx
-                    ry = apy - u * aby
-                    dmin = min(dmin, rx * rx + ry * ry)
-            best = min(best, math.sqrt(dmin))
-        out[k] = best
-    return out
-
-
-def _outline_distance(o1: np.ndarray, o2: np.ndarray) -> np.ndarray:
-    o1 = np.ascontiguousarray(o1, dtype=float)
-    o2 = np.ascontiguousarray(o2, dtype=float)
-    d = _distance_kernel(o1, o2)
-    return np.where(outlines_overlap_batch(o1, o2), 0.0, d)
-
-
-def min_clearance(sc: Scenario, motions, fr: _Frames, sub: int = 64) -> tuple[float, float]:
-    """:func:`crashviz.simulate.min_clearance` with the distances in one numba kernel (same
-    frames, same sub-steps, same arithmetic)."""
-    d = _outline_distance(fr.o1, fr.o2)
-    k = int(np.argmin(d))
-    t = fr.t
-    lo = float(t[max(k - 1, 0)])
-    hi = float(t[min(k + 1, len(t) - 1)])
-    if hi > lo:
-        ts = np.linspace(lo, hi, 2 * sub + 1)
-        o1, o2 = _outlines(sc, _states(motions, ts))
-        ds = _outline_distance(o1.reshape(-1, 4, 2), o2.reshape(-1, 4, 2))
-        j = int(np.argmin(ds))
-        if ds[j] < d[k]:
-            return float(ds[j]), float(ts[j])
-    return float(d[k]), float(t[k])
 
 
 # --------------------------------------------------------------------------------------------

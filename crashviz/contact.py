@@ -1145,27 +1145,49 @@ def outline_distance_batch(outlines1, outlines2) -> np.ndarray:
 
     For two disjoint convex polygons the shortest distance is attained at a vertex of one and an
     edge of the other, so it is the minimum over every vertex-to-edge distance both ways (16 + 16
-    for two quadrilaterals); overlap is the separating-axis test of :func:`outlines_overlap_batch`.
-    Outlines (B, n, 2) or (n, 2), validated as there.
+    for two quadrilaterals, :func:`_distance_kernel`); overlap is the separating-axis test of
+    :func:`outlines_overlap_batch`. Outlines (B, n, 2) or (n, 2), validated as there.
     """
     o1 = _as_outlines(outlines1, "outline1")
     o2 = _as_outlines(outlines2, "outline2")
     o1, o2 = np.broadcast_arrays(o1, o2)
-    d = np.minimum(_vertex_edge_distance(o1, o2), _vertex_edge_distance(o2, o1))
+    o1 = np.ascontiguousarray(o1)
+    o2 = np.ascontiguousarray(o2)
+    d = _distance_kernel(o1, o2)
     over = np.zeros(o1.shape[0], dtype=np.bool_)
-    _overlap_kernel(np.ascontiguousarray(o1), np.ascontiguousarray(o2), over)
+    _overlap_kernel(o1, o2, over)
     return np.where(over, 0.0, d)
 
 
-def _vertex_edge_distance(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """(B,) smallest distance from a vertex of ``p`` (B, n, 2) to an edge of ``q`` (B, m, 2)."""
-    a = q[:, None, :, :]  # (B, 1, m, 2) edge starts
-    ab = np.roll(q, -1, axis=1)[:, None, :, :] - a
-    ap = p[:, :, None, :] - a  # (B, n, m, 2)
-    den = np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
-    u = np.clip(np.sum(ap * ab, axis=-1) / den, 0.0, 1.0)
-    r = ap - u[..., None] * ab
-    return np.sqrt(np.min(np.sum(r * r, axis=-1), axis=(1, 2)))
+@njit(cache=True)
+def _distance_kernel(o1, o2):
+    """(B,) smallest vertex-to-edge distance both ways between outlines (B, n, 2), (B, m, 2)."""
+    b = o1.shape[0]
+    out = np.empty(b)
+    for k in range(b):
+        best = np.inf
+        for side in range(2):
+            p = o1 if side == 0 else o2
+            q = o2 if side == 0 else o1
+            m = q.shape[1]
+            dmin = np.inf
+            for i in range(p.shape[1]):
+                for e in range(m):
+                    e2 = e + 1 if e + 1 < m else 0
+                    ax = q[k, e, 0]
+                    ay = q[k, e, 1]
+                    abx = q[k, e2, 0] - ax
+                    aby = q[k, e2, 1] - ay
+                    apx = p[k, i, 0] - ax
+                    apy = p[k, i, 1] - ay
+                    den = max(abx * abx + aby * aby, 1e-300)
+                    u = min(max((apx * abx + apy * aby) / den, 0.0), 1.0)
+                    rx = apx - u * abx
+                    ry = apy - u * aby
+                    dmin = min(dmin, rx * rx + ry * ry)
+            best = min(best, math.sqrt(dmin))
+        out[k] = best
+    return out
 
 
 def advance_pose(x, y, heading, vx, vy, yaw_rate, dt=PENETRATION_TIME):
