@@ -389,8 +389,9 @@ def simulate_batch(sc: Scenario, runs: Sequence[tuple[str, SimParams]]) -> list[
         assert spec.vehicle is not None
         groups.setdefault((id(g), spec.vehicle), []).append(i)
     for (_, eq), idx in groups.items():
-        g = grids[idx[0]]
-        assert g is not None
+        grid = grids[idx[0]]
+        assert grid is not None
+        g = grid
         cfg_of: dict[bytes, int] = {}
         configs: list[SimParams] = []
         cfg = np.empty(len(idx), dtype=np.int64)
@@ -418,13 +419,13 @@ def simulate_batch(sc: Scenario, runs: Sequence[tuple[str, SimParams]]) -> list[
             spec = systems.get(system)
             assert spec.intervene is not None
             bp = spec.intervene(g.motions[eq].profile, float(g.fr.t[k_t]), p, sc.road_friction)
-            key = (id(g), eq, k_t, bp.t_start, bp.lag, bp.full, bp.limit, *_runout_key(p))
-            ph = b.braked.get(key)
+            bkey = (id(g), eq, k_t, bp.t_start, bp.lag, bp.full, bp.limit, *_runout_key(p))
+            ph = b.braked.get(bkey)
             if ph is None:
                 run = _Run(list(g.motions), g.fr, g.bracket, det=d)
                 _intervene(sc, spec, run, k_t, p)
                 ph = b.physics(run, spec, p)
-                b.braked[key] = ph
+                b.braked[bkey] = ph
             out[i] = b.result(system, p, ph, d[: k_t + 1])
     assert all(r is not None for r in out)
     return out  # type: ignore[return-value]

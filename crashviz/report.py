@@ -856,7 +856,7 @@ def _validation(rows: Sequence[Mapping[str, Any]] | None) -> list[str]:
     """The impact model against 25 published crash-test analyses (``crashviz validation``)."""
     if not rows:
         return []
-    summ = validation_summary(list(rows))
+    summ = validation_summary([dict(r) for r in rows])
     table = []
     for kind, variants in _VALIDATION_VARIANTS.items():
         for key, text in variants:

@@ -212,16 +212,16 @@ class ReplayScene:
             h.visible = visible
         for h in self.ghost_cars:
             h.visible = visible and state.replay.ghost is not None
-        for h in (self.rays, self.misses):
-            if h is not None:
-                h.visible = visible and h.visible
+        for rh in (self.rays, self.misses):
+            if rh is not None:
+                rh.visible = visible and rh.visible
 
     def remove(self) -> None:
         for h in (*self.cars, *self.ghost_cars, *self.paths, *self.labels):
             h.remove()
-        for h in (self.rays, self.misses):
-            if h is not None:
-                h.remove()
+        for rh in (self.rays, self.misses):
+            if rh is not None:
+                rh.remove()
 
 
 def plot_data(run, unit: str = "km/h") -> tuple[np.ndarray, ...]:
@@ -822,7 +822,9 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
         # between them over the last seconds before the impact (or the closest approach).
         t_ref = run.time if run.time is not None else float(t[-1])
         times = np.linspace(max(float(t[0]), t_ref - 3.0), t_ref, 7)
-        framing = replay_framing(state, times, aspect=16.0 / 9.0, fov=server.initial_camera.fov)
+        framing = replay_framing(
+            state, times.tolist(), aspect=16.0 / 9.0, fov=server.initial_camera.fov
+        )
         server.initial_camera.position = framing.position
         server.initial_camera.look_at = framing.look_at
         # A copy of the state so the export's cursor does not move the user's replay.

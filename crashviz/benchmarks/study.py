@@ -74,15 +74,18 @@ def run(quick: bool = False) -> dict[str, float]:
             rows = execute(
                 specs, by, d / "runs.jsonl", runner=run_spec, pool=p, workers=1, progress=False
             )
+            assert rows is not None  # collected (the default)
             summary = build_summary(rows, cases)
             write_atomic(d / "summary.json", json.dumps(summary))
 
         out["library_study_s"] = median_time(study, repeats=repeats)
         out["poi_uncertainty_s"] = median_time(lambda: poi_uncertainty(cases), repeats=repeats)
-        rows = list(
-            execute(specs, by, Path(tmp) / "ci" / "runs.jsonl", runner=run_spec, pool=pool,
-                    workers=1, progress=False)
+        done = execute(
+            specs, by, Path(tmp) / "ci" / "runs.jsonl", runner=run_spec, pool=pool, workers=1,
+            progress=False,
         )  # fmt: skip
+        assert done is not None
+        rows = list(done)
         sits = pair_situations([r for r in rows if r.get("variant") == NOMINAL.name])
         out["bootstrap_ci_s"] = median_time(lambda: bootstrap_ci95(sits), repeats=repeats)
         out["library_study_serial_s"] = median_time(

@@ -111,7 +111,7 @@ def run_chunk(
     With ``batch``, the specs of each case go to it together (the batched simulation); if that
     raises, those specs run one by one through ``runner`` so each error lands on its own run.
     """
-    out = []
+    out: list[Any] = []
     groups: dict[str, list[RunSpec]] = {}
     if batch is not None:
         for spec in specs:
