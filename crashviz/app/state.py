@@ -26,6 +26,7 @@ from typing import Any, Literal
 import numpy as np
 
 from crashviz import reconstruct, systems
+from crashviz.app.speedunit import SPEED_UNITS, speed_text
 from crashviz.case import CollisionVehicle, default_case_path
 from crashviz.casetools import load_case
 from crashviz.contact import geometric_contact
@@ -44,6 +45,19 @@ SYSTEM_LABELS = {
 }
 
 MapReference = Literal["current", "reconstruction"]
+
+POI_REACH = 1000.0
+"""How far [m] the POI may lie from the midpoint of the two CoGs (and a CoG from the POI). A POI
+far outside the outlines is allowed (and flagged: it shows what a long lever arm does), but one
+beyond a kilometre is a typing slip (``1e9``), not a crash: it is refused with a message."""
+
+LIMITS = {
+    "speed": (0.0, float(kmh_to_ms(500.0))),  # [m/s]: 0 .. 500 km/h
+    "mass": (0.0, 1.0e5),  # [kg]: > 0 .. 100 t
+    "yaw_inertia": (0.0, 1.0e7),  # [kg m^2]: > 0
+    "angle": (-3600.0, 3600.0),  # [deg]: any angle, wrapped; ten turns bound a typing slip
+}
+"""The range a typed value must lie in (open at 0 for mass and inertia, closed elsewhere)."""
 
 FIT_VARY = ("speed1", "speed2")
 """What *Fit to rest positions* varies (:data:`crashviz.reconstruct.VARY_NAMES`): both
@@ -177,10 +191,6 @@ def _fmt_kmh(v_ms: float) -> str:
     return f"{_r1(ms_to_kmh(v_ms)):.1f} km/h"
 
 
-def _fmt_signed_kmh(v_ms: float) -> str:
-    return f"{_r1(ms_to_kmh(v_ms)):+.1f} km/h"
-
-
 def _heading_deg(vx: float, vy: float) -> float:
     return float(deg(math.atan2(vy, vx)))
 
@@ -254,26 +264,33 @@ class AppState:
         return state
 
     def open_case(self, path: str | Path | None = None) -> bool:
-        """User action: open a case file. A broken file sets :attr:`case_error` and clears the
-        scenario (the GUI shows the error in place of the scene); returns whether it loaded."""
+        """User action: open a case file; returns whether it loaded.
+
+        A broken file sets :attr:`case_error` (the GUI shows it once, next to the case controls)
+        and changes nothing else: the case open before stays loaded, with its path, fields and
+        drawing, so what the page shows always belongs to one case. Without a case open before
+        (a broken file at start-up) nothing is loaded and the readouts say why.
+        """
         try:
             p = Path(default_case_path() if path is None else path)
-            self.case_path = p
             case = load_case(p)
             scenario = scenario_from_case(case)
         except Exception as exc:  # noqa: BLE001 - every failure must reach the user, not the server
-            self.scenario = None
+            self.case_error = _error_text(exc)
+            if self.scenario is not None:
+                return False
+            self.case_path = Path(default_case_path() if path is None else path)
             self._case_obj = None
             self.result = self.reference = self.contact = None
             self.rec = self.post = self._rec_loaded = None
             self.recorded = self.rest_errors = None
             self.replay_runs = {}
-            self.case_error = _error_text(exc)
-            self.message = self.case_error
+            self.message = ""
             self.readouts = {"status": f"Case not loaded: {self.case_error}"}
             self.explain = {}
             self.replay_readouts = {}
             return False
+        self.case_path = p
         self._set_scenario(scenario, case)
         return True
 
@@ -324,27 +341,66 @@ class AppState:
             return None
 
     # ------------------------------------------------------------------ explorer actions
-    def set_poi(self, x: float, y: float) -> None:
-        """User action: move the point of impact to ``(x, y)`` [m, ground frame]."""
-        if not self._check_finite(("POI x", x), ("POI y", y)):
-            return
+    def set_poi(self, x: float, y: float) -> bool:
+        """User action: move the point of impact to ``(x, y)`` [m, ground frame], used exactly;
+        refused (message, POI kept) unless finite and within :data:`POI_REACH` of the CoGs'
+        midpoint. Returns whether it was taken."""
+        if not self._check_finite(("POI x", x), ("POI y", y)) or not self._check_poi(x, y):
+            return False
         self.poi = (float(x), float(y))
         self._recompute()
+        return True
 
-    def set_contact_plane_deg(self, angle_deg: float) -> None:
+    def set_contact_plane_deg(self, angle_deg: float) -> bool:
         """User action: set the contact plane (tangent direction) [deg, CCW from +x]."""
-        if not self._check_finite(("Contact plane", angle_deg)):
-            return
+        if not self._check_finite(("Contact plane", angle_deg)) or not self._check_range(
+            "Contact plane [deg]", angle_deg, *LIMITS["angle"]
+        ):
+            return False
         self.contact_plane_angle = float(wrap_angle(rad(float(angle_deg))))
         self._recompute()
+        return True
 
-    def set_pose(self, x: float, y: float, angle_rad: float) -> None:
+    def set_pose(self, x: float, y: float, angle_rad: float) -> bool:
         """User action from the gizmo: POI [m] and contact plane [rad] in one step."""
         if not self._check_finite(("POI x", x), ("POI y", y), ("Contact plane", angle_rad)):
-            return
+            return False
+        if not self._check_poi(x, y):
+            return False
         self.poi = (float(x), float(y))
         self.contact_plane_angle = float(wrap_angle(float(angle_rad)))
         self._recompute()
+        return True
+
+    def set_speed_unit(self, unit: str) -> bool:
+        """User action: show every speed in ``unit`` (one of
+        :data:`crashviz.app.speedunit.SPEED_UNITS`); anything else is refused with a message and
+        the unit in force stays. Only the text changes, no physics is rerun."""
+        if unit not in SPEED_UNITS:
+            self.message = f"Speed unit must be one of {', '.join(SPEED_UNITS)} (got {unit!r})"
+            return False
+        self.speed_unit = unit
+        if self.fit_result is not None and self.fit_text.startswith("Fitted"):
+            self.fit_text = _fit_text(self.fit_result, unit)
+        if self.scenario is not None and self.readouts.get("status") is not None:
+            keep = self.message
+            self.readouts = self._make_readouts()
+            self.readouts.update(self._make_reconstruction_readouts())
+            self.message = keep
+        if self.replay_runs:
+            self.replay_readouts = self._make_replay_readouts()
+        return True
+
+    def poi_limits(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((x_min, x_max), (y_min, y_max)) [m]: where the POI may be typed or dragged."""
+        sc = self.scenario
+        if sc is None:
+            return (-POI_REACH, POI_REACH), (-POI_REACH, POI_REACH)
+        c = 0.5 * (np.asarray(sc.vehicles[0].position) + np.asarray(sc.vehicles[1].position))
+        return (
+            (float(c[0]) - POI_REACH, float(c[0]) + POI_REACH),
+            (float(c[1]) - POI_REACH, float(c[1]) + POI_REACH),
+        )
 
     def set_restitution(self, e: float) -> None:
         """User action: restitution coefficient (0 plastic .. 1 elastic)."""
@@ -397,39 +453,88 @@ class AppState:
         self._recompute()
 
     # ------------------------------------------------------------------ reconstruction actions
-    def set_speed_kmh(self, i: int, v_kmh: float) -> None:
+    def set_speed_kmh(self, i: int, v_kmh: float) -> bool:
         """User action: vehicle ``i``'s (0 or 1) pre-impact speed [km/h], direction kept."""
-        if self._check_vehicle(i) and self._check_finite((f"Speed of vehicle {i + 1}", v_kmh)):
-            self._edit(lambda r: r.with_speed(i, float(kmh_to_ms(float(v_kmh)))))
+        return self.set_speed(i, v_kmh, "km/h")
 
-    def set_direction_deg(self, i: int, d_deg: float) -> None:
-        """User action: vehicle ``i``'s direction of travel [deg, CCW from +x], speed kept."""
-        if self._check_vehicle(i) and self._check_finite((f"Direction of vehicle {i + 1}", d_deg)):
-            self._edit(lambda r: r.with_direction(i, float(rad(float(d_deg)))))
-
-    def set_mass(self, i: int, m: float) -> None:
-        """User action: vehicle ``i``'s mass [kg > 0]."""
-        if self._check_vehicle(i) and self._check_finite((f"Mass of vehicle {i + 1}", m)):
-            self._edit(lambda r: r.with_mass(i, float(m)))
-
-    def set_yaw_inertia(self, i: int, inertia: float) -> None:
-        """User action: vehicle ``i``'s yaw inertia [kg m^2 > 0]."""
-        if self._check_vehicle(i) and self._check_finite(
-            (f"Yaw inertia of vehicle {i + 1}", inertia)
-        ):
-            self._edit(lambda r: r.with_yaw_inertia(i, float(inertia)))
-
-    def set_vehicle_pose(self, i: int, x: float, y: float, heading_deg: float) -> None:
-        """User action: vehicle ``i``'s CoG position [m] and heading [deg] at the configuration
-        (the velocity keeps its direction of travel; the POI stays where it is)."""
-        if self._check_vehicle(i) and self._check_finite(
-            (f"x of vehicle {i + 1}", x),
-            (f"y of vehicle {i + 1}", y),
-            (f"Heading of vehicle {i + 1}", heading_deg),
-        ):
-            self._edit(
-                lambda r: r.with_pose(i, float(x), float(y), float(wrap_angle(rad(heading_deg))))
+    def set_speed(self, i: int, v: float, unit: str | None = None) -> bool:
+        """User action: vehicle ``i``'s pre-impact speed in ``unit`` (default: the unit in force,
+        :attr:`speed_unit`), direction kept; refused outside 0 .. 500 km/h."""
+        unit = self.speed_unit if unit is None else unit
+        name = f"Speed of vehicle {i + 1}"
+        if not (self._check_vehicle(i) and self._check_finite((name, v))):
+            return False
+        if unit not in SPEED_UNITS:
+            self.message = f"Speed unit must be one of {', '.join(SPEED_UNITS)} (got {unit!r})"
+            return False
+        v_ms = float(kmh_to_ms(float(v))) if unit == "km/h" else float(v)
+        hi = LIMITS["speed"][1]  # below 0 the reconstruction refuses it, with its own words
+        if v_ms > hi:
+            self.message = (
+                f"{name} must be at most {speed_text(hi, unit, digits=0)} (got {float(v):g} {unit})"
             )
+            return False
+        return self._edit(lambda r: r.with_speed(i, v_ms))
+
+    def set_direction_deg(self, i: int, d_deg: float) -> bool:
+        """User action: vehicle ``i``'s direction of travel [deg, CCW from +x], speed kept."""
+        name = f"Direction of vehicle {i + 1}"
+        if not (
+            self._check_vehicle(i)
+            and self._check_finite((name, d_deg))
+            and self._check_range(name + " [deg]", d_deg, *LIMITS["angle"])
+        ):
+            return False
+        return self._edit(lambda r: r.with_direction(i, float(rad(float(d_deg)))))
+
+    def set_mass(self, i: int, m: float) -> bool:
+        """User action: vehicle ``i``'s mass [kg], 0 < m <= 100 t."""
+        name = f"Mass of vehicle {i + 1}"
+        if not (self._check_vehicle(i) and self._check_finite((name, m))):
+            return False
+        if float(m) > LIMITS["mass"][1]:
+            self.message = f"{name} must be at most {LIMITS['mass'][1]:g} kg (got {float(m):g})"
+            return False
+        return self._edit(lambda r: r.with_mass(i, float(m)))
+
+    def set_yaw_inertia(self, i: int, inertia: float) -> bool:
+        """User action: vehicle ``i``'s yaw inertia [kg m^2], 0 < J <= 1e7."""
+        name = f"Yaw inertia of vehicle {i + 1}"
+        if not (self._check_vehicle(i) and self._check_finite((name, inertia))):
+            return False
+        if float(inertia) > LIMITS["yaw_inertia"][1]:
+            self.message = (
+                f"{name} must be at most {LIMITS['yaw_inertia'][1]:g} kg m^2 "
+                f"(got {float(inertia):g})"
+            )
+            return False
+        return self._edit(lambda r: r.with_yaw_inertia(i, float(inertia)))
+
+    def set_vehicle_pose(self, i: int, x: float, y: float, heading_deg: float) -> bool:
+        """User action: vehicle ``i``'s CoG position [m] and heading [deg] at the configuration
+        (the velocity keeps its direction of travel; the POI stays where it is); the CoG must lie
+        within :data:`POI_REACH` of the POI."""
+        k = i + 1
+        if not (
+            self._check_vehicle(i)
+            and self._check_finite(
+                (f"x of vehicle {k}", x),
+                (f"y of vehicle {k}", y),
+                (f"Heading of vehicle {k}", heading_deg),
+            )
+            and self._check_range(f"Heading of vehicle {k} [deg]", heading_deg, *LIMITS["angle"])
+        ):
+            return False
+        px, py = self.poi
+        for name, value, centre in ((f"x of vehicle {k}", x, px), (f"y of vehicle {k}", y, py)):
+            lo, hi = centre - POI_REACH, centre + POI_REACH
+            if not self._check_range(
+                f"{name} [m] (within {POI_REACH:g} m of the POI)", value, lo, hi
+            ):
+                return False
+        return self._edit(
+            lambda r: r.with_pose(i, float(x), float(y), float(wrap_angle(rad(heading_deg))))
+        )
 
     def fit_rest(self) -> None:
         """User action: fit both pre-impact speeds so the run-out ends at the rest poses the case
@@ -453,7 +558,7 @@ class AppState:
         self._fit_undo.append((before, self._fitted, self.fit_result, self.fit_text))
         self.fit_result = result
         self._fitted = tuple(result.fitted)
-        self.fit_text = _fit_text(result)
+        self.fit_text = _fit_text(result, self.speed_unit)
         self._set_rec(result.reconstruction)
 
     def undo_fit(self) -> None:
@@ -599,17 +704,18 @@ class AppState:
 
     def _edit(
         self, change: Callable[[reconstruct.Reconstruction], reconstruct.Reconstruction]
-    ) -> None:
+    ) -> bool:
         """Apply one edit of the reconstruction; a refused value becomes the message and the
-        reconstruction in force stays."""
+        reconstruction in force stays. Returns whether it was taken."""
         if self.rec is None:  # checked by _check_vehicle; kept for the type checker
-            return
+            return False
         try:
             rec = change(self.rec)
         except Exception as exc:  # noqa: BLE001
             self.message = _error_text(exc)
-            return
+            return False
         self._set_rec(rec)
+        return True
 
     def _set_rec(self, rec: reconstruct.Reconstruction) -> None:
         """Make ``rec`` the reconstruction in force: vehicles, POI, plane, e and mu follow it."""
@@ -713,6 +819,19 @@ class AppState:
                 return False
         return True
 
+    def _check_range(self, name: str, value: float, lo: float, hi: float) -> bool:
+        if not lo <= float(value) <= hi:
+            self.message = f"{name} must be between {lo:g} and {hi:g} (got {float(value):g})"
+            return False
+        return True
+
+    def _check_poi(self, x: float, y: float) -> bool:
+        (x0, x1), (y0, y1) = self.poi_limits()
+        where = f"(within {POI_REACH:g} m of the vehicles)"
+        return self._check_range(f"POI x [m] {where}", x, x0, x1) and self._check_range(
+            f"POI y [m] {where}", y, y0, y1
+        )
+
     def _geometric_contact(self):
         sc = self.scenario
         if sc is None:
@@ -792,7 +911,7 @@ class AppState:
                 if speed == 0.0
                 else _heading_deg(v.velocity[0], v.velocity[1])
             )
-            out[f"speed_{k}"] = _fmt_kmh(speed)
+            out[f"speed_{k}"] = self._speed(speed)
             out[f"direction_{k}"] = f"{direction:.1f} deg"
             out[f"pose_{k}"] = (
                 f"({v.position[0]:.2f}, {v.position[1]:.2f}) m, heading {deg(v.heading):.1f} deg"
@@ -800,7 +919,7 @@ class AppState:
             if rec0 is not None:
                 v0 = rec0.vehicles[i]
                 case_facts = (
-                    f"{v0.mass:.0f} kg, {_fmt_kmh(rec0.speed(i))} at "
+                    f"{v0.mass:.0f} kg, {self._speed(rec0.speed(i))} at "
                     f"{float(deg(rec0.direction(i))):.1f} deg"
                 )
                 out[f"case_{k}"] = case_facts
@@ -879,10 +998,14 @@ class AppState:
             )
         for i in range(2):
             k = i + 1
-            out[f"delta_v_{k}"] = _fmt_kmh(r.delta_v_abs[i])
+            out[f"delta_v_{k}"] = self._speed(r.delta_v_abs[i])
+            lon, lat = self.delta_v_vehicle_axes(i)
+            out[f"delta_v_axes_{k}"] = (
+                f"{self._speed(lon, signed=True)} / {self._speed(lat, signed=True)}"
+            )
             vx, vy = r.velocity_post[i]
             out[f"post_{k}"] = (
-                f"{_fmt_kmh(math.hypot(vx, vy))} at {_heading_deg(vx, vy):.0f} deg, "
+                f"{self._speed(math.hypot(vx, vy))} at {_heading_deg(vx, vy):.0f} deg, "
                 f"yaw rate {deg(r.yaw_rate_post[i]):.1f} deg/s"
             )
             pd = r.pdof_deg[i]
@@ -890,13 +1013,38 @@ class AppState:
                 "-" if not math.isfinite(pd) else f"{pd:.0f} deg ({r.clock[i]} o'clock)"
             )
         out["energy"] = f"{_r1(r.energy_loss / 1000.0):.1f} kJ"
+        px, py = (float(a) for a in r.impulse)
+        t_imp, n_imp = (float(a) for a in r.impulse_tn)
+        out["impulse"] = (
+            f"{math.hypot(px, py):.0f} N s on vehicle 1 (T = {t_imp:.0f} N s along the plane, "
+            f"N = {n_imp:.0f} N s normal; vehicle 2 receives -P)"
+        )
         ref = self.reference
         if ref is None:
             out["deviation_1"] = out["deviation_2"] = "-"
         else:
             for i in range(2):
-                out[f"deviation_{i + 1}"] = _fmt_signed_kmh(r.delta_v_abs[i] - ref.delta_v_abs[i])
+                out[f"deviation_{i + 1}"] = self._speed(
+                    r.delta_v_abs[i] - ref.delta_v_abs[i], signed=True
+                )
         return out
+
+    def _speed(self, v_ms: float, *, signed: bool = False) -> str:
+        """A speed [m/s] as text in the unit in force (every explorer speed readout)."""
+        return speed_text(float(v_ms), self.speed_unit, signed=signed)
+
+    def delta_v_vehicle_axes(self, i: int) -> tuple[float, float]:
+        """Vehicle ``i``'s delta-v [m/s] in its own axes at the configuration (ISO 8855):
+        (longitudinal, lateral) = ((v' - v) . x_i, (v' - v) . y_i) with x_i the heading and y_i
+        to the left; a frontal impact gives a negative longitudinal delta-v, a hit from the
+        right (pushing the car to its left) a positive lateral one. (0, 0) without a result."""
+        r, sc = self.result, self.scenario
+        if r is None or sc is None:
+            return 0.0, 0.0
+        v = sc.vehicles[i]
+        dv = np.asarray(r.velocity_post[i], dtype=float) - np.asarray(v.velocity, dtype=float)
+        c, s_ = math.cos(v.heading), math.sin(v.heading)
+        return float(dv[0] * c + dv[1] * s_), float(-dv[0] * s_ + dv[1] * c)
 
     def _make_explain(self) -> dict[str, str]:
         r = self.result
@@ -1078,13 +1226,13 @@ class AppState:
         return out
 
 
-def _fit_text(result: reconstruct.FitResult) -> str:
+def _fit_text(result: reconstruct.FitResult, unit: str = "km/h") -> str:
     """One line about a fit: what was fitted to which value, the rest error per vehicle left,
     whether the solver converged and how many post-crash runs it took."""
     parts = []
     for name, value in result.fitted.items():
         if name in ("speed1", "speed2"):
-            parts.append(f"speed {name[-1]} = {_fmt_kmh(float(value))}")
+            parts.append(f"speed {name[-1]} = {speed_text(float(value), unit)}")
         elif name == "plane":
             parts.append(f"plane = {float(deg(float(value))):.1f} deg")
         elif name == "poi":
