@@ -13,6 +13,8 @@ the state cannot chase each other.
 from __future__ import annotations
 
 import json
+import math
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -22,19 +24,132 @@ from pathlib import Path
 import numpy as np
 
 from crashviz.app.replay import ReplayPanel
-from crashviz.app.scene import ExplorerScene, legend_html, wxyz_yaw
+from crashviz.app.scene import (
+    IMPULSE_COLOUR,
+    POST_COLOURS,
+    PRE_COLOURS,
+    ExplorerScene,
+    TopDownFrame,
+    apply_topdown,
+    explorer_legend_html,
+    legend_html,
+    topdown_frame,
+    wxyz_yaw,
+)
+from crashviz.app.speedunit import SPEED_UNITS, speed_value
 from crashviz.app.state import AppState
 from crashviz.case import case_files, library_dir
 from crashviz.htmltext import esc
 from crashviz.resources import MissingResource
-from crashviz.units import deg, ms_to_kmh, wrap_angle
+from crashviz.units import deg, wrap_angle
 
 READOUT_ROWS = (
     ("Delta-v", "delta_v"),
+    ("Delta-v long / lat", "delta_v_axes"),
     ("vs reconstruction", "deviation"),
     ("Post-crash", "post"),
     ("PDOF", "pdof"),
 )
+"""Rows of the explorer's readout table. *Delta-v long / lat* is the delta-v in the vehicle's
+own axes (ISO 8855: + forward / + to the left; a frontal hit gives a negative longitudinal
+value), see :meth:`crashviz.app.state.AppState.delta_v_vehicle_axes`."""
+
+VIEWS = ("Top-down", "3D")
+"""The explorer's camera views; the first is the default."""
+
+REVERT_S = 1.5
+"""Seconds a refused entry stays in its field before the field shows the value in force again:
+viser's text field reports every keystroke, so "-" or "1e" on the way to "-2" or "1e-3" must not
+be wiped out under the user's fingers; the message next to the field appears at once."""
+
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+
+
+def parse_number(text: str) -> tuple[float | None, str]:
+    """``(value, "")`` for a plain decimal number (``1.5``, ``-2``, ``1e-3``), else
+    ``(None, why)``: text, ``1.2.3``, an empty box, NaN, inf and anything that overflows are
+    refused (no silent rewriting; range checks are the state's)."""
+    t = str(text).strip()
+    if not t:
+        return None, "empty: type a number"
+    if not _NUMBER.fullmatch(t):
+        return None, f"{t!r} is not a number"
+    v = float(t)
+    if not math.isfinite(v):
+        return None, f"{t!r} is not a finite number"
+    return v, ""
+
+
+def number_text(v: float, digits: int) -> str:
+    """A value as the field shows it: rounded to ``digits`` decimals for display, no trailing
+    zeros, no "-0"."""
+    t = f"{round(float(v), digits) + 0.0:.{digits}f}"
+    if "." in t:
+        t = t.rstrip("0").rstrip(".")
+    return "0" if t in ("-0", "") else t
+
+
+class NumberField:
+    """A number typed into a viser text field and parsed on the server.
+
+    viser's number field (Mantine's NumberInput) rewrites keystrokes in the browser before the
+    server sees them (``1e9`` arrives as 19, ``1.2.3`` as 1.23, decimals beyond its precision are
+    cut), so the server could not refuse what the user meant. This field sends the text as typed;
+    :class:`Session` parses it (:func:`parse_number`), hands the number unchanged to the state,
+    and shows a refusal in the note right under the field. :attr:`value` is the value in force;
+    assigning it types a value as a user would (the tests and the benchmark do that).
+    """
+
+    def __init__(self, gui, label: str, digits: int, hint: str | None = None) -> None:
+        self.label = label
+        self.digits = digits
+        self.handle = gui.add_text(label, initial_value="", hint=hint)
+        self.note = gui.add_markdown("", visible=False)
+        self.in_force: float | None = None
+        self.rejected: str | None = None
+        self.timer: threading.Timer | None = None
+
+    @property
+    def value(self) -> float | None:
+        return self.in_force
+
+    @value.setter
+    def value(self, typed) -> None:
+        self.handle.value = str(typed)
+
+    def on_update(self, cb) -> None:
+        self.handle.on_update(cb)
+
+    def show(self, v: float) -> None:
+        """Server side: show the value in force (only when it changed, so text being typed
+        that already gives that value is left alone)."""
+        v = float(v)
+        if self.in_force is not None and v == self.in_force:
+            return
+        self.in_force = v
+        self.rejected = None
+        self.handle.value = number_text(v, self.digits)
+        if self.note.visible:
+            self.note.visible = False
+
+    def refuse(self, text: str, why: str) -> None:
+        shown = "-" if self.in_force is None else number_text(self.in_force, self.digits)
+        self.rejected = text
+        self.note.content = (
+            f"<span style='color:#b00020'>Not taken: {esc(why)}. In force: {shown}</span>"
+        )
+        self.note.visible = True
+
+    def accept(self, v: float) -> None:
+        self.in_force = float(v)
+        self.rejected = None
+        if self.note.visible:
+            self.note.visible = False
+
+    def cancel(self) -> None:
+        if self.timer is not None:
+            self.timer.cancel()
+            self.timer = None
 
 
 @dataclass
@@ -85,7 +200,8 @@ def readouts_markdown(state: AppState) -> str:
     """
     r = state.readouts
     if not state.loaded:
-        return f"**Case error**\n\n{esc(r.get('status', state.case_error))}"
+        # the error itself is shown once, next to the case controls
+        return "_No case loaded: open a case file (the error is shown under the case controls)._"
     lines = [f"**{esc(r.get('status', ''))}**", ""]
     if r.get("poi_note"):
         lines += [f"_{esc(r['poi_note'])}_", ""]
@@ -98,39 +214,41 @@ def readouts_markdown(state: AppState) -> str:
         ]
         for label, key in READOUT_ROWS:
             lines.append(f"| {label} | {r[key + '_1']} | {r[key + '_2']} |")
-        lines += ["", f"Energy lost: {r['energy']}"]
+        lines += ["", f"Energy lost: {r['energy']}", "", f"Impulse P: {r['impulse']}"]
     if state.message:
         lines += ["", f"> {esc(state.message)}"]
     return "\n".join(lines)
 
 
 CONFIG_FIELDS = (
-    # (key, label, step): one number field per vehicle, label "<Label> <1|2> [unit]"
-    ("speed", "Speed {k} [km/h]", 0.1),
-    ("direction", "Direction {k} [deg]", 0.1),
-    ("mass", "Mass {k} [kg]", 1.0),
-    ("yaw_inertia", "Yaw inertia {k} [kg m^2]", 1.0),
-    ("x", "x {k} [m]", 0.01),
-    ("y", "y {k} [m]", 0.01),
-    ("heading", "Heading {k} [deg]", 0.1),
+    # (key, label, display decimals): one field per vehicle, label "<Label> <1|2> [unit]"
+    ("speed", "Speed {k} [{unit}]", 3),
+    ("direction", "Direction {k} [deg]", 3),
+    ("mass", "Mass {k} [kg]", 3),
+    ("yaw_inertia", "Yaw inertia {k} [kg m^2]", 3),
+    ("x", "x {k} [m]", 4),
+    ("y", "y {k} [m]", 4),
+    ("heading", "Heading {k} [deg]", 3),
 )
-"""The *Collision configuration* fields of vehicle k (1 or 2)."""
+"""The *Collision configuration* fields of vehicle k (1 or 2); the speed's unit follows
+*Speed unit*."""
 
 
 def config_values(state: AppState, i: int) -> dict[str, float]:
-    """The values the configuration fields of vehicle ``i`` show (the reconstruction in force)."""
+    """The values in force the configuration fields of vehicle ``i`` show (the reconstruction;
+    the speed in :attr:`AppState.speed_unit`); the fields round them for display only."""
     rec = state.rec
     if rec is None:
         return {}
     st = rec.states[i]
     return {
-        "speed": round(float(ms_to_kmh(rec.speed(i))), 3),
-        "direction": round(float(deg(rec.direction(i))), 3),
-        "mass": round(float(rec.vehicles[i].mass), 3),
-        "yaw_inertia": round(float(rec.vehicles[i].yaw_inertia), 3),
-        "x": round(float(st.position[0]), 4),
-        "y": round(float(st.position[1]), 4),
-        "heading": round(float(deg(wrap_angle(st.heading))), 3),
+        "speed": speed_value(rec.speed(i), state.speed_unit),
+        "direction": float(deg(rec.direction(i))),
+        "mass": float(rec.vehicles[i].mass),
+        "yaw_inertia": float(rec.vehicles[i].yaw_inertia),
+        "x": float(st.position[0]),
+        "y": float(st.position[1]),
+        "heading": float(deg(wrap_angle(st.heading))),
     }
 
 
@@ -140,7 +258,9 @@ def facts_markdown(state: AppState) -> str:
     if not state.loaded:
         return ""
     r = state.readouts
-    lines = [f"**{esc(r.get('title', ''))}**", ""]
+    sc = state.scenario
+    case_id = f" ({esc(sc.case_id)})" if sc is not None else ""
+    lines = [f"**{esc(r.get('title', ''))}**{case_id}", ""]
     lines += ["| | 1 | 2 |", "|---|---|---|"]
     lines.append(f"| Vehicle | {esc(r.get('name_1', ''))} | {esc(r.get('name_2', ''))} |")
     for label, key in (("Mass", "mass"), ("Speed", "speed"), ("Direction", "direction")):
@@ -207,26 +327,161 @@ def explain_markdown(state: AppState) -> str:
     )
 
 
-def camera_frame(state: AppState) -> tuple[tuple[float, float], float]:
-    """Where a tab's camera looks when a case opens and from how high [m]: the POI from 15 m;
-    for a case that records rest poses, the centre of the POI, the configuration, the simulated
-    and the recorded rest poses, high enough to see them all (at most 80 m), so the rest error
-    is in view."""
-    poi = (float(state.poi[0]), float(state.poi[1]))
-    if state.recorded is None:
-        return poi, 15.0
-    pts = [np.asarray(poi, dtype=float)]
+def frame_points(state: AppState) -> np.ndarray:
+    """The ground points [m] (N, 2) the explorer's default camera frames: both outlines at the
+    configuration and the POI; for a case that records rest poses also the simulated and
+    recorded rest outlines, so the rest error is in view."""
     sc = state.scenario
-    if sc is not None:
-        pts += [np.asarray(v.position, dtype=float) for v in sc.vehicles]
-    if state.post is not None:
-        pts += list(np.asarray(state.post.rest, dtype=float)[:, :2])
-    pts += [r[:2] for r in np.asarray(state.recorded, dtype=float) if np.isfinite(r[:2]).all()]
-    xy = np.array(pts)
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
-    height = float(np.clip(0.75 * float(np.max(hi - lo)) + 8.0, 15.0, 80.0))
-    centre = 0.5 * (lo + hi)
-    return (float(centre[0]), float(centre[1])), height
+    if sc is None:
+        return np.zeros((1, 2))
+    pts = [np.asarray(state.poi, dtype=float)[None]]
+    pts += [v.outline() for v in sc.vehicles]
+    if state.recorded is not None:
+        for i in range(2):
+            for ring in (state.rest_outline(i), state.recorded_outline(i)):
+                if ring is not None:
+                    pts.append(np.asarray(ring, dtype=float))
+    return np.concatenate(pts, axis=0)
+
+
+@dataclass(frozen=True)
+class MomentumDiagram:
+    """The momentum balance of the impact [N s], as the diagram draws it.
+
+    ``p_pre[i]`` = m_i v_i, ``p_post[i]`` = m_i v_i' (ground frame), ``impulse`` = P on vehicle 1.
+    The pre chain is O -> p1 -> p1 + p2, the post chain O -> p1' -> p1' + p2', the impulse goes
+    from the tip of p1 to the tip of p1' (p1 + P = p1'). Momentum is conserved when both chains
+    end at the same point (:meth:`closure`).
+    """
+
+    p_pre: np.ndarray
+    p_post: np.ndarray
+    impulse: np.ndarray
+
+    def segments(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Every arrow of the diagram as (tail, tip) [N s], tip to tail as drawn."""
+        o = np.zeros(2)
+        p1, p2 = self.p_pre
+        q1, q2 = self.p_post
+        return {
+            "p1": (o, p1),
+            "p2": (p1, p1 + p2),
+            "p1'": (o, q1),
+            "p2'": (q1, q1 + q2),
+            "P": (p1, p1 + self.impulse),
+        }
+
+    def closure(self) -> float:
+        """|(p1 + p2) - (p1' + p2')| [N s] between the two chains' ends as drawn."""
+        seg = self.segments()
+        return float(np.hypot(*(seg["p2"][1] - seg["p2'"][1])))
+
+
+def momentum_diagram(state: AppState) -> MomentumDiagram | None:
+    """The momentum vectors of the current result (None without one)."""
+    r, sc = state.result, state.scenario
+    if r is None or sc is None:
+        return None
+    m = np.array([v.mass for v in sc.vehicles], dtype=float)[:, None]
+    v_pre = np.array([v.velocity for v in sc.vehicles], dtype=float)
+    v_post = np.asarray(r.velocity_post, dtype=float)
+    return MomentumDiagram(m * v_pre, m * v_post, np.asarray(r.impulse, dtype=float))
+
+
+def _nice_step(x: float) -> float:
+    p = 10.0 ** math.floor(math.log10(max(x, 1e-9)))
+    return max(k * p for k in (1.0, 2.0, 5.0) if k * p <= x + 1e-12)
+
+
+def momentum_svg(d: MomentumDiagram | None, width: int = 330, height: int = 250) -> str:
+    """The diagram as inline SVG: x right, y up as in the top-down view, one scale for every
+    arrow (a scale bar in N s), pre-crash momenta in the dark vehicle colours, post-crash ones in
+    the light colours, the impulse in the scene's impulse colour."""
+    if d is None:
+        return "<div style='font-size:0.8em'>No impact computed.</div>"
+    seg = d.segments()
+    pts = np.array([p for ab in seg.values() for p in ab])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = 24.0
+    span = np.maximum(hi - lo, 1e-9)
+    k = min((width - 2 * pad) / span[0], (height - 2 * pad - 18) / span[1])
+
+    def xy(p) -> tuple[float, float]:
+        x = pad + (p[0] - lo[0]) * k + 0.5 * ((width - 2 * pad) - span[0] * k)
+        y = height - pad - 18 - (p[1] - lo[1]) * k
+        return round(float(x), 2), round(float(y), 2)
+
+    def hexc(c) -> str:
+        return "#{:02x}{:02x}{:02x}".format(*c)
+
+    style = {
+        "p1": (hexc(PRE_COLOURS[0]), 3.0, ""),
+        "p2": (hexc(PRE_COLOURS[1]), 3.0, ""),
+        "p1'": (hexc(POST_COLOURS[0]), 2.5, "6 3"),
+        "p2'": (hexc(POST_COLOURS[1]), 2.5, "6 3"),
+        "P": (hexc(IMPULSE_COLOUR), 3.0, ""),
+    }
+    parts = [
+        f"<svg width='{width}' height='{height}' viewBox='0 0 {width} {height}' "
+        "style='background:#fafafa;border:1px solid #ddd' data-diagram='momentum'>",
+        "<defs>",
+    ]
+    markers = {}
+    for n, (name, (c, _, _)) in enumerate(style.items()):
+        mid = markers[name] = f"momentum-head-{n}"
+        parts.append(
+            f"<marker id='{mid}' viewBox='0 0 10 10' refX='9' refY='5' markerWidth='6' "
+            f"markerHeight='6' orient='auto'><path d='M0 0 L10 5 L0 10 z' fill='{c}'/></marker>"
+        )
+    parts.append("</defs>")
+    for name, (a, b) in seg.items():
+        c, w, dash = style[name]
+        mid = markers[name]
+        (x1, y1), (x2, y2) = xy(a), xy(b)
+        dash_attr = f" stroke-dasharray='{dash}'" if dash else ""
+        parts.append(
+            f"<line data-name=\"{name}\" x1='{x1}' y1='{y1}' x2='{x2}' y2='{y2}' stroke='{c}' "
+            f"stroke-width='{w}'{dash_attr} marker-end='url(#{mid})'/>"
+        )
+        lx, ly = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+        parts.append(
+            f"<text x='{lx + 4:.1f}' y='{ly - 4:.1f}' font-size='12' fill='{c}' "
+            f"stroke='#fafafa' stroke-width='3' paint-order='stroke'>{name}</text>"
+        )
+    ox, oy = xy(np.zeros(2))
+    parts.append(f"<circle cx='{ox}' cy='{oy}' r='3' fill='#000'/>")
+    step = _nice_step(0.3 * max(span))
+    bar = step * k
+    parts.append(
+        f"<line x1='{pad}' y1='{height - 10}' x2='{pad + bar:.1f}' y2='{height - 10}' "
+        "stroke='#000' stroke-width='2'/>"
+        f"<text x='{pad + bar + 6:.1f}' y='{height - 6}' font-size='11'>{step:g} N s</text>"
+    )
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def momentum_html(state: AppState) -> str:
+    """The momentum panel: the diagram and the numbers it is drawn from."""
+    d = momentum_diagram(state)
+    if d is None:
+        return momentum_svg(None)
+    seg = d.segments()
+    total_pre = seg["p2"][1]
+    gap = d.closure()
+    rows = "".join(
+        f"<tr><td>{name}</td><td>{float(np.hypot(*(b - a))):.0f} N s</td></tr>"
+        for name, (a, b) in seg.items()
+    )
+    return (
+        "<div style='font-size:0.8em;line-height:1.3'>"
+        f"{momentum_svg(d)}"
+        "<div>p1 + p2 (solid) and p1' + p2' (dashed) end at the same point: "
+        f"|p1 + p2| = {float(np.hypot(*total_pre)):.0f} N s, gap {gap:.2g} N s. "
+        "The impulse P on vehicle 1 joins the tips of p1 and p1' (p1 + P = p1'); vehicle 2 "
+        "receives -P.</div>"
+        f"<table>{rows}</table></div>"
+    )
 
 
 class Session:
@@ -244,6 +499,9 @@ class Session:
         self.lock = threading.RLock()
         self._syncing = False
         self.mode = "Explorer"
+        self.view = VIEWS[0]
+        self.frame: TopDownFrame | None = None
+        self._camera_known = False
         self.explorer: ExplorerScene | None = None
         self.state = AppState.from_path(config.initial_case)
         self.last_update_ms = 0.0
@@ -252,6 +510,8 @@ class Session:
         self.replay = ReplayPanel(self)
         self._rebuild_scene()
         self.refresh()
+        if client is not None:
+            client.camera.on_update(self._on_camera)
 
     # ------------------------------------------------------------------ layout
     def _build_gui(self) -> None:
@@ -265,12 +525,19 @@ class Session:
         self.open_button = gui.add_button("Open case file")
         self.case_error_md = gui.add_markdown("", visible=False)
         self.mode_buttons = gui.add_button_group("View", ("Explorer", "Replay"))
+        self.camera_buttons = gui.add_button_group(
+            "Camera", VIEWS, hint="Top-down: plan view with a scale bar; 3D: oblique view"
+        )
+        self.unit_dropdown = gui.add_dropdown(
+            "Speed unit", SPEED_UNITS, initial_value=self.state.speed_unit
+        )
+        self.facts_md = gui.add_markdown("")
 
         self.explorer_folder = gui.add_folder("Explorer")
         with self.explorer_folder:
-            self.poi_x = gui.add_number("POI x [m]", initial_value=0.0, step=0.01)
-            self.poi_y = gui.add_number("POI y [m]", initial_value=0.0, step=0.01)
-            self.cp_deg = gui.add_number("Contact plane [deg]", initial_value=0.0, step=0.1)
+            self.poi_x = NumberField(gui, "POI x [m]", 4)
+            self.poi_y = NumberField(gui, "POI y [m]", 4)
+            self.cp_deg = NumberField(gui, "Contact plane [deg]", 3)
             self.restitution = gui.add_slider(
                 "Restitution", min=0.0, max=1.0, step=0.01, initial_value=0.0
             )
@@ -286,16 +553,23 @@ class Session:
                 hint="Back to the case as loaded: its configuration, POI, plane, e and mu",
             )
             self.readouts_md = gui.add_markdown("")
+        self.momentum_folder = gui.add_folder("Momentum (p1 + p2 = p1' + p2')")
+        with self.momentum_folder:
+            self.momentum_html = gui.add_html("")
+        self.legend_folder = gui.add_folder("Legend")
+        with self.legend_folder:
+            self.legend_html = gui.add_html(explorer_legend_html())
         self.config_folder = gui.add_folder("Collision configuration")
         with self.config_folder:
-            self.facts_md = gui.add_markdown("")
-            self.config_fields: list[dict] = []
+            self.config_fields: list[dict[str, NumberField]] = []
             for i in range(2):
                 with gui.add_folder(f"Vehicle {i + 1}"):
                     self.config_fields.append(
                         {
-                            key: gui.add_number(label.format(k=i + 1), initial_value=0.0, step=step)
-                            for key, label, step in CONFIG_FIELDS
+                            key: NumberField(
+                                gui, label.format(k=i + 1, unit=self.state.speed_unit), digits
+                            )
+                            for key, label, digits in CONFIG_FIELDS
                         }
                     )
             self.fit_button = gui.add_button(
@@ -320,6 +594,9 @@ class Session:
             self.map_reference = gui.add_dropdown(
                 "Map reference", ("current", "reconstruction"), initial_value="current"
             )
+            self.recentre_button = gui.add_button(
+                "Re-centre map", hint="Centre the map's grid on the current POI"
+            )
             self.map_legend = gui.add_html("")
 
         self.case_dropdown.on_update(self._guarded(self._on_case_dropdown))
@@ -327,25 +604,24 @@ class Session:
             lambda _e: self._run(lambda: self._open(self.case_path_text.value))
         )
         self.mode_buttons.on_click(lambda e: self._run(lambda: self.set_mode(e.target.value)))
-        self.poi_x.on_update(
-            self._guarded(lambda: self.state.set_poi(self.poi_x.value, self.state.poi[1]))
+        self.camera_buttons.on_click(lambda e: self._run(lambda: self.set_view(e.target.value)))
+        self.unit_dropdown.on_update(
+            self._guarded(lambda: self.set_speed_unit(self.unit_dropdown.value))
         )
-        self.poi_y.on_update(
-            self._guarded(lambda: self.state.set_poi(self.state.poi[0], self.poi_y.value))
-        )
-        self.cp_deg.on_update(
-            self._guarded(lambda: self.state.set_contact_plane_deg(self.cp_deg.value))
-        )
+        st = self.state_proxy
+        self._bind_number(self.poi_x, lambda v: st().set_poi(v, st().poi[1]))
+        self._bind_number(self.poi_y, lambda v: st().set_poi(st().poi[0], v))
+        self._bind_number(self.cp_deg, lambda v: st().set_contact_plane_deg(v))
         self.restitution.on_update(
             self._guarded(lambda: self.state.set_restitution(self.restitution.value))
         )
         self.friction.on_update(self._guarded(lambda: self.state.set_friction(self.friction.value)))
-        self.geo_button.on_click(lambda _e: self._run(self.state.snap_geometric))
-        self.rec_button.on_click(lambda _e: self._run(self.state.snap_reconstruction))
+        self.geo_button.on_click(lambda _e: self._run(lambda: self.state.snap_geometric()))
+        self.rec_button.on_click(lambda _e: self._run(lambda: self.state.snap_reconstruction()))
         for i, fields in enumerate(self.config_fields):
             self._bind_config(i, fields)
-        self.fit_button.on_click(lambda _e: self._run(self.state.fit_rest))
-        self.undo_fit_button.on_click(lambda _e: self._run(self.state.undo_fit))
+        self.fit_button.on_click(lambda _e: self._run(lambda: self.state.fit_rest()))
+        self.undo_fit_button.on_click(lambda _e: self._run(lambda: self.state.undo_fit()))
         self.save_button.on_click(lambda _e: self._run(self._save))
         self.map_show.on_update(self._guarded(lambda: None))
         self.map_vehicle.on_update(
@@ -358,24 +634,72 @@ class Session:
         self.map_reference.on_update(
             self._guarded(lambda: self.state.set_map_reference(self.map_reference.value))
         )
+        self.recentre_button.on_click(lambda _e: self._run(lambda: self.state.recentre_map()))
 
-    def _bind_config(self, i: int, f: dict) -> None:
-        st = self.state
+    def state_proxy(self) -> AppState:
+        """The state in force (a callable, so bindings made once follow a replaced state)."""
+        return self.state
 
-        def pose() -> None:
-            st.set_vehicle_pose(i, f["x"].value, f["y"].value, f["heading"].value)
+    def number_fields(self) -> list[NumberField]:
+        return [
+            self.poi_x,
+            self.poi_y,
+            self.cp_deg,
+            *(f for d in self.config_fields for f in d.values()),
+        ]
 
-        actions = {
-            "speed": lambda: st.set_speed_kmh(i, f["speed"].value),
-            "direction": lambda: st.set_direction_deg(i, f["direction"].value),
-            "mass": lambda: st.set_mass(i, f["mass"].value),
-            "yaw_inertia": lambda: st.set_yaw_inertia(i, f["yaw_inertia"].value),
-            "x": pose,
-            "y": pose,
-            "heading": pose,
+    def _bind_number(self, f: NumberField, apply: Callable[[float], bool]) -> None:
+        """A typed text goes through :func:`parse_number` and then, unchanged, to ``apply`` (a
+        state action returning whether it took the value); a refusal is shown next to the field
+        and, after :data:`REVERT_S` without a new keystroke, the field shows the value in force."""
+
+        def typed() -> None:
+            text = str(f.handle.value)
+            f.cancel()
+            value, why = parse_number(text)
+            if value is not None:
+                if apply(value):
+                    f.accept(value)
+                    return
+                why = self.state.message or "refused"
+            f.refuse(text, why)
+            f.timer = threading.Timer(REVERT_S, self._revert, args=(f, text))
+            f.timer.daemon = True
+            f.timer.start()
+
+        f.on_update(self._guarded(typed))
+
+    def _revert(self, f: NumberField, text: str) -> None:
+        with self.lock:
+            if f.rejected != text or str(f.handle.value) != text or f.in_force is None:
+                return  # typed on since, or the value in force changed meanwhile
+            self._syncing = True
+            try:
+                f.handle.value = number_text(f.in_force, f.digits)
+            finally:
+                self._syncing = False
+
+    def _bind_config(self, i: int, f: dict[str, NumberField]) -> None:
+        st = self.state_proxy
+
+        def pose(key: str) -> Callable[[float], bool]:
+            def apply(v: float) -> bool:
+                x, y, h = (v if k == key else f[k].in_force for k in ("x", "y", "heading"))
+                return st().set_vehicle_pose(i, x, y, h)
+
+            return apply
+
+        actions: dict[str, Callable[[float], bool]] = {
+            "speed": lambda v: st().set_speed(i, v),
+            "direction": lambda v: st().set_direction_deg(i, v),
+            "mass": lambda v: st().set_mass(i, v),
+            "yaw_inertia": lambda v: st().set_yaw_inertia(i, v),
+            "x": pose("x"),
+            "y": pose("y"),
+            "heading": pose("heading"),
         }
         for key, action in actions.items():
-            f[key].on_update(self._guarded(action))
+            self._bind_number(f[key], action)
 
     def _save(self) -> None:
         self.state.save_case(self.save_path_text.value)
@@ -383,15 +707,24 @@ class Session:
     def _initial_option(self, options: list[str]) -> str:
         p = self.state.case_path
         if p is not None:
-            for name, path in self.config.library.items():
-                if Path(path).resolve() == p.resolve():
-                    return name
-            if p.name not in options:
-                # An explicit path outside the library: offer it in the dropdown too.
-                self.config.library[p.name] = p
-                options.append(p.name)
-            return p.name
+            return self._option_for(p, options)
         return options[0]
+
+    def _option_for(self, p: Path, options: list[str] | None = None) -> str:
+        """The dropdown option of case file ``p`` (added to the dropdown when it is not in the
+        library, so the dropdown always names the case that is open)."""
+        for name, path in self.config.library.items():
+            if Path(path).resolve() == Path(p).resolve():
+                return name
+        name = Path(p).name
+        if name in self.config.library:
+            name = str(p)
+        self.config.library[name] = Path(p)
+        if options is not None:
+            options.append(name)
+        elif hasattr(self, "case_dropdown"):
+            self.case_dropdown.options = (*self.case_dropdown.options, name)
+        return name
 
     # ------------------------------------------------------------------ event plumbing
     def _guarded(self, action: Callable[[], None]):
@@ -404,7 +737,7 @@ class Session:
 
         return cb
 
-    def _run(self, action: Callable[[], None], *, move_gizmo: bool = True) -> None:
+    def _run(self, action: Callable[[], object], *, move_gizmo: bool = True) -> None:
         """Apply one user action and redraw; nothing a user does may escape as an exception."""
         with self.lock:
             try:
@@ -420,20 +753,108 @@ class Session:
         angle = wxyz_yaw(handle.wxyz)
         self._run(lambda: self.state.set_pose(x, y, angle), move_gizmo=False)
 
+    def _on_camera(self, _camera) -> None:
+        """The browser's first camera report brings the canvas size and field of view: frame
+        the default view once with them (later reports are the user's own moves)."""
+        if self._camera_known:
+            return
+        self._camera_known = True
+        with self.lock:
+            if self.mode == "Explorer" and self.state.loaded:
+                self.apply_camera()
+
     def _on_case_dropdown(self) -> None:
         path = self.config.library.get(self.case_dropdown.value)
         if path is not None:
             self._open(path)
 
     def _open(self, path) -> None:
+        """Open a case; the dropdown and *Case file* follow the case in force either way (a
+        broken file leaves the case open before loaded, and both fields back on it)."""
         text = str(path).strip()
-        self.state.open_case(Path(text) if text else None)
-        self._rebuild_scene()
+        ok = self.state.open_case(Path(text) if text else None)
+        if ok:
+            self._rebuild_scene()
+        self._sync_case_controls()
+
+    def _sync_case_controls(self) -> None:
+        p = self.state.case_path
+        if p is None:
+            return
+        self._syncing = True
+        try:
+            if self.state.loaded:
+                name = self._option_for(p)
+                if self.case_dropdown.value != name:
+                    self.case_dropdown.value = name
+            if self.case_path_text.value != str(p):
+                self.case_path_text.value = str(p)
+        finally:
+            self._syncing = False
 
     def set_mode(self, mode: str) -> None:
         """Switch the scene and panels between the explorer and the replay."""
         self.mode = "Replay" if mode == "Replay" else "Explorer"
         self.replay.set_active(self.mode == "Replay")
+        for folder in (self.momentum_folder, self.legend_folder):
+            folder.visible = self.mode == "Explorer"
+        if self.mode == "Explorer":
+            self.apply_camera()
+
+    def set_view(self, view: str) -> None:
+        """User action: the explorer's camera, "Top-down" (plan view framing both vehicles,
+        with a scale bar) or "3D"; pressing a view again re-frames it."""
+        if view not in VIEWS:
+            self.state.message = f"Camera must be one of {', '.join(VIEWS)} (got {view!r})"
+            return
+        self.view = view
+        if self.mode == "Replay":
+            self.set_mode("Explorer")
+        else:
+            self.apply_camera()
+
+    def set_speed_unit(self, unit: str) -> None:
+        """User action: the unit of every speed on screen; the speed fields follow."""
+        if not self.state.set_speed_unit(unit):
+            self._syncing = True
+            try:
+                self.unit_dropdown.value = self.state.speed_unit
+            finally:
+                self._syncing = False
+            return
+        for k, fields in enumerate(self.config_fields, 1):
+            fields["speed"].handle.label = f"Speed {k} [{unit}]"
+            fields["speed"].in_force = None  # re-shown in the new unit
+
+    def camera_size(self) -> tuple[tuple[int, int], float]:
+        """The canvas size [px] and vertical field of view [rad] the browser reported (1920 x
+        1080 and 50 deg, viser's default, before the first report)."""
+        cam = self.client.camera if self.client is not None else None
+        try:
+            assert cam is not None
+            return (int(cam.image_width), int(cam.image_height)), float(cam.fov)
+        except (AssertionError, AttributeError, TypeError, ValueError):
+            return (1920, 1080), math.radians(50.0)
+
+    def apply_camera(self) -> None:
+        """Point the explorer's camera as :attr:`view` says and draw or hide the scale bar."""
+        if not self.state.loaded:
+            return
+        size, fov = self.camera_size()
+        self.frame = topdown_frame(frame_points(self.state), image_size=size, fov=fov)
+        if self.explorer is not None:
+            self.explorer.set_scale_bar(self.frame if self.view == "Top-down" else None)
+            self.explorer.set_visible(self.mode == "Explorer")
+        if self.client is None:
+            return
+        cam = self.client.camera
+        if self.view == "Top-down":
+            apply_topdown(cam, self.frame)
+        else:
+            (cx, cy), d = self.frame.look_at, self.frame.height
+            cam.up_direction = (0.0, 0.0, 1.0)
+            cam.position = (cx - 0.15 * d, cy - 0.75 * d, 0.6 * d)
+            cam.look_at = (cx, cy, 0.0)
 
     # ------------------------------------------------------------------ drawing
     def _rebuild_scene(self) -> None:
@@ -444,15 +865,19 @@ class Session:
             self.explorer.remove()
             self.explorer = None
         self.replay.clear()
+        for f in self.number_fields():
+            f.cancel()
+            f.in_force = None
         if not self.state.loaded:
             return
         self.explorer = ExplorerScene.build(self.scene, self.state)
         self.explorer.gizmo.on_update(lambda event: self._on_gizmo(event.target))
         self.replay.load_case()
-        if self.client is not None:
-            (cx, cy), d = camera_frame(self.state)
-            self.client.camera.position = (cx - 1.0, cy - 7.0 * d / 15.0, d)
-            self.client.camera.look_at = (cx, cy, 0.0)
+        if self.mode == "Replay":
+            # the new case's replay, not an empty one (set_active builds it)
+            self.replay.set_active(True)
+        else:
+            self.apply_camera()
 
     def refresh(self, *, move_gizmo: bool = True, with_map: bool = True) -> None:
         """Push the state into every widget and the scene (server side, timed)."""
@@ -461,23 +886,29 @@ class Session:
         self._syncing = True
         try:
             self.case_error_md.visible = bool(s.case_error)
-            self.case_error_md.content = (
-                f"**Case error:** {esc(s.case_error)}" if s.case_error else ""
-            )
+            if s.case_error:
+                kept = (
+                    f" The case shown is still {esc(s.scenario.case_id)}."
+                    if s.scenario is not None
+                    else ""
+                )
+                self.case_error_md.content = f"**Case error:** {esc(s.case_error)}{kept}"
+            else:
+                self.case_error_md.content = ""
             if s.loaded:
-                self.poi_x.value = round(s.poi[0], 4)
-                self.poi_y.value = round(s.poi[1], 4)
-                self.cp_deg.value = round(float(deg(s.contact_plane_angle)), 3)
+                self.poi_x.show(s.poi[0])
+                self.poi_y.show(s.poi[1])
+                self.cp_deg.show(float(deg(s.contact_plane_angle)))
                 self.restitution.value = s.restitution
                 self.friction.value = s.friction
                 for i, fields in enumerate(self.config_fields):
                     for key, value in config_values(s, i).items():
-                        if fields[key].value != value:
-                            fields[key].value = value
+                        fields[key].show(value)
             self.readouts_md.content = readouts_markdown(s)
             self.facts_md.content = facts_markdown(s)
             self.postcrash_md.content = postcrash_markdown(s)
             self.explain_md.content = explain_markdown(s)
+            self.momentum_html.content = momentum_html(s)
             if self.explorer is not None:
                 self.explorer.update(s, move_gizmo=move_gizmo)
                 self.explorer.set_visible(self.mode == "Explorer")
@@ -497,12 +928,16 @@ class Session:
             self.map_legend.content = legend_html(None, "")
             return
         show = bool(self.map_show.value) and self.mode == "Explorer"
-        m = self.state.sensitivity_map() if show else None
+        m = self.state.sensitivity_map(centre=self.state.map_centre) if show else None
         self.explorer.show_map(m, show)
         sc = self.state.scenario
         assert sc is not None  # loaded, checked above
         name = sc.vehicles[self.state.map_vehicle].name
-        self.map_legend.content = legend_html(m, name) if show else ""
+        self.map_legend.content = (
+            legend_html(m, name, contour_step=self.explorer.contour_step) if show else ""
+        )
 
     def close(self) -> None:
+        for f in self.number_fields():
+            f.cancel()
         self.replay.stop()

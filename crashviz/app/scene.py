@@ -34,8 +34,13 @@ VEHICLE_COLOURS = ((31, 119, 180), (230, 120, 20))
 PRE_COLOURS = ((15, 60, 120), (150, 70, 0))
 """Darker shades for pre-crash velocity arrows (they lie over the translucent cars)."""
 
-POST_COLOURS = ((120, 190, 240), (255, 200, 120))
-"""Lighter shades for post-crash velocity arrows."""
+POST_COLOURS = ((0, 200, 230), (255, 215, 0))
+"""Post-crash velocity arrows: cyan for vehicle 1, yellow for vehicle 2, each drawn over a black
+rim (:data:`ARROW_RIM`) so it stands out against its own car (a light blue on the blue car did
+not)."""
+
+ARROW_RIM = (0, 0, 0)
+"""Colour of the rim drawn under the post-crash arrows."""
 
 ARROW_Z = 1.6
 """Height [m] of arrows, contact plane and gizmo: just above the roofs, so a top view shows them."""
@@ -50,15 +55,43 @@ the vehicle's colour), so the rest-position error shows as the gap between the t
 SECONDARY_COLOUR = (200, 30, 160)
 """Magenta crosses: the POIs of secondary impacts in the post-crash phase."""
 
-IMPULSE_COLOUR = (200, 30, 30)
-PLANE_COLOUR = (40, 40, 40)
-OVERLAP_COLOUR = (150, 30, 160)
+IMPULSE_COLOUR = (120, 40, 200)
+"""Violet: the impulse on vehicle 1. Not red or green: the POI gizmo's axes are red (along the
+contact plane) and green (along the normal, where the impulse mostly points), and viser does not
+let a gizmo be recoloured."""
+
+PLANE_COLOUR = (0, 0, 0)
+"""Black: the contact plane, drawn longer (:data:`PLANE_HALF` each side) than the gizmo's red
+axis, so it shows beyond the gizmo in both directions."""
+
+PLANE_HALF = 4.0
+"""Half length [m] of the contact-plane line."""
+
+OVERLAP_COLOUR = (0, 140, 90)
 PART_COLOURS = {"wheels": (35, 35, 35), "headlights": (255, 250, 210), "taillights": (200, 20, 20)}
 OCCLUDER_COLOURS = {
     "building": (150, 150, 160),
+    "wall": (140, 120, 110),
     "vegetation": (90, 150, 80),
-    "vehicle": (120, 120, 140),
+    "parked_vehicle": (150, 150, 150),
+    "other": (150, 150, 160),
 }
+"""Occluder colours by the case schema's kinds (``crashviz.case.Occluder.kind``); parked
+vehicles are drawn as cars (:func:`add_parked_car`) in this neutral grey."""
+
+OCCLUDER_HEIGHTS = {"vegetation": 1.6, "wall": 2.0}
+"""Heights [m] of the extruded occluders (4 m otherwise); parked cars use the car mesh."""
+
+SCALE_BAR_COLOUR = (0, 0, 0)
+
+GIZMO_SCALE = 2.5
+"""Size of the POI gizmo (viser's transform-controls scale)."""
+
+MAP_Z = 1.5
+"""Height [m] of the sensitivity map: above the cars (their roofs are at
+:data:`crashviz.app.carmesh.CAR_HEIGHT`), below the arrows; the car outlines are drawn over it."""
+
+CONTOUR_COLOUR = (40, 40, 40)
 
 _CAR_PARTS = None
 
@@ -110,6 +143,167 @@ def add_car(
     return frame
 
 
+PANEL_PX = 400
+"""Pixels of the canvas's right edge covered by the control panel (viser's floating panel at
+``control_width="large"``: 24 em of 16 px, plus its margin); a top-down framing keeps what it
+frames left of it."""
+
+
+@dataclass(frozen=True)
+class TopDownFrame:
+    """A straight-down camera: it looks at ``look_at`` [m] from ``height`` [m] above the ground;
+    ``px_per_m`` is the scale at the ground, ``half_size`` [m] the half width and half height of
+    the ground seen by the whole canvas, ``visible`` the (x0, x1, y0, y1) [m] ground box left of
+    the panel."""
+
+    look_at: tuple[float, float]
+    height: float
+    px_per_m: float
+    half_size: tuple[float, float]
+    visible: tuple[float, float, float, float]
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        """Camera position: above ``look_at``, a hair to -y so the screen's up stays +y
+        (exactly overhead, viser's +z up direction would leave the roll undefined)."""
+        x, y = self.look_at
+        return (x, y - 1e-4 * self.height, self.height)
+
+
+def topdown_frame(
+    points,
+    *,
+    image_size: tuple[int, int] = (1920, 1080),
+    fov: float = math.radians(50.0),
+    margin: float = 1.5,
+    panel_px: int = PANEL_PX,
+    max_px_per_m: float = 80.0,
+) -> TopDownFrame:
+    """A top-down camera that frames ``points`` (N, 2) [m] with ``margin`` [m] all round in the
+    part of an ``image_size`` (width, height) [px] canvas the panel leaves free.
+
+    A pinhole camera of vertical field of view ``fov`` [rad] at height h shows the ground at
+    f / h pixels per metre with f = (H / 2) / tan(fov / 2); the height is the smallest that fits
+    the box of the points both across the free width (W - panel) and the height H, and never so
+    low that the scale exceeds ``max_px_per_m`` (a single point would fill the screen). The
+    look-at point is moved right by half the panel's width so the box sits in the middle of the
+    free part. The replay can frame its vehicles and occluders with this too.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(pts) == 0:
+        pts = np.zeros((1, 2))
+    w_px, h_px = (max(int(image_size[0]), 1), max(int(image_size[1]), 1))
+    free = w_px - panel_px if w_px > 2 * panel_px else w_px
+    shift_px = 0.5 * (w_px - free)
+    focal = 0.5 * h_px / math.tan(0.5 * fov)
+    lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+    span = hi - lo
+    height = max(focal * span[0] / free, focal * span[1] / h_px, focal / max_px_per_m)
+    ppm = focal / height
+    centre = 0.5 * (lo + hi)
+    look = (float(centre[0] + shift_px / ppm), float(centre[1]))
+    half = (0.5 * w_px / ppm, 0.5 * h_px / ppm)
+    visible = (
+        look[0] - half[0],
+        look[0] - half[0] + free / ppm,
+        look[1] - half[1],
+        look[1] + half[1],
+    )
+    return TopDownFrame(look, float(height), float(ppm), half, visible)
+
+
+def apply_topdown(camera, frame: TopDownFrame) -> None:
+    """Point a viser camera (``client.camera``) straight down as ``frame`` says: position first,
+    then look_at (in the other order the client keeps the orientation aimed from the old
+    position)."""
+    camera.up_direction = (0.0, 0.0, 1.0)
+    camera.position = frame.position
+    camera.look_at = (*frame.look_at, 0.0)
+
+
+def scale_bar_length(visible_width: float) -> float:
+    """A 1-2-5 bar length [m]: the largest that is at most a fifth of the visible width."""
+    target = max(visible_width / 5.0, 1e-3)
+    p = 10.0 ** math.floor(math.log10(target))
+    return max(m * p for m in (1.0, 2.0, 5.0) if m * p <= target + 1e-12)
+
+
+def scale_bar_segments(frame: TopDownFrame, z: float = 0.08) -> tuple[np.ndarray, float, tuple]:
+    """Segments (3, 2, 3) of a scale bar (bar and two end ticks) in the lower left of the
+    visible ground, its length [m] and the label position."""
+    x0, x1, y0, y1 = frame.visible
+    length = scale_bar_length(x1 - x0)
+    pad = 0.06 * (y1 - y0)
+    a = np.array([x0 + pad, y0 + pad])
+    b = a + (length, 0.0)
+    tick = 0.25 * pad
+    seg = np.array(
+        [[a, b], [a - (0, tick), a + (0, tick)], [b - (0, tick), b + (0, tick)]], dtype=float
+    )
+    seg3 = np.concatenate([seg, np.full((3, 2, 1), z)], axis=2).astype(np.float32)
+    return seg3, length, (float(0.5 * (a[0] + b[0])), float(a[1] + tick), z)
+
+
+def contour_segments(xs, ys, values, levels) -> np.ndarray:
+    """Iso-lines of ``values[j, i]`` (at ``(xs[i], ys[j])``) at each level, by marching squares
+    with linear interpolation along the cell edges: segments (N, 2, 2) [m]. Cells with a NaN
+    corner are skipped; the two saddle cases join the corners' crossings pairwise."""
+    xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
+    v = np.asarray(values, dtype=float)
+    gx, gy = np.meshgrid(xs, ys)
+    # cell corners counter-clockwise: (j, i), (j, i+1), (j+1, i+1), (j+1, i)
+    cv = np.stack([v[:-1, :-1], v[:-1, 1:], v[1:, 1:], v[1:, :-1]], axis=-1)
+    cx = np.stack([gx[:-1, :-1], gx[:-1, 1:], gx[1:, 1:], gx[1:, :-1]], axis=-1)
+    cy = np.stack([gy[:-1, :-1], gy[:-1, 1:], gy[1:, 1:], gy[1:, :-1]], axis=-1)
+    ok = np.all(np.isfinite(cv), axis=-1)
+    out = []
+    for level in levels:
+        above = cv > level
+        pts = []  # crossing point per edge (k -> k+1), NaN where the edge is not crossed
+        for k in range(4):
+            k2 = (k + 1) % 4
+            va, vb = cv[..., k], cv[..., k2]
+            crossed = ok & (above[..., k] != above[..., k2])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                f = np.where(crossed, (level - va) / (vb - va), np.nan)
+            pts.append(
+                np.stack(
+                    [
+                        cx[..., k] + f * (cx[..., k2] - cx[..., k]),
+                        cy[..., k] + f * (cy[..., k2] - cy[..., k]),
+                    ],
+                    axis=-1,
+                )
+            )
+        e = np.stack(pts, axis=-2)  # (J, I, 4 edges, 2)
+        has = np.isfinite(e[..., 0])
+        n = has.sum(axis=-1)
+        two = n == 2
+        if np.any(two):
+            idx = np.argsort(~has[two], axis=-1, kind="stable")[:, :2]
+            sel = np.take_along_axis(e[two], idx[..., None], axis=1)
+            out.append(sel)
+        four = n == 4
+        if np.any(four):
+            q = e[four]
+            out.append(np.stack([q[:, 0], q[:, 1]], axis=1))
+            out.append(np.stack([q[:, 2], q[:, 3]], axis=1))
+    if not out:
+        return np.zeros((0, 2, 2))
+    return np.concatenate(out, axis=0)
+
+
+def contour_levels(lo: float, hi: float, max_lines: int = 12) -> tuple[np.ndarray, float]:
+    """Contour levels at a 1-2-5 step [same unit as lo, hi] giving at most ``max_lines``."""
+    span = max(float(hi) - float(lo), 1e-9)
+    raw = span / max_lines
+    p = 10.0 ** math.floor(math.log10(raw))
+    step = next(m * p for m in (1.0, 2.0, 5.0, 10.0) if m * p >= raw - 1e-12)
+    first = math.ceil(lo / step) * step
+    return np.arange(first, hi + 1e-9, step), step
+
+
 def add_ground(
     scene: viser.SceneApi, centre: tuple[float, float], size: float = 80.0
 ) -> viser.GridHandle:
@@ -128,28 +322,71 @@ def add_ground(
     )
 
 
+def oriented_rectangle(polygon) -> tuple[float, float, float, float, float]:
+    """(x, y, heading, length, width) of a car-like footprint: centre of the corners, heading of
+    the longest edge, its length and the mean distance across (for the 4-corner polygons the
+    case library gives parked vehicles; any polygon gets its longest-edge box)."""
+    poly = np.asarray(polygon, dtype=float)
+    edges = np.roll(poly, -1, axis=0) - poly
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    k = int(np.argmax(lengths))
+    u = edges[k] / max(float(lengths[k]), 1e-9)
+    w = np.array([-u[1], u[0]])
+    c = poly.mean(axis=0)
+    along = (poly - c) @ u
+    across = (poly - c) @ w
+    length = float(along.max() - along.min())
+    width = float(across.max() - across.min())
+    centre = c + u * 0.5 * (along.max() + along.min()) + w * 0.5 * (across.max() + across.min())
+    return float(centre[0]), float(centre[1]), math.atan2(u[1], u[0]), length, width
+
+
+@dataclass(frozen=True)
+class _ParkedCar:
+    """What :func:`add_car` reads of a vehicle, for a parked car fitted to its footprint."""
+
+    position: tuple[float, float]
+    heading: float
+    length: float
+    width: float
+    cog_to_front: float
+
+
+def add_parked_car(scene: viser.SceneApi, name: str, polygon) -> viser.FrameHandle:
+    """A parked vehicle (occluder kind ``parked_vehicle``) as a grey car on its footprint."""
+    x, y, h, length, width = oriented_rectangle(polygon)
+    car = _ParkedCar((x, y), h, length, width, 0.5 * length)
+    return add_car(scene, name, car, OCCLUDER_COLOURS["parked_vehicle"])
+
+
 def add_occluders(
     scene: viser.SceneApi, occluders, prefix: str = "/world/occluders"
 ) -> list[viser.SceneNodeHandle]:
-    """Occluders (buildings, hedges, parked vehicles) as extruded prisms with their names."""
+    """Occluders with their names: parked vehicles as grey cars on their footprints, the rest
+    (buildings, walls, hedges) as extruded prisms. The explorer and the replay both draw the
+    occluders through this function."""
     handles: list[viser.SceneNodeHandle] = []
     for k, (name, kind, polygon) in enumerate(occluders):
         poly = np.asarray(polygon, dtype=float)
-        height = {"vegetation": 1.6, "vehicle": 1.5}.get(kind, 4.0)
-        v, f = _prism(poly, height)
-        handles.append(
-            scene.add_mesh_simple(
-                f"{prefix}/{k}",
-                vertices=v,
-                faces=f,
-                color=OCCLUDER_COLOURS.get(kind, (150, 150, 160)),
-                opacity=0.85,
-                flat_shading=True,
-                side="double",
-                cast_shadow=False,
-                receive_shadow=False,
+        if kind in ("parked_vehicle", "vehicle"):
+            handles.append(add_parked_car(scene, f"{prefix}/{k}", poly))
+            height = 1.45
+        else:
+            height = OCCLUDER_HEIGHTS.get(kind, 4.0)
+            v, f = _prism(poly, height)
+            handles.append(
+                scene.add_mesh_simple(
+                    f"{prefix}/{k}",
+                    vertices=v,
+                    faces=f,
+                    color=OCCLUDER_COLOURS.get(kind, (150, 150, 160)),
+                    opacity=0.85,
+                    flat_shading=True,
+                    side="double",
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
             )
-        )
         c = poly.mean(axis=0)
         handles.append(
             scene.add_label(f"{prefix}/{k}_label", name, position=(c[0], c[1], height + 0.3))
@@ -380,6 +617,11 @@ class ExplorerScene:
     rest_outlines: list[viser.LineSegmentsHandle] | None = None
     recorded_outlines: list[viser.LineSegmentsHandle] | None = None
     secondary: viser.LineSegmentsHandle | None = None
+    arrows_rim: FlatArrows | None = None
+    outlines: list[viser.LineSegmentsHandle] | None = None
+    contours: viser.LineSegmentsHandle | None = None
+    scale_bar: viser.LineSegmentsHandle | None = None
+    scale_label: viser.LabelHandle | None = None
 
     @classmethod
     def build(
@@ -399,8 +641,17 @@ class ExplorerScene:
             scene.add_label(
                 f"{prefix}/label{i + 1}",
                 f"{i + 1}: {v.name}",
-                position=(*v.position, 2.0),
+                position=label_position(state, i),
                 anchor="bottom-center",
+            )
+            for i, v in enumerate(sc.vehicles)
+        ]
+        outlines = [
+            scene.add_line_segments(
+                f"{prefix}/outline{i + 1}",
+                _segments3(v.outline(), OUTLINE_Z, closed=True),
+                VEHICLE_COLOURS[i],
+                thickness=0.06,
             )
             for i, v in enumerate(sc.vehicles)
         ]
@@ -408,6 +659,14 @@ class ExplorerScene:
         colours_post = np.array(POST_COLOURS, dtype=np.uint8)
         arrows_pre = FlatArrows(
             scene, f"{prefix}/velocity_pre", colours_pre, shaft=0.12, head=0.45, head_length=0.5
+        )
+        arrows_rim = FlatArrows(
+            scene,
+            f"{prefix}/velocity_post_rim",
+            [ARROW_RIM, ARROW_RIM],
+            shaft=0.16,
+            head=0.5,
+            head_length=0.52,
         )
         arrows_post = FlatArrows(
             scene, f"{prefix}/velocity_post", colours_post, shaft=0.08, head=0.35, head_length=0.4
@@ -448,7 +707,7 @@ class ExplorerScene:
         )
         gizmo = scene.add_transform_controls(
             f"{prefix}/poi",
-            scale=2.5,
+            scale=GIZMO_SCALE,
             active_axes=(True, True, False),
             depth_test=False,
             position=(*state.poi, ARROW_Z),
@@ -469,6 +728,8 @@ class ExplorerScene:
             rest_outlines=rest_outlines,
             recorded_outlines=recorded_outlines,
             secondary=secondary,
+            arrows_rim=arrows_rim,
+            outlines=outlines,
         )
         out.update(state)
         return out
@@ -486,13 +747,16 @@ class ExplorerScene:
         poi = np.asarray(state.poi, dtype=float)
         if r is not None:
             v_post = np.asarray(r.velocity_post, dtype=float)
-            self.arrows_post.points = _arrows3(cog, cog + ARROW_TIME * v_post, ARROW_Z + 0.1)
+            post = _arrows3(cog, cog + ARROW_TIME * v_post, ARROW_Z + 0.1)
+            self.arrows_post.points = post
+            if self.arrows_rim is not None:
+                self.arrows_rim.points = rim_points(post, 0.08)
             dv1 = np.asarray(r.impulse, dtype=float) / sc.vehicles[0].mass
             self.impulse.points = _arrows3(
                 poi[None], poi[None] + ARROW_TIME * dv1[None], ARROW_Z + 0.2
             )
         t = np.array(state.tangent())
-        half = 2.5
+        half = PLANE_HALF
         self.plane.points = np.array(
             [[[*(poi - half * t), ARROW_Z], [*(poi + half * t), ARROW_Z]]], dtype=np.float32
         )
@@ -512,7 +776,14 @@ class ExplorerScene:
                 self._poses[i] = pose
                 self.cars[i].position = (pose[0], pose[1], 0.0)
                 self.cars[i].wxyz = yaw_wxyz(pose[2])
-                self.labels[i].position = (pose[0], pose[1], 2.0)
+                if self.outlines is not None:
+                    self.outlines[i].points = _segments3(v.outline(), OUTLINE_Z, closed=True)
+        poi = (float(state.poi[0]), float(state.poi[1]))
+        for i in range(2):
+            key = (self._poses[i], poi)
+            if self._label_at[i] != key:
+                self._label_at[i] = key
+                self.labels[i].position = label_position(state, i)
         c = state.contact
         if c is not self._contact:
             self._contact = c
@@ -553,6 +824,8 @@ class ExplorerScene:
         return [
             *self.cars,
             *self.labels,
+            *(self.outlines or []),
+            *([self.arrows_rim] if self.arrows_rim is not None else []),
             self.arrows_pre,
             self.arrows_post,
             self.impulse,
@@ -584,7 +857,40 @@ class ExplorerScene:
                 node.visible = show
         if self.map_image is not None:
             self.map_image.visible = visible and self._map_on
+        if self.contours is not None:
+            self.contours.visible = visible and self._map_on and self._contours_shown
+        if self.scale_bar is not None and self.scale_label is not None:
+            self.scale_bar.visible = self.scale_label.visible = visible and self._bar_on
 
+    def set_scale_bar(self, frame: TopDownFrame | None, *, prefix: str = "/explorer") -> None:
+        """Draw the scale bar for a top-down ``frame`` (lower left of the ground it shows), or
+        hide it (``None``: the 3D view, where one length cannot fit every depth)."""
+        self._bar_on = frame is not None
+        if frame is None:
+            if self.scale_bar is not None and self.scale_label is not None:
+                self.scale_bar.visible = self.scale_label.visible = False
+            return
+        seg, length, at = scale_bar_segments(frame)
+        text = f"{length:g} m"
+        if self.scale_bar is None or self.scale_label is None:
+            self.scale_bar = self.scene.add_line_segments(
+                f"{prefix}/scale_bar", seg, SCALE_BAR_COLOUR, thickness=0.12
+            )
+            self.scale_label = self.scene.add_label(
+                f"{prefix}/scale_bar_label", text, position=at, anchor="bottom-center"
+            )
+        else:
+            self.scale_bar.points = seg
+            self.scale_label.text = text
+            self.scale_label.position = at
+            self.scale_bar.visible = self.scale_label.visible = True
+        self.scale_length = length
+
+    scale_length: float = 0.0
+    _bar_on: bool = False
+    _contours_shown: bool = False
+    _contour_src: object = None
+    _label_at: list = dataclasses.field(default_factory=lambda: [None, None])
     _map_on: bool = False
     _poses: list = dataclasses.field(default_factory=lambda: [None, None])
     _contact: object = None
@@ -594,12 +900,17 @@ class ExplorerScene:
     def show_map(
         self, m: SensitivityMap | None, visible: bool, *, prefix: str = "/explorer"
     ) -> None:
-        """Draw (or hide) the sensitivity map as a translucent image on the ground."""
+        """Draw (or hide) the sensitivity map as a translucent image just above the roofs
+        (:data:`MAP_Z`), with the cars' outlines over it and iso-lines of the delta-v (redone
+        only when the grid changes, not when only the reference moves)."""
         self._map_on = visible and m is not None
         if m is None or not visible:
             if self.map_image is not None:
                 self.map_image.visible = False
+            if self.contours is not None:
+                self.contours.visible = False
             return
+        self._update_contours(m, prefix)
         img = map_image_rgba(m)
         x0, x1, y0, y1 = m.extent
         n = len(m.xs)
@@ -607,7 +918,7 @@ class ExplorerScene:
         cell = (x1 - x0) / max(n - 1, 1)
         w = x1 - x0 + cell
         h = y1 - y0 + cell
-        centre = (0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.02)
+        centre = (0.5 * (x0 + x1), 0.5 * (y0 + y1), MAP_Z)
         if self.map_image is None:
             self.map_image = self.scene.add_image(
                 f"{prefix}/sensitivity_map",
@@ -626,13 +937,73 @@ class ExplorerScene:
             self.map_image.position = centre
             self.map_image.visible = True
 
+    def _update_contours(self, m: SensitivityMap, prefix: str) -> None:
+        if m.delta_v_kmh is None or m.delta_v_kmh is self._contour_src:
+            if self.contours is not None:
+                self.contours.visible = self._contours_shown
+            return
+        self._contour_src = m.delta_v_kmh
+        dv = np.where(m.separating, np.nan, m.delta_v_kmh)
+        finite = dv[np.isfinite(dv)]
+        seg2 = np.zeros((0, 2, 2))
+        if finite.size:
+            levels, self.contour_step = contour_levels(float(finite.min()), float(finite.max()))
+            seg2 = contour_segments(m.xs, m.ys, dv, levels)
+        self._contours_shown = len(seg2) > 0
+        if not self._contours_shown:
+            seg2 = np.zeros((1, 2, 2))
+            seg2[0, 1, 0] = 1e-4
+        seg = np.concatenate([seg2, np.full((*seg2.shape[:2], 1), MAP_Z + 0.01)], axis=2)
+        seg = seg.astype(np.float32)
+        if self.contours is None:
+            self.contours = self.scene.add_line_segments(
+                f"{prefix}/map_contours", seg, CONTOUR_COLOUR, thickness=0.03
+            )
+        else:
+            self.contours.points = seg
+        self.contours.visible = self._contours_shown
+
+    contour_step: float = 0.0
+
     def remove(self) -> None:
         for h in [*self.world, *self._explorer_nodes()]:
             h.remove()
         for _, node in self._post_crash_nodes():
             node.remove()
-        if self.map_image is not None:
-            self.map_image.remove()
+        for h in (self.map_image, self.contours, self.scale_bar, self.scale_label):
+            if h is not None:
+                h.remove()
+
+
+OUTLINE_Z = MAP_Z + 0.03
+"""Height [m] of the cars' outlines: just over the sensitivity map, so the cars show through
+it."""
+
+
+def label_position(state: AppState, i: int) -> tuple[float, float, float]:
+    """Where vehicle ``i``'s name label goes: beyond its CoG on the side away from the POI
+    (half a car length out), so labels never sit over the contact zone."""
+    sc = state.scenario
+    assert sc is not None
+    v = sc.vehicles[i]
+    c = np.asarray(v.position, dtype=float)
+    d = c - np.asarray(state.poi, dtype=float)
+    n = float(np.hypot(*d))
+    u = d / n if n > 1e-6 else np.array([math.cos(v.heading), math.sin(v.heading)])
+    p = c + 0.5 * v.length * u
+    return (float(p[0]), float(p[1]), ARROW_Z + 0.4)
+
+
+def rim_points(arrows: np.ndarray, lift: float) -> np.ndarray:
+    """Start/end points (N, 2, 3) of the rims under ``arrows``: the same arrows a little longer
+    at both ends and ``lift`` lower, so a dark border shows round each."""
+    a = np.asarray(arrows, dtype=float).copy()
+    d = a[:, 1, :2] - a[:, 0, :2]
+    n = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
+    a[:, 0, :2] -= 0.06 * d / n
+    a[:, 1, :2] += 0.1 * d / n
+    a[:, :, 2] -= lift
+    return a
 
 
 MAP_ALPHA = 175
@@ -674,9 +1045,10 @@ def map_image_rgba(m: SensitivityMap) -> np.ndarray:
     return img
 
 
-def legend_html(m: SensitivityMap | None, vehicle_name: str) -> str:
+def legend_html(m: SensitivityMap | None, vehicle_name: str, *, contour_step: float = 0.0) -> str:
     """HTML colour bar [km/h] for the map (GUI side); the vehicle name comes from the case, so it
-    is escaped (viser renders this HTML unsanitised)."""
+    is escaped (viser renders this HTML unsanitised). ``contour_step`` [km/h]: the spacing of the
+    iso-lines drawn over the map (0: none)."""
     if m is None:
         return "<div style='font-size:0.8em'>No map</div>"
     lim = nice_limit(m.limit_kmh)
@@ -690,5 +1062,95 @@ def legend_html(m: SensitivityMap | None, vehicle_name: str) -> str:
         f"<span>-{lim:g}</span><span>0</span><span>+{lim:g}</span></div>"
         f"colours saturate beyond +-{lim:g} (95% of the grid); grey: no momentum exchange; "
         f"grid {len(m.xs)} x {len(m.ys)}, "
-        f"{m.xs[-1] - m.xs[0]:.1f} m square around the POI</div>"
+        f"{m.xs[-1] - m.xs[0]:.1f} m square centred at ({0.5 * (m.xs[0] + m.xs[-1]):.2f}, "
+        f"{0.5 * (m.ys[0] + m.ys[-1]):.2f}) m (it stays there when the POI moves: "
+        "<i>Re-centre map</i> moves it to the POI)"
+        + (
+            f"; dark lines: delta-v of {esc(vehicle_name)} every {contour_step:g} km/h"
+            if contour_step > 0
+            else ""
+        )
+        + "</div>"
+    )
+
+
+def _hex(rgb) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*(int(c) for c in rgb))
+
+
+def _swatch(rgb, kind: str = "box", *, rim: bool = False) -> str:
+    """A small inline-SVG sample: a filled box, a line, a dashed line, an arrow or a cross."""
+    c = _hex(rgb)
+    body = {
+        "box": f"<rect x='2' y='3' width='20' height='10' fill='{c}' fill-opacity='0.6'/>",
+        "line": f"<line x1='1' y1='8' x2='23' y2='8' stroke='{c}' stroke-width='3'/>",
+        "thin": f"<line x1='1' y1='8' x2='23' y2='8' stroke='{c}' stroke-width='1.2'/>",
+        "dash": (
+            f"<line x1='1' y1='8' x2='23' y2='8' stroke='{c}' stroke-width='2.5' "
+            "stroke-dasharray='4 3'/>"
+        ),
+        "outline": f"<rect x='2' y='3' width='20' height='10' fill='none' stroke='{c}' "
+        "stroke-width='2'/>",
+        "cross": f"<path d='M6 2 L18 14 M18 2 L6 14' stroke='{c}' stroke-width='2.5'/>",
+        "arrow": (
+            (
+                "<path d='M1 6.5 H15 V3 L23 8 L15 13 V9.5 H1 Z' fill='#000' "
+                "transform='translate(0 0) scale(1)' stroke='#000' stroke-width='2'/>"
+                if rim
+                else ""
+            )
+            + f"<path d='M1 6.5 H15 V3 L23 8 L15 13 V9.5 H1 Z' fill='{c}'/>"
+        ),
+        "ramp": (
+            "<defs><linearGradient id='g'><stop offset='0' stop-color='#2166ac'/>"
+            "<stop offset='0.5' stop-color='#f7f7f7'/><stop offset='1' stop-color='#b2182b'/>"
+            "</linearGradient></defs><rect x='1' y='3' width='22' height='10' fill='url(#g)' "
+            "stroke='#888' stroke-width='0.5'/>"
+        ),
+    }[kind]
+    return f"<svg width='24' height='16' style='vertical-align:middle;flex-shrink:0'>{body}</svg>"
+
+
+def legend_entries() -> list[tuple[str, str]]:
+    """(sample SVG, meaning) of every colour and arrow the explorer draws, in drawing order."""
+    v1, v2 = VEHICLE_COLOURS
+    return [
+        (_swatch(v1), "vehicle 1 (outline over the map)"),
+        (_swatch(v2), "vehicle 2"),
+        (_swatch(PRE_COLOURS[0], "arrow"), "pre-crash velocity, vehicle 1"),
+        (_swatch(PRE_COLOURS[1], "arrow"), "pre-crash velocity, vehicle 2"),
+        (_swatch(POST_COLOURS[0], "arrow", rim=True), "post-crash velocity, vehicle 1"),
+        (_swatch(POST_COLOURS[1], "arrow", rim=True), "post-crash velocity, vehicle 2"),
+        (_swatch(IMPULSE_COLOUR, "arrow"), "impulse on vehicle 1, at the POI"),
+        (_swatch(PLANE_COLOUR, "line"), "contact plane (tangent t through the POI)"),
+        (
+            _swatch((200, 40, 40), "thin"),
+            "POI gizmo: drag in the ground plane, ring turns the plane (red axis along t, green "
+            "along n)",
+        ),
+        (_swatch(OVERLAP_COLOUR, "outline"), "overlap of the outlines (geometric rule)"),
+        (_swatch(v1, "thin"), "post-crash CoG path to rest (vehicle colour)"),
+        (_swatch(v1, "outline"), "simulated rest outline (vehicle colour, solid)"),
+        (_swatch(RECORDED_COLOUR, "dash"), "recorded rest outline (dashed)"),
+        (_swatch(SECONDARY_COLOUR, "cross"), "secondary impact (post-crash)"),
+        (_swatch(OCCLUDER_COLOURS["parked_vehicle"]), "parked vehicle / occluder"),
+        (_swatch((0, 0, 0), "ramp"), "sensitivity map: delta-v lower (blue) / higher (red)"),
+        (_swatch(CONTOUR_COLOUR, "thin"), "map iso-lines of delta-v (step in the map legend)"),
+        (_swatch(SCALE_BAR_COLOUR, "line"), "scale bar (top-down view)"),
+    ]
+
+
+def explorer_legend_html() -> str:
+    """The explorer's legend as HTML for the panel (fixed text, nothing from the case)."""
+    rows = "".join(
+        f"<div style='display:flex;gap:6px;align-items:center'>{sw}<span>{text}</span></div>"
+        for sw, text in legend_entries()
+    )
+    scale = (
+        f"Arrows: velocity = distance covered in {ARROW_TIME:g} s; impulse = the delta-v it gives "
+        "vehicle 1, same scale."
+    )
+    return (
+        "<div style='font-size:0.78em;line-height:1.25;display:flex;flex-direction:column;gap:1px'>"
+        f"{rows}<div style='margin-top:3px;color:#555'>{scale}</div></div>"
     )

@@ -164,6 +164,10 @@ class SensitivityMap:
     reference: MapReference
     reference_kmh: float
     limit_kmh: float
+    delta_v_kmh: np.ndarray | None = None
+    """The grid's own delta-v [km/h] of ``vehicle`` (deviation + reference); the same array
+    object as long as the grid's inputs do not change, so a drawing can redo its contours only
+    when the grid changes."""
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
@@ -233,6 +237,9 @@ class AppState:
     map_vehicle: int = 0
     map_half_size: float = 2.5
     map_resolution: int = 100
+    map_centre: tuple[float, float] | None = None
+    """Centre [m] of the sensitivity map's grid: the reconstruction's POI when a case opens, the
+    current POI after :meth:`recentre_map`; the map does not follow every POI move."""
     replay: ReplayView = field(default_factory=ReplayView)
     replay_runs: dict[str, Any] = field(default_factory=dict)
     replay_readouts: dict[str, str] = field(default_factory=dict)
@@ -248,6 +255,7 @@ class AppState:
     _rec_loaded: reconstruct.Reconstruction | None = None
     _fit_undo: list[Any] = field(default_factory=list)
     _fitted: tuple[str, ...] = ()
+    _map_cache: tuple[Any, Any] | None = None
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -307,6 +315,8 @@ class AppState:
         self.contact = self._geometric_contact()
         poi, cpa = self._reconstruction_poi_plane()
         self.poi, self.contact_plane_angle = poi, cpa
+        self.map_centre = (float(poi[0]), float(poi[1]))
+        self._map_cache = None
         self.reference = self._safe_impact(poi, cpa, scenario.restitution, scenario.friction)
         self._fit_undo, self._fitted = [], ()
         self.fit_result, self.fit_text, self.save_text, self.saved_path = None, "", "", None
@@ -616,6 +626,12 @@ class AppState:
             return
         self.map_reference = reference  # type: ignore[assignment]
 
+    def recentre_map(self) -> None:
+        """User action: centre the sensitivity map's grid on the current POI."""
+        if self.scenario is None:
+            return
+        self.map_centre = (float(self.poi[0]), float(self.poi[1]))
+
     def set_map_vehicle(self, vehicle: int) -> None:
         """User action: which vehicle's delta-v the sensitivity map shows (0 or 1)."""
         if vehicle not in (0, 1):
@@ -636,12 +652,19 @@ class AppState:
         return (math.cos(self.contact_plane_angle), math.sin(self.contact_plane_angle))
 
     def sensitivity_map(
-        self, *, n: int | None = None, half_size: float | None = None
+        self,
+        *,
+        n: int | None = None,
+        half_size: float | None = None,
+        centre: tuple[float, float] | None = None,
     ) -> SensitivityMap | None:
-        """delta-v deviation on an ``n`` x ``n`` grid of POIs centred on the current POI.
+        """delta-v deviation on an ``n`` x ``n`` grid of POIs centred on ``centre`` [m] (default:
+        the current POI; the GUI passes :attr:`map_centre`, so its map stays anchored).
 
         Same contact plane, restitution and friction; one :func:`crashviz.impact.impact_batch`
-        call. Returns ``None`` when no case is loaded or the reference has no value.
+        call, reused while the grid's inputs (centre, plane, e, mu, configuration, vehicle) stay
+        the same: a POI move then only shifts the reference. Returns ``None`` when no case is
+        loaded or the reference has no value.
         """
         sc = self.scenario
         if sc is None:
@@ -651,30 +674,47 @@ class AppState:
         ref = self.result if self.map_reference == "current" else self.reference
         if ref is None:
             return None
-        try:
-            xs = self.poi[0] + np.linspace(-h, h, n)
-            ys = self.poi[1] + np.linspace(-h, h, n)
-            gx, gy = np.meshgrid(xs, ys)  # [j, i] -> (xs[i], ys[j])
-            b = n * n
-            v1, v2 = sc.vehicles
-            batch = impact_batch(
-                mass=np.broadcast_to([v1.mass, v2.mass], (b, 2)),
-                yaw_inertia=np.broadcast_to([v1.yaw_inertia, v2.yaw_inertia], (b, 2)),
-                position=np.broadcast_to([v1.position, v2.position], (b, 2, 2)),
-                velocity=np.broadcast_to([v1.velocity, v2.velocity], (b, 2, 2)),
-                yaw_rate=np.broadcast_to([v1.yaw_rate, v2.yaw_rate], (b, 2)),
-                poi=np.stack([gx.ravel(), gy.ravel()], axis=1),
-                contact_plane_angle=self.contact_plane_angle,
-                restitution=self.restitution,
-                friction=self.friction,
-            )
-        except Exception as exc:  # noqa: BLE001
-            self.message = f"Sensitivity map failed: {_error_text(exc)}"
-            return None
+        centre = self.poi if centre is None else (float(centre[0]), float(centre[1]))
         k = self.map_vehicle
-        ref_dv = float(ref.delta_v_abs[k])
-        dev = ms_to_kmh(batch.delta_v_abs[:, k] - ref_dv).reshape(n, n)
-        finite = np.abs(dev[np.isfinite(dev) & ~batch.separating.reshape(n, n)])
+        key = (
+            centre,
+            n,
+            h,
+            self.contact_plane_angle,
+            self.restitution,
+            self.friction,
+            k,
+            tuple((v.vehicle, v.state) for v in sc.vehicles),
+        )
+        if self._map_cache is not None and self._map_cache[0] == key:
+            xs, ys, dv_kmh, separating = self._map_cache[1]
+        else:
+            try:
+                xs = centre[0] + np.linspace(-h, h, n)
+                ys = centre[1] + np.linspace(-h, h, n)
+                gx, gy = np.meshgrid(xs, ys)  # [j, i] -> (xs[i], ys[j])
+                b = n * n
+                v1, v2 = sc.vehicles
+                batch = impact_batch(
+                    mass=np.broadcast_to([v1.mass, v2.mass], (b, 2)),
+                    yaw_inertia=np.broadcast_to([v1.yaw_inertia, v2.yaw_inertia], (b, 2)),
+                    position=np.broadcast_to([v1.position, v2.position], (b, 2, 2)),
+                    velocity=np.broadcast_to([v1.velocity, v2.velocity], (b, 2, 2)),
+                    yaw_rate=np.broadcast_to([v1.yaw_rate, v2.yaw_rate], (b, 2)),
+                    poi=np.stack([gx.ravel(), gy.ravel()], axis=1),
+                    contact_plane_angle=self.contact_plane_angle,
+                    restitution=self.restitution,
+                    friction=self.friction,
+                )
+            except Exception as exc:  # noqa: BLE001
+                self.message = f"Sensitivity map failed: {_error_text(exc)}"
+                return None
+            dv_kmh = ms_to_kmh(batch.delta_v_abs[:, k]).reshape(n, n)
+            separating = batch.separating.reshape(n, n)
+            self._map_cache = (key, (xs, ys, dv_kmh, separating))
+        ref_kmh = float(ms_to_kmh(float(ref.delta_v_abs[k])))
+        dev = dv_kmh - ref_kmh
+        finite = np.abs(dev[np.isfinite(dev) & ~separating])
         # The colour scale spans the 95th percentile of |deviation| over contacting POIs: a few
         # extreme lever arms at the grid's corners would otherwise wash out the structure.
         limit = float(np.percentile(finite, 95.0)) if finite.size else 0.0
@@ -682,11 +722,12 @@ class AppState:
             xs=xs,
             ys=ys,
             deviation_kmh=dev,
-            separating=batch.separating.reshape(n, n),
+            separating=separating,
             vehicle=k,
             reference=self.map_reference,
-            reference_kmh=float(ms_to_kmh(ref_dv)),
+            reference_kmh=ref_kmh,
             limit_kmh=limit,
+            delta_v_kmh=dv_kmh,
         )
 
     # ------------------------------------------------------------------ internals
