@@ -166,9 +166,27 @@ def _open_app(context, url: str):
     page = context.new_page()
     page.goto(url)
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')")
-    page.get_by_label("POI x [m]", exact=True).wait_for()
+    field_input(page, "POI x [m]").wait_for()
     page.wait_for_function("() => document.body.innerText.includes('Delta-v')")
     return page
+
+
+def field_input(page, label: str):
+    """The input of the panel row labelled ``label`` (viser's text fields, which the app's number
+    fields are, have a label that does not point at their input: find it by its row)."""
+    return (
+        page.locator(f"label:text-is('{label}')")
+        .locator("xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]")
+        .locator("input")
+        .first
+    )
+
+
+def type_number(page, label: str, text) -> None:
+    """Type ``text`` into the field labelled ``label`` and press Enter, as a user does."""
+    box = field_input(page, label)
+    box.fill(f"{text}")
+    box.press("Enter")
 
 
 def dismiss_notices(page) -> None:

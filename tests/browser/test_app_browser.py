@@ -10,6 +10,7 @@ import pytest
 
 from crashviz.case import default_case_path
 from crashviz.casetools import load_case, resolve_contact
+from tests.browser.conftest import type_number
 
 pytestmark = pytest.mark.browser
 
@@ -30,9 +31,7 @@ def open_case_file(page, path) -> None:
 
 
 def set_number(page, label: str, value: float) -> None:
-    box = page.get_by_label(label, exact=True)
-    box.fill(f"{value}")
-    box.press("Enter")
+    type_number(page, label, value)
 
 
 def reconstruction_poi():
@@ -47,9 +46,7 @@ def test_typing_poi_x_changes_the_delta_v_readout(open_tab, img_dir, dismiss, de
     assert delta_v_row((new_x, poi[1])) != delta_v_row(poi)
     set_number(page, "POI x [m]", new_x)
     wait_text(page, delta_v_row((new_x, poi[1])))
-    page.wait_for_timeout(2500)  # let the scene finish fading in for the screenshot
-    dismiss(page)
-    page.screenshot(path=str(img_dir / "explorer.png"))
+    # docs/img/explorer.png is taken by test_teacher_view_browser.py (top-down, 1920 x 1080)
 
 
 def test_replay_plays_to_the_impact(open_tab, img_dir, dismiss):

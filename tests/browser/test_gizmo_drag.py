@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from crashviz.app.scene import ARROW_Z
+from tests.browser.conftest import field_input
 
 pytestmark = pytest.mark.browser
 
@@ -66,7 +67,7 @@ def test_dragging_the_gizmo_moves_the_poi_and_the_delta_v(app, browser_context, 
     try:
         page.goto(app.url)
         page.wait_for_function("() => !document.body.innerText.includes('Connecting...')")
-        page.get_by_label("POI x [m]", exact=True).wait_for()
+        field_input(page, "POI x [m]").wait_for()
         page.wait_for_function("() => document.body.innerText.includes('Delta-v')")
         assert _wait(lambda: len(app.sessions) == 1), "no session for the tab"
         (session,) = app.sessions.values()
@@ -129,7 +130,7 @@ def test_dragging_the_gizmo_moves_the_poi_and_the_delta_v(app, browser_context, 
             f"dragged POI {state.poi} is not the expected {expected} (start {poi0})"
         )
         # The page shows the dragged POI and the core model's delta-v for it.
-        box_x = page.get_by_label("POI x [m]", exact=True)
+        box_x = field_input(page, "POI x [m]")
         assert _wait(lambda: abs(float(box_x.input_value()) - expected[0]) < 0.06), (
             f"POI x field shows {box_x.input_value()}, expected {expected[0]:.2f}"
         )

@@ -21,6 +21,7 @@ from crashviz.case import RestPose, default_case_path, save_case
 from crashviz.casetools import impact_states, load_case, resolve_contact
 from crashviz.impact import VehicleState, impact
 from crashviz.units import kmh_to_ms, ms_to_kmh
+from tests.browser.conftest import type_number
 
 pytestmark = pytest.mark.browser
 
@@ -30,9 +31,7 @@ def wait_text(page, text: str, timeout: float = 15_000) -> None:
 
 
 def set_number(page, label: str, value: float) -> None:
-    box = page.get_by_label(label, exact=True)
-    box.fill(f"{value}")
-    box.press("Enter")
+    type_number(page, label, value)
 
 
 def fill_text(page, label: str, text: str) -> None:
