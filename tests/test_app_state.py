@@ -796,3 +796,205 @@ def test_gui_configuration_fields_edit_the_reconstruction_and_refuse_bad_values(
     session.refresh()
     assert session.config_folder.visible and session.explorer.paths[0].visible
     session.close()
+
+
+# ------------------------------------------------------------------------ teacher view (issue 13)
+@pytest.mark.parametrize(
+    "text",
+    ["1.5", "-2", "+3", ".5", "5.", "1e-3", "-7.25E+2", "1e9", "  4.125  ", "0", "-0.0"],
+)
+def test_parse_number_takes_plain_decimals_exactly(text):
+    from crashviz.app.gui import parse_number
+
+    value, why = parse_number(text)
+    assert why == "" and value == float(text.strip())
+
+
+@pytest.mark.parametrize(
+    "text", ["", "   ", "abc", "1.2.3", "nan", "NaN", "inf", "-inf", "1e999", "1,5", "0x10", "1e"]
+)
+def test_parse_number_refuses_what_is_not_a_finite_number(text):
+    from crashviz.app.gui import parse_number
+
+    value, why = parse_number(text)
+    assert value is None and why
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False))
+def test_parse_number_round_trips_every_finite_float(x):
+    from crashviz.app.gui import parse_number
+
+    assert parse_number(repr(x)) == (x, "")
+
+
+def test_number_field_refuses_typed_text_and_keeps_the_value_in_force(server):
+    from crashviz.app.gui import AppConfig, Session
+
+    session = Session(server.gui, server.scene, AppConfig())
+    s = session.state
+    poi, dv = s.poi, s.readouts["delta_v_1"]
+    for bad, why in (("1e9", "within"), ("abc", "not a number")):
+        session.poi_x.value = bad  # typed into "POI x [m]"
+        assert s.poi == poi and s.readouts["delta_v_1"] == dv
+        assert session.poi_x.note.visible and why in session.poi_x.note.content
+    session.poi_x.value = "1.23456"
+    assert s.poi == (1.23456, poi[1]) and not session.poi_x.note.visible
+    session.close()
+
+
+def test_speed_unit_switch_changes_the_text_not_the_physics():
+    s = fresh()
+    r = s.result
+    kmh = s.readouts["delta_v_1"]
+    assert s.set_speed_unit("m/s")
+    assert s.result is r  # nothing rerun
+    assert s.readouts["delta_v_1"] == f"{round(float(r.delta_v_abs[0]), 1):.1f} m/s"
+    v = math.hypot(*load_case(s.case_path).collision.vehicles[0].velocity)
+    assert s.readouts["speed_1"] == f"{round(v, 1):.1f} m/s"
+    assert not s.set_speed_unit("mph") and "mph" in s.message
+    assert s.speed_unit == "m/s"
+    assert s.set_speed_unit("km/h") and s.readouts["delta_v_1"] == kmh
+
+
+def test_speed_fields_follow_the_unit_switch(server):
+    from crashviz.app.gui import AppConfig, Session
+
+    session = Session(server.gui, server.scene, AppConfig())
+    v = math.hypot(*load_case(session.state.case_path).collision.vehicles[0].velocity)
+    session._run(lambda: session.set_speed_unit("m/s"))
+    f = session.config_fields[0]["speed"]
+    assert f.handle.label == "Speed 1 [m/s]" and f.value == pytest.approx(v, abs=1e-12)
+    f.value = 10.0  # typed in m/s
+    assert session.state.rec.speed(0) == pytest.approx(10.0)
+    session.close()
+
+
+@pytest.mark.parametrize("dx", [-0.6, 0.0, 0.45])
+def test_momentum_diagram_chains_close_and_the_impulse_joins_p1_to_p1_post(dx):
+    from crashviz.app.gui import momentum_diagram, momentum_svg
+
+    s = fresh()
+    assert s.set_poi(s.poi[0] + dx, s.poi[1] - 0.5 * dx)
+    d = momentum_diagram(s)
+    seg = d.segments()
+    case = load_case(s.case_path)
+    m = [v.mass for v in case.vehicles]
+    p_pre = [m[i] * np.asarray(case.collision.vehicles[i].velocity) for i in range(2)]
+    np.testing.assert_allclose(seg["p1"][1] - seg["p1"][0], p_pre[0])
+    np.testing.assert_allclose(seg["p2"][1] - seg["p2"][0], p_pre[1])
+    scale = np.hypot(*p_pre[0]) + np.hypot(*p_pre[1])
+    # momentum is conserved: the two chains end in the same point
+    np.testing.assert_allclose(seg["p2"][1], seg["p2'"][1], atol=1e-9 * scale)
+    assert d.closure() < 1e-9 * scale
+    # p1 + P = p1', with P the core model's impulse
+    r = core_impact(s, s.poi, s.contact_plane_angle, e=s.restitution, mu=s.friction)
+    np.testing.assert_allclose(seg["P"][1] - seg["P"][0], r.impulse, rtol=1e-9)
+    np.testing.assert_allclose(seg["P"][1], seg["p1'"][1], atol=1e-9 * scale)
+    # and as drawn: the pixel ends of the SVG's lines meet the same way
+    import re
+
+    lines = {
+        n: np.array([float(v) for v in xs])
+        for n, *xs in re.findall(
+            r"data-name=\"([^\"]+)\" x1='([-\d.]+)' y1='([-\d.]+)' x2='([-\d.]+)' y2='([-\d.]+)'",
+            momentum_svg(d),
+        )
+    }
+    assert set(lines) == {"p1", "p2", "p1'", "p2'", "P"}
+    np.testing.assert_allclose(lines["p2"][2:], lines["p2'"][2:], atol=0.02)
+    np.testing.assert_allclose(lines["P"][:2], lines["p1"][2:], atol=0.02)
+    np.testing.assert_allclose(lines["P"][2:], lines["p1'"][2:], atol=0.02)
+
+
+@pytest.mark.parametrize("case_name", ["05_tap_slide_manual.toml", None])
+def test_delta_v_in_vehicle_axes_is_the_ground_delta_v_turned_by_the_heading(case_name):
+    s = AppState.from_path(None if case_name is None else library_dir() / case_name)
+    case = load_case(s.case_path)
+    r = core_impact(s, s.poi, s.contact_plane_angle, e=s.restitution, mu=s.friction)
+    for i in range(2):
+        lon, lat = s.delta_v_vehicle_axes(i)
+        # the norm is the core model's delta-v
+        assert math.hypot(lon, lat) == pytest.approx(r.delta_v_abs[i], rel=1e-9)
+        # turning (lon, lat) by the heading gives the ground-frame delta-v back
+        h = case.collision.vehicles[i].heading
+        ground = np.array(
+            [lon * math.cos(h) - lat * math.sin(h), lon * math.sin(h) + lat * math.cos(h)]
+        )
+        dv = np.asarray(r.velocity_post[i]) - np.asarray(case.collision.vehicles[i].velocity)
+        np.testing.assert_allclose(ground, dv, atol=1e-9 * (1 + np.hypot(*dv)))
+
+
+def _pinhole(frame, pts, size, fov):
+    """Pixels of ground points seen by a camera at ``frame.position`` looking straight down
+    (screen up = +y): the pinhole law, independent of how the frame was computed."""
+    w, h = size
+    f = 0.5 * h / math.tan(0.5 * fov)
+    cx, cy, cz = frame.position
+    p = np.asarray(pts, dtype=float)
+    return np.column_stack([0.5 * w + f * (p[:, 0] - cx) / cz, 0.5 * h - f * (p[:, 1] - cy) / cz])
+
+
+@pytest.mark.parametrize("size", [(1920, 1080), (1400, 900), (1280, 1024)])
+def test_topdown_frame_puts_both_outlines_in_the_free_part_of_the_canvas(size):
+    from crashviz.app.gui import frame_points
+    from crashviz.app.scene import PANEL_PX, topdown_frame
+
+    s = fresh()
+    fov = math.radians(50.0)
+    frame = topdown_frame(frame_points(s), image_size=size, fov=fov)
+    for v in s.scenario.vehicles:
+        px = _pinhole(frame, v.outline(), size, fov)
+        assert px[:, 0].min() > 0 and px[:, 0].max() < size[0] - PANEL_PX
+        assert px[:, 1].min() > 0 and px[:, 1].max() < size[1]
+        # corners front-right, front-left, rear-left, rear-right: length along 0 -> 3
+        length = float(np.hypot(*(px[0] - px[3])))
+        assert length == pytest.approx(v.length * frame.px_per_m, rel=1e-6)
+        if size == (1920, 1080):
+            assert length >= 150.0  # issue 13: cars at least ~150 px long at 1920 px
+
+
+def test_topdown_frame_fits_a_wide_layout_and_never_zooms_past_its_limit():
+    from crashviz.app.scene import TOPDOWN_MAX_PX_PER_M, topdown_frame
+
+    fov = math.radians(50.0)
+    pts = np.array([[-40.0, -2.0], [40.0, 3.0]])
+    frame = topdown_frame(pts, image_size=(1920, 1080), fov=fov, margin=1.0, panel_px=400)
+    px = _pinhole(frame, pts, (1920, 1080), fov)
+    assert px[:, 0].min() > 0 and px[:, 0].max() < 1520 + 1e-6
+    # the span fills the free width (it is the binding side)
+    assert px[:, 0].max() - px[:, 0].min() == pytest.approx(80.0 / 82.0 * 1520, rel=1e-6)
+    single = topdown_frame(np.zeros((1, 2)), image_size=(1920, 1080), fov=fov)
+    assert single.px_per_m == pytest.approx(TOPDOWN_MAX_PX_PER_M)
+
+
+def test_contour_segments_lie_on_their_level_of_a_linear_field():
+    from crashviz.app.scene import contour_segments
+
+    xs, ys = np.linspace(-2, 2, 41), np.linspace(-1, 3, 31)
+    gx, gy = np.meshgrid(xs, ys)
+    field = 2.0 * gx - 0.5 * gy  # planar: marching squares is exact on it
+    levels = [-3.0, 0.0, 1.7]
+    seg = contour_segments(xs, ys, field, levels)
+    vals = 2.0 * seg[..., 0] - 0.5 * seg[..., 1]
+    assert len(seg) > 0
+    assert np.all(np.min(np.abs(vals[..., None] - np.array(levels)), axis=-1) < 1e-9)
+    # a NaN corner drops its cells and nothing else breaks
+    field[10, 10] = np.nan
+    assert len(contour_segments(xs, ys, field, levels)) <= len(seg)
+
+
+def test_facts_call_the_librarys_manual_poi_a_synthetic_perturbation():
+    from crashviz.app.gui import facts_markdown
+    from crashviz.app.state import SYNTHETIC_POI_NOTE
+
+    manual = AppState.from_path(library_dir() / "05_tap_slide_manual.toml")
+    case = load_case(manual.case_path)
+    assert case.collision.contact.rule == "manual"
+    assert case.provenance["contact"].startswith("SYNTHETIC")
+    assert "synthetic perturbation" in facts_markdown(manual)
+    assert manual.readouts["edited"] == ""  # opening a case edits nothing
+    geometric = AppState.from_path(
+        library_dir() / "19_scp_nearside_obstructed_slide_geometric.toml"
+    )
+    assert load_case(geometric.case_path).collision.contact.rule != "manual"
+    assert SYNTHETIC_POI_NOTE not in facts_markdown(geometric)

@@ -265,6 +265,8 @@ def facts_markdown(state: AppState) -> str:
     lines.append(f"| Vehicle | {esc(r.get('name_1', ''))} | {esc(r.get('name_2', ''))} |")
     for label, key in (("Mass", "mass"), ("Speed", "speed"), ("Direction", "direction")):
         lines.append(f"| {label} | {r.get(key + '_1', '-')} | {r.get(key + '_2', '-')} |")
+    if r.get("contact_note"):
+        lines += ["", f"_{esc(r['contact_note'])}_"]
     if r.get("edited"):
         lines += [
             "",

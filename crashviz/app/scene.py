@@ -170,6 +170,12 @@ class TopDownFrame:
         return (x, y - 1e-4 * self.height, self.height)
 
 
+TOPDOWN_MAX_PX_PER_M = 45.0
+"""The closest the top-down view comes [px per m of ground]: a 4.5 m car is about 200 px long
+and 1080 px show 24 m of ground, so the road, the occluders and the cars' surroundings stay in
+view round a small collision (at 80 px/m the 5 m sensitivity map filled most of the view)."""
+
+
 def topdown_frame(
     points,
     *,
@@ -177,7 +183,7 @@ def topdown_frame(
     fov: float = math.radians(50.0),
     margin: float = 1.5,
     panel_px: int = PANEL_PX,
-    max_px_per_m: float = 80.0,
+    max_px_per_m: float = TOPDOWN_MAX_PX_PER_M,
 ) -> TopDownFrame:
     """A top-down camera that frames ``points`` (N, 2) [m] with ``margin`` [m] all round in the
     part of an ``image_size`` (width, height) [px] canvas the panel leaves free.
@@ -304,22 +310,89 @@ def contour_levels(lo: float, hi: float, max_lines: int = 12) -> tuple[np.ndarra
     return np.arange(first, hi + 1e-9, step), step
 
 
+GRID_CELL_COLOUR = (200, 200, 200)
+"""The ground grid's 1 m lines (light grey on the white background)."""
+GRID_SECTION_COLOUR = (150, 150, 150)
+"""The ground grid's 10 m lines."""
+
+
+@dataclass
+class GroundGrid:
+    """The ground grid as two line-segment nodes (1 m cells, 10 m sections).
+
+    Not viser's ``add_grid``: its grid is a full-screen fragment shader, and with software WebGL
+    (headless browsers, remote desktops, a projector laptop without a GPU) one frame of it takes
+    0.4-0.7 s at 1920 x 1080, which made every interaction and the browser tests crawl. Thin
+    line segments cost a few ms.
+    """
+
+    name: str
+    cells: viser.LineSegmentsHandle
+    sections: viser.LineSegmentsHandle
+    cell_color: tuple[int, int, int] = GRID_CELL_COLOUR
+    section_color: tuple[int, int, int] = GRID_SECTION_COLOUR
+
+    @property
+    def visible(self) -> bool:
+        return bool(self.cells.visible)
+
+    @visible.setter
+    def visible(self, v: bool) -> None:
+        self.cells.visible = self.sections.visible = bool(v)
+
+    def remove(self) -> None:
+        self.cells.remove()
+        self.sections.remove()
+
+
+def grid_segments(
+    centre: tuple[float, float],
+    size: float,
+    step: float,
+    z: float,
+    *,
+    skip: float = 0.0,
+    snap: float = 10.0,
+) -> np.ndarray:
+    """Segments (N, 2, 3) of a square grid of lines every ``step`` [m] over ``size`` [m]
+    round ``centre`` (its corner snapped to whole ``snap`` metres, so cells and sections line
+    up), leaving out the lines on multiples of ``skip``."""
+    half = 0.5 * size
+    lo = [math.floor((c - half) / snap) * snap for c in centre]
+    n = int(round(size / step)) + 1
+    segs = []
+    for k in range(n):
+        for axis in (0, 1):
+            a = lo[axis] + k * step
+            if skip and abs(a / skip - round(a / skip)) < 1e-9:
+                continue
+            o = lo[1 - axis]
+            p, q = [a, o], [a, o + (n - 1) * step]
+            if axis == 1:
+                p, q = p[::-1], q[::-1]
+            segs.append([[p[0], p[1], z], [q[0], q[1], z]])
+    return np.asarray(segs, dtype=np.float32).reshape(-1, 2, 3)
+
+
 def add_ground(
     scene: viser.SceneApi, centre: tuple[float, float], size: float = 80.0
-) -> viser.GridHandle:
-    """Ground grid (1 m cells, 10 m sections) centred on the collision."""
-    return scene.add_grid(
-        "/ground",
-        width=size,
-        height=size,
-        plane="xy",
-        cell_size=1.0,
-        section_size=10.0,
-        # No shadows anywhere: with a shadow receiver, software WebGL (headless browsers, remote
-        # desktops) drops to ~2 frames/s, which makes drags and the browser tests crawl.
-        shadow_opacity=0.0,
-        position=(centre[0], centre[1], -0.005),
+) -> GroundGrid:
+    """Ground grid (1 m cells, 10 m sections) centred on the collision, drawn as lines (see
+    :class:`GroundGrid` for why not viser's grid)."""
+    z = -0.005
+    cells = scene.add_line_segments(
+        "/ground/cells",
+        grid_segments(centre, size, 1.0, z, skip=10.0),
+        GRID_CELL_COLOUR,
+        thickness=0.02,
     )
+    sections = scene.add_line_segments(
+        "/ground/sections",
+        grid_segments(centre, size, 10.0, z),
+        GRID_SECTION_COLOUR,
+        thickness=0.05,
+    )
+    return GroundGrid("/ground", cells, sections)
 
 
 def oriented_rectangle(polygon) -> tuple[float, float, float, float, float]:

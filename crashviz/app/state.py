@@ -321,6 +321,13 @@ class AppState:
         self._fit_undo, self._fitted = [], ()
         self.fit_result, self.fit_text, self.save_text, self.saved_path = None, "", "", None
         self.rec = self._rec_loaded = self._make_reconstruction(case)
+        if (
+            self.rec is not None
+            and abs(float(wrap_angle(self.rec.contact_plane_angle - cpa))) < 1e-9
+            and tuple(self.rec.poi) == tuple(poi)
+        ):
+            # the case's own angle, not its wrapped copy one ulp off ("Edited: plane" on open)
+            self.contact_plane_angle = float(self.rec.contact_plane_angle)
         self.recorded = None if case is None else reconstruct.recorded_rest(case)
         note = self.message
         self._recompute()
@@ -965,6 +972,7 @@ class AppState:
                 )
                 out[f"case_{k}"] = case_facts
         out["edited"] = ", ".join(sorted(rec.edited)) if rec is not None and rec.edited else ""
+        out["contact_note"] = synthetic_poi_note(self._case_obj)
         post = self.post
         if rec is None:
             out["postcrash"] = "No post-crash phase (needs a case loaded from a case file)"
@@ -1385,6 +1393,25 @@ def _fit_text(result: reconstruct.FitResult, unit: str = "km/h") -> str:
         f"Fitted {', '.join(parts)}; rest error {errs or '-'} "
         f"({conv}, {result.evaluations} evaluations)"
     )
+
+
+SYNTHETIC_POI_NOTE = (
+    "Manual POI: a synthetic perturbation of the geometric rule's, not a reconstructionist's "
+    "placement (see cases/README.md)."
+)
+"""What the facts say for a case whose manual POI its provenance marks as synthetic."""
+
+
+def synthetic_poi_note(case: Any) -> str:
+    """:data:`SYNTHETIC_POI_NOTE` for a case whose contact rule is ``manual`` and whose
+    provenance ``contact`` text starts with "SYNTHETIC" (the case library's manual POIs), else
+    ""."""
+    try:
+        rule = case.collision.contact.rule
+        text = str(case.provenance.get("contact", ""))
+    except AttributeError:
+        return ""
+    return SYNTHETIC_POI_NOTE if rule == "manual" and text.startswith("SYNTHETIC") else ""
 
 
 def _error_text(exc: BaseException) -> str:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -114,22 +113,24 @@ def view_server():
 
 
 @pytest.fixture(scope="session")
-def browser_context():
+def browser():
+    """One headless Chromium for the whole run (starting it is the slow part)."""
     from playwright.sync_api import sync_playwright
 
-    user_dir = tempfile.mkdtemp(prefix="crashviz-chromium-")
     with sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            user_dir,
-            executable_path=CHROMIUM,
-            headless=True,
-            args=CHROMIUM_ARGS,
-            viewport={"width": 1400, "height": 900},
-        )
-        ctx.set_default_timeout(20_000)
-        yield ctx
-        ctx.close()
-    shutil.rmtree(user_dir, ignore_errors=True)
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def browser_context(browser):
+    """A fresh browser context per test (no cookies, storage or tabs carried over from another
+    test), closed afterwards."""
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    ctx.set_default_timeout(30_000)
+    yield ctx
+    ctx.close()
 
 
 @pytest.fixture
@@ -175,11 +176,18 @@ def field_input(page, label: str):
     """The input of the panel row labelled ``label`` (viser's text fields, which the app's number
     fields are, have a label that does not point at their input: find it by its row)."""
     return (
-        page.locator(f"label:text-is('{label}')")
+        label_locator(page, label)
         .locator("xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]")
         .locator("input")
         .first
     )
+
+
+def label_locator(page, label: str):
+    """The panel label whose text is exactly ``label`` (by XPath: Playwright's CSS
+    ``:text-is()`` finds no label with a "/" in it, such as "Speed 1 [m/s]")."""
+    assert "'" not in label
+    return page.locator(f"xpath=//label[normalize-space(.)='{label}']")
 
 
 def type_number(page, label: str, text) -> None:

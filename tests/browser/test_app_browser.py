@@ -10,7 +10,7 @@ import pytest
 
 from crashviz.case import default_case_path
 from crashviz.casetools import load_case, resolve_contact
-from tests.browser.conftest import type_number
+from tests.browser.conftest import field_input, type_number
 
 pytestmark = pytest.mark.browser
 
@@ -21,9 +21,7 @@ def wait_text(page, text: str, timeout: float = 15_000) -> None:
 
 def open_case_file(page, path) -> None:
     """Type ``path`` into *Case file* and press *Open case file*, as a user does."""
-    # viser's text input label does not point at its input, so find the input by its row.
-    row = page.locator("div.mantine-Flex-root", has=page.locator("label:text-is('Case file')"))
-    box = row.locator("input").first
+    box = field_input(page, "Case file")
     box.fill(str(path))
     box.press("Tab")
     page.wait_for_timeout(500)  # let the typed path reach the server before the click

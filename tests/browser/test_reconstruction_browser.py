@@ -21,7 +21,7 @@ from crashviz.case import RestPose, default_case_path, save_case
 from crashviz.casetools import impact_states, load_case, resolve_contact
 from crashviz.impact import VehicleState, impact
 from crashviz.units import kmh_to_ms, ms_to_kmh
-from tests.browser.conftest import type_number
+from tests.browser.conftest import field_input, type_number
 
 pytestmark = pytest.mark.browser
 
@@ -36,8 +36,7 @@ def set_number(page, label: str, value: float) -> None:
 
 def fill_text(page, label: str, text: str) -> None:
     """Type into a viser text field (its label does not point at its input: find it by row)."""
-    row = page.locator("div.mantine-Flex-root", has=page.locator(f"label:text-is('{label}')"))
-    box = row.locator("input").first
+    box = field_input(page, label)
     box.fill(text)
     box.press("Tab")
     page.wait_for_timeout(500)  # let the typed text reach the server before a click

@@ -19,7 +19,7 @@ from crashviz.case import default_case_path
 from crashviz.casetools import impact_states, load_case, resolve_contact
 from crashviz.impact import impact
 from crashviz.units import ms_to_kmh
-from tests.browser.conftest import field_input, type_number
+from tests.browser.conftest import field_input, label_locator, type_number
 
 pytestmark = pytest.mark.browser
 
@@ -217,7 +217,8 @@ def test_speed_unit_switch_changes_every_explorer_speed(tab):
     wait_text(page, delta_v_row(case, poi, "m/s"))
     speed = math.hypot(*case.collision.vehicles[0].velocity)
     wait_text(page, f"{speed:.1f} m/s")  # the facts
-    assert _wait(lambda: page.locator("label:text-is('Speed 1 [m/s]')").count() == 1)
+    page.get_by_text("Collision configuration", exact=True).click()
+    assert _wait(lambda: label_locator(page, "Speed 1 [m/s]").count() == 1)
     assert float(field_input(page, "Speed 1 [m/s]").input_value()) == pytest.approx(speed, abs=1e-3)
     body = page.inner_text("body")
     assert "km/h" not in body.split("Momentum")[0].split("Explorer", 1)[-1]
@@ -261,10 +262,11 @@ def test_parked_vehicles_are_drawn_as_cars_on_their_footprints(tab):
     page, session = tab()
     choose(page, "Case", OTHER_CASE)
     case = load_case(session.config.library[OTHER_CASE])
-    assert _wait(lambda: session.state.scenario.case_id == case.id)
+    assert _wait(lambda: session.state.scenario.case_id == case.id and session.explorer)
     parked = [o for o in case.occluders if o.kind == "parked_vehicle"]
     assert parked
-    frames = {h.name: h for h in session.explorer.world if hasattr(h, "wxyz")}
+    with session.lock:  # the scene as built for the new case, not half-way through a rebuild
+        frames = {h.name: h for h in session.explorer.world if hasattr(h, "wxyz")}
     for k, occ in enumerate(case.occluders):
         if occ.kind != "parked_vehicle":
             continue
