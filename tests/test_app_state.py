@@ -935,13 +935,18 @@ def _pinhole(frame, pts, size, fov):
 
 
 @pytest.mark.parametrize("size", [(1920, 1080), (1400, 900), (1280, 1024)])
-def test_topdown_frame_puts_both_outlines_in_the_free_part_of_the_canvas(size):
-    from crashviz.app.gui import frame_points
-    from crashviz.app.scene import PANEL_PX, topdown_frame
+def test_topdown_frame_puts_both_cars_and_their_rest_in_the_free_part_of_the_canvas(size):
+    from crashviz.app.gui import explorer_frame
+    from crashviz.app.scene import PANEL_PX
 
     s = fresh()
     fov = math.radians(50.0)
-    frame = topdown_frame(frame_points(s), image_size=size, fov=fov)
+    frame = explorer_frame(s, size, fov)
+    rests = [s.rest_outline(i) for i in range(2)]
+    for ring in [v.outline() for v in s.scenario.vehicles] + rests:
+        px = _pinhole(frame, ring, size, fov)
+        assert px[:, 0].min() > 0 and px[:, 0].max() < size[0] - PANEL_PX
+        assert px[:, 1].min() > 0 and px[:, 1].max() < size[1]
     for v in s.scenario.vehicles:
         px = _pinhole(frame, v.outline(), size, fov)
         assert px[:, 0].min() > 0 and px[:, 0].max() < size[0] - PANEL_PX

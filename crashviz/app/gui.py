@@ -346,6 +346,26 @@ def frame_points(state: AppState) -> np.ndarray:
     return np.concatenate(pts, axis=0)
 
 
+MIN_CAR_PX = 150.0
+"""The shortest a car may be drawn [px per 1920 px of canvas width] when the top-down view also
+frames the simulated rest poses (issue 13: cars at least about 150 px long at 1920 px)."""
+
+
+def explorer_frame(state: AppState, image_size: tuple[int, int], fov: float) -> TopDownFrame:
+    """The explorer's top-down framing: :func:`frame_points`, and the simulated rest outlines
+    too (the run-out in view) unless that would draw a car shorter than :data:`MIN_CAR_PX`."""
+    core = frame_points(state)
+    frame = topdown_frame(core, image_size=image_size, fov=fov)
+    sc = state.scenario
+    rests = [state.rest_outline(i) for i in range(2)] if sc is not None else []
+    rests = [np.asarray(r, dtype=float) for r in rests if r is not None]
+    if sc is None or not rests:
+        return frame
+    wide = topdown_frame(np.concatenate([core, *rests]), image_size=image_size, fov=fov)
+    shortest = min(v.length for v in sc.vehicles) * wide.px_per_m
+    return wide if shortest >= MIN_CAR_PX * image_size[0] / 1920.0 else frame
+
+
 @dataclass(frozen=True)
 class MomentumDiagram:
     """The momentum balance of the impact [N s], as the diagram draws it.
@@ -843,7 +863,7 @@ class Session:
         if not self.state.loaded:
             return
         size, fov = self.camera_size()
-        self.frame = topdown_frame(frame_points(self.state), image_size=size, fov=fov)
+        self.frame = explorer_frame(self.state, size, fov)
         if self.explorer is not None:
             self.explorer.set_scale_bar(self.frame if self.view == "Top-down" else None)
             self.explorer.set_visible(self.mode == "Explorer")
