@@ -181,7 +181,7 @@ def topdown_frame(
     *,
     image_size: tuple[int, int] = (1920, 1080),
     fov: float = math.radians(50.0),
-    margin: float = 1.5,
+    margin: float = 2.5,
     panel_px: int = PANEL_PX,
     max_px_per_m: float = TOPDOWN_MAX_PX_PER_M,
 ) -> TopDownFrame:
