@@ -10,6 +10,7 @@ import pytest
 
 from crashviz.case import default_case_path
 from crashviz.casetools import load_case, resolve_contact
+from tests.browser.conftest import field_input, type_number
 
 pytestmark = pytest.mark.browser
 
@@ -20,9 +21,7 @@ def wait_text(page, text: str, timeout: float = 15_000) -> None:
 
 def open_case_file(page, path) -> None:
     """Type ``path`` into *Case file* and press *Open case file*, as a user does."""
-    # viser's text input label does not point at its input, so find the input by its row.
-    row = page.locator("div.mantine-Flex-root", has=page.locator("label:text-is('Case file')"))
-    box = row.locator("input").first
+    box = field_input(page, "Case file")
     box.fill(str(path))
     box.press("Tab")
     page.wait_for_timeout(500)  # let the typed path reach the server before the click
@@ -30,9 +29,7 @@ def open_case_file(page, path) -> None:
 
 
 def set_number(page, label: str, value: float) -> None:
-    box = page.get_by_label(label, exact=True)
-    box.fill(f"{value}")
-    box.press("Enter")
+    type_number(page, label, value)
 
 
 def reconstruction_poi():
@@ -47,9 +44,7 @@ def test_typing_poi_x_changes_the_delta_v_readout(open_tab, img_dir, dismiss, de
     assert delta_v_row((new_x, poi[1])) != delta_v_row(poi)
     set_number(page, "POI x [m]", new_x)
     wait_text(page, delta_v_row((new_x, poi[1])))
-    page.wait_for_timeout(2500)  # let the scene finish fading in for the screenshot
-    dismiss(page)
-    page.screenshot(path=str(img_dir / "explorer.png"))
+    # docs/img/explorer.png is taken by test_teacher_view_browser.py (top-down, 1920 x 1080)
 
 
 def test_replay_plays_to_the_impact(open_tab, img_dir, dismiss):
