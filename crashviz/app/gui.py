@@ -707,6 +707,8 @@ class Session:
         def pose(key: str) -> Callable[[float], bool]:
             def apply(v: float) -> bool:
                 x, y, h = (v if k == key else f[k].in_force for k in ("x", "y", "heading"))
+                if x is None or y is None or h is None:
+                    return False  # no case loaded: nothing in force to combine with
                 return st().set_vehicle_pose(i, x, y, h)
 
             return apply

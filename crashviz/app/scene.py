@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -703,7 +703,7 @@ class ExplorerScene:
         sc = state.scenario
         assert sc is not None
         centre = state.poi
-        world: list[viser.SceneNodeHandle] = [add_ground(scene, centre)]
+        world: list[Any] = [add_ground(scene, centre)]  # scene nodes and the GroundGrid
         world += add_road(scene, sc.road)
         world += add_occluders(scene, sc.occluders)
         cars = [
@@ -1043,9 +1043,9 @@ class ExplorerScene:
             h.remove()
         for _, node in self._post_crash_nodes():
             node.remove()
-        for h in (self.map_image, self.contours, self.scale_bar, self.scale_label):
-            if h is not None:
-                h.remove()
+        for extra in (self.map_image, self.contours, self.scale_bar, self.scale_label):
+            if extra is not None:
+                extra.remove()
 
 
 OUTLINE_Z = MAP_Z + 0.03
