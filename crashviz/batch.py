@@ -50,7 +50,6 @@ from crashviz.params import SimParams
 from crashviz.sensor import mount_point_world
 from crashviz.simulate import (
     _CHUNK,
-    EVENT_KINDS,
     Event,
     Scenario,
     SimResult,
@@ -61,7 +60,7 @@ from crashviz.simulate import (
     _intervene,
     _Run,
     _run_out,
-    _system_events,
+    assemble_result,
     min_clearance,
     simulate_scenario,
     wheel_settings,
@@ -301,35 +300,22 @@ class _Batch:
         return ph
 
     def result(self, system: str, p: SimParams, ph: _Physics, det: np.ndarray | None):
-        """Assemble the SimResult as :func:`crashviz.simulate.simulate_scenario` does."""
-        spec = systems.get(system)
+        """Assemble the SimResult with :func:`crashviz.simulate.assemble_result`, the
+        assembly :func:`crashviz.simulate.simulate_scenario` uses."""
         run = ph.run
         if det is not None:
             run = _Run(run.motions, run.fr, run.bracket, run.t_act, run.braked, None, det)
-        col = ph.col
-        horizon = _horizon(self.sc, p)
-        events = _system_events(spec, run, col.t_fc if col is not None else horizon)
-        if col is not None:
-            events.append(Event(float(col.t_imp), "collision", None))
-            events.extend(ph.rest_events)
-        events.sort(key=lambda e: (e.t, EVENT_KINDS.index(e.kind), e.vehicle or 0))
-        return SimResult(
-            case=self.sc.id,
-            system=system,
-            collision=col is not None,
-            time=None if col is None else float(col.t_imp),
-            first_contact_time=None if col is None else col.t_fc,
-            impact=None if col is None else col.result,
-            contact=None if col is None else col.contact,
-            impact_speeds=None if col is None else col.speeds,
-            events=tuple(events),
-            rest=ph.rest.copy(),
-            trigger_time=run.t_act,
-            horizon=float(horizon),
-            trajectory=None,
-            runout=ph.runout,
-            wheels=ph.wheels,
-            clearance=ph.clearance,
+        return assemble_result(
+            self.sc,
+            system,
+            run,
+            ph.col,
+            _horizon(self.sc, p),
+            list(ph.rest_events),
+            ph.rest.copy(),
+            ph.runout,
+            ph.wheels,
+            ph.clearance,
         )
 
     def detections(self, g: _Grid, eq: int, configs: list[SimParams]) -> np.ndarray:

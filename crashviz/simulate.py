@@ -73,6 +73,7 @@ __all__ = [
     "SimParams",
     "SimResult",
     "Trajectory",
+    "assemble_result",
     "params_from_mapping",
     "scenario",
     "simulate",
@@ -763,24 +764,44 @@ def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None
             _intervene(sc, spec, run, k_t, params)
 
     col = _collide(sc, run)
-    events = _system_events(spec, run, col.t_fc if col is not None else horizon)
     runout = None
     wheels = None
     clearance = None
+    rest_events: list[Event] = []
     if col is not None:
-        events.append(Event(float(col.t_imp), "collision", None))
         wheels = _wheels(sc, run, spec, col.t_fc, params)
         runout, rest_events = _run_out(sc, col, params, wheels)
-        events.extend(rest_events)
         rest = runout.rest
     else:
         rest = run.fr.st[:, :3, -1].copy()
         clearance = min_clearance(sc, run.motions, run.fr)
-    events.sort(key=lambda e: (e.t, EVENT_KINDS.index(e.kind), e.vehicle or 0))
+    traj = _trajectory(run, params, col, runout) if params.record else None
+    return assemble_result(
+        sc, system, run, col, horizon, rest_events, rest, runout, wheels, clearance, traj
+    )
 
-    traj = None
-    if params.record:
-        traj = _trajectory(run, params, col, runout)
+
+def assemble_result(
+    sc: Scenario,
+    system: str,
+    run: _Run,
+    col: _Collision | None,
+    horizon: float,
+    rest_events: list[Event],
+    rest: np.ndarray,
+    runout: RunOut | None,
+    wheels: tuple[WheelSetting, WheelSetting] | None,
+    clearance: tuple[float, float] | None,
+    trajectory: Trajectory | None = None,
+) -> SimResult:
+    """The :class:`SimResult` of a finished run: the event log (the system's events up to the
+    first contact, the collision, the run-out's events, in time order) and every field. The one
+    assembly :func:`simulate_scenario` and the batched path (:mod:`crashviz.batch`) share."""
+    events = _system_events(systems.get(system), run, col.t_fc if col is not None else horizon)
+    if col is not None:
+        events.append(Event(float(col.t_imp), "collision", None))
+        events.extend(rest_events)
+    events.sort(key=lambda e: (e.t, EVENT_KINDS.index(e.kind), e.vehicle or 0))
     return SimResult(
         case=sc.id,
         system=system,
@@ -794,7 +815,7 @@ def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None
         rest=rest,
         trigger_time=run.t_act,
         horizon=float(horizon),
-        trajectory=traj,
+        trajectory=trajectory,
         runout=runout,
         wheels=wheels,
         clearance=clearance,
