@@ -331,14 +331,23 @@ class _Batch:
         step = np.empty(n_cfg)
         n_rays = np.empty(n_cfg, dtype=np.int64)
         rng = np.empty(n_cfg)
+        origins: dict[Any, np.ndarray] = {}  # configurations with one mount share the origins
         for c, p in enumerate(configs):
             s = p.sensor
             offsets = s.ray_offsets()
+            mkey = None if s.mount is None else tuple(s.mount)
+            o = origins.get(mkey)
+            if o is None:
+                o = np.empty((k, 2))
+                for k0 in range(0, k, _CHUNK):
+                    k1 = min(k0 + _CHUNK, k)
+                    x, y, h = st[0, k0:k1], st[1, k0:k1], st[2, k0:k1]
+                    o[k0:k1] = mount_point_world(x, y, h, sc.vehicles[eq].cog_to_front, s.mount)
+                origins[mkey] = o
+            origin[c] = o
             for k0 in range(0, k, _CHUNK):
                 k1 = min(k0 + _CHUNK, k)
-                x, y, h = st[0, k0:k1], st[1, k0:k1], st[2, k0:k1]
-                origin[c, k0:k1] = mount_point_world(x, y, h, sc.vehicles[eq].cog_to_front, s.mount)
-                a0[c, k0:k1] = np.asarray(h, dtype=float) + offsets[0]
+                a0[c, k0:k1] = np.asarray(st[2, k0:k1], dtype=float) + offsets[0]
             step[c] = (offsets[-1] - offsets[0]) / (len(offsets) - 1) if len(offsets) > 1 else 0.0
             n_rays[c] = len(offsets)
             rng[c] = float(s.range)
@@ -409,7 +418,7 @@ def simulate_batch(sc: Scenario, runs: Sequence[tuple[str, SimParams]]) -> list[
             ph = b.braked.get(bkey)
             if ph is None:
                 run = _Run(list(g.motions), g.fr, g.bracket, det=d)
-                _intervene(sc, spec, run, k_t, p)
+                _intervene(sc, spec, run, k_t, p, bp)
                 ph = b.physics(run, spec, p)
                 b.braked[bkey] = ph
             out[i] = b.result(system, p, ph, d[: k_t + 1])

@@ -8,6 +8,7 @@ and their reaction time): the brake starts at ``t_start``, its deceleration rise
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -47,8 +48,8 @@ class BrakedProfile:
         self.full = float(full)
         self.limit = float(limit)
         table = nominal.phase_table()
-        phase_t = table["t_start"]
-        phase_a = table["acceleration"]
+        phase_t = [float(x) for x in table["t_start"]]
+        phase_a = [float(x) for x in table["acceleration"]]
         t_full = self.t_start + self.lag
         knots = {self.t_start}
         if self.lag > 0.0:
@@ -61,24 +62,23 @@ class BrakedProfile:
                 if self.t_start < tc < t_full:
                     knots.add(tc)
         ks = sorted(knots)
-        self._k = np.array(ks)
         n = len(ks)
-        self._v = np.zeros(n)
-        self._d = np.zeros(n)
-        self._alpha = np.zeros(n)
-        self._beta = np.zeros(n)
-        self._stop = np.full(n, np.inf)  # duration into the piece after which speed is 0
+        vs = [0.0] * n
+        ds = [0.0] * n
+        alphas = [0.0] * n
+        betas = [0.0] * n
+        stops = [math.inf] * n  # duration into the piece after which speed is 0
         v = float(nominal.speed_at(self.t_start))
         d = float(nominal.distance_at(self.t_start))
         last_stop: float | None = self.t_start if v <= 0.0 else None
         for i, k0 in enumerate(ks):
             k1 = ks[i + 1] if i + 1 < n else math.inf
             mid = k0 + (0.5 * (k1 - k0) if math.isfinite(k1) else 1.0)
-            j = int(np.clip(np.searchsorted(phase_t, mid, side="right") - 1, 0, len(phase_a) - 1))
-            alpha, beta = self._regime(float(phase_a[j]), k0, mid, t_full)
-            self._v[i], self._d[i], self._alpha[i], self._beta[i] = v, d, alpha, beta
+            j = min(max(bisect.bisect_right(phase_t, mid) - 1, 0), len(phase_a) - 1)
+            alpha, beta = self._regime(phase_a[j], k0, mid, t_full)
+            vs[i], ds[i], alphas[i], betas[i] = v, d, alpha, beta
             tau_stop = self._stop_duration(v, alpha, beta)
-            self._stop[i] = tau_stop
+            stops[i] = tau_stop
             length = k1 - k0
             tau = min(length, tau_stop)
             if math.isinf(tau):
@@ -88,6 +88,12 @@ class BrakedProfile:
                 last_stop = k0 + tau_stop if tau_stop <= length else None
             d = d + v * tau + 0.5 * alpha * tau * tau + beta * tau**3 / 6.0
             v = 0.0 if tau_stop <= length else max(v + alpha * tau + 0.5 * beta * tau * tau, 0.0)
+        self._k = np.array(ks)
+        self._v = np.array(vs)
+        self._d = np.array(ds)
+        self._alpha = np.array(alphas)
+        self._beta = np.array(betas)
+        self._stop = np.array(stops)
         self.rest_time = math.inf if last_stop is None else float(last_stop)
         """Time [s] from which the vehicle stays at rest (inf if it never stops)."""
 

@@ -43,8 +43,8 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from crashviz import kinematics, systems
 from crashviz import params as _params
-from crashviz import systems
 from crashviz.brake import BrakedProfile
 from crashviz.cms import time_to_collision
 from crashviz.contact import (
@@ -349,15 +349,26 @@ class SimResult:
 
 
 def _states(motions, t):
-    """Stage 1, motion: (2, 6, N) states (x, y, heading, vx, vy, yaw_rate) of both vehicles."""
-    return np.stack([np.stack(m.state_at(t)) for m in motions])
+    """Stage 1, motion: (2, 6, N) states (x, y, heading, vx, vy, yaw_rate) of both vehicles
+    (compiled, :mod:`crashviz.kinematics`, for the motions it can pack)."""
+    t = np.asarray(t, dtype=float)
+    out = np.empty((len(motions), 6, t.size))
+    for i, m in enumerate(motions):
+        packed = kinematics.packed_of(m)
+        out[i] = np.stack(m.state_at(t)) if packed is None else kinematics.states(packed, t)
+    return out
+
+
+def _dims(v: Vehicle) -> np.ndarray:
+    return np.array([v.length, v.width, v.cog_to_front])
 
 
 def _outlines(sc: Scenario, st: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return (
-        sc.vehicles[0].outline(st[0, 0], st[0, 1], st[0, 2]),
-        sc.vehicles[1].outline(st[1, 0], st[1, 1], st[1, 2]),
-    )
+    """(N, 4, 2) outlines of both vehicles on states ``st`` (2, 6, N)."""
+    v1, v2 = sc.vehicles
+    if not (isinstance(v1, Vehicle) and isinstance(v2, Vehicle)):  # anything with outline()
+        return v1.outline(st[0, 0], st[0, 1], st[0, 2]), v2.outline(st[1, 0], st[1, 1], st[1, 2])
+    return kinematics.outlines(_dims(v1), st[0]), kinematics.outlines(_dims(v2), st[1])
 
 
 def _overlap(o1, o2) -> np.ndarray:
@@ -424,7 +435,18 @@ def _refine_contact(sc, motions, t_lo: float, t_hi: float, tol: float = 1e-10) -
     generalised to 511 interior points per round, three rounds take a 10 ms frame below 1e-10 s)
     narrows the bracket, then :func:`crashviz.contact.first_contact_time` (the library's
     bisection) checks it and finishes to ``tol``. Same assumption as bisection: one transition
-    from free to overlapping inside the bracket."""
+    from free to overlapping inside the bracket. Motions :mod:`crashviz.kinematics` can pack
+    take its compiled search (64-way rounds scanned in order, then the same bisection)."""
+    packed = [kinematics.packed_of(m) for m in motions]
+    vs = sc.vehicles
+    if (
+        packed[0] is not None
+        and packed[1] is not None
+        and isinstance(vs[0], Vehicle)
+        and isinstance(vs[1], Vehicle)
+    ):
+        d1, d2 = _dims(sc.vehicles[0]), _dims(sc.vehicles[1])
+        return kinematics.refine_contact(packed[0], packed[1], d1, d2, t_lo, t_hi, tol)
     lo, hi = t_lo, t_hi
     frac = np.arange(1, 512) / 512.0
     while hi - lo > tol:
@@ -500,14 +522,24 @@ def _sense_and_decide(sc: Scenario, spec: SystemSpec, run: _Run, params: SimPara
     return k_t
 
 
-def _intervene(sc: Scenario, spec: SystemSpec, run: _Run, k_t: int, params: SimParams) -> None:
+def _intervene(
+    sc: Scenario,
+    spec: SystemSpec,
+    run: _Run,
+    k_t: int,
+    params: SimParams,
+    braked: BrakedProfile | None = None,
+) -> None:
     """Stage 4 (intervene): the latch fires at frame ``k_t``; the equipped vehicle's motion is
-    closed-form from there on, so the later frames are evaluated again in one batch."""
+    closed-form from there on, so the later frames are evaluated again in one batch.
+    ``braked``: the system's profile for this act when the caller already has it."""
     assert spec.intervene is not None and spec.vehicle is not None and run.det is not None
     eq = spec.vehicle
     t = run.fr.t
     run.t_act = float(t[k_t])
-    run.braked = spec.intervene(run.motions[eq].profile, run.t_act, params, sc.road_friction)
+    if braked is None:
+        braked = spec.intervene(run.motions[eq].profile, run.t_act, params, sc.road_friction)
+    run.braked = braked
     run.motions = list(run.motions)
     run.motions[eq] = _Motion(run.motions[eq].path, run.braked)
     j = k_t + 1

@@ -33,6 +33,7 @@ LAYERS: dict[str, int] = {
     "crashviz.runout": 1,
     "crashviz.injury": 1,
     "crashviz.brake": 1,
+    "crashviz.kinematics": 1,
     # 2 simulation
     "crashviz.simulate": 2,
     "crashviz.batch": 2,
@@ -67,6 +68,7 @@ MODEL = (
     "crashviz.runout",
     "crashviz.injury",
     "crashviz.brake",
+    "crashviz.kinematics",
 )
 
 # Imports allowed inside functions: optional or heavy third-party packages that only some paths

@@ -143,6 +143,9 @@ def run(quick: bool = False) -> dict[str, float]:
                 collect=False,
             )
 
+        # one untimed pass of each: every worker has loaded its compiled kernels before timing
+        sweep(sweep_specs, True)
+        sweep(sweep_specs, False)
         reps = max(1, repeats // 3)
         t_batch = median_time(lambda: sweep(sweep_specs, True), repeats=reps)
         t_single = median_time(lambda: sweep(sweep_specs, False), repeats=reps)

@@ -202,9 +202,25 @@ def simulate_rows(case: Any, runs: Sequence[tuple[str, Mapping[str, Any]]]) -> l
     for i, (_, params) in enumerate(runs):
         groups.setdefault(_variation(params), []).append(i)
     out: list[dict[str, Any]] = [{} for _ in runs]
+    base = params_schema.from_mapping(case.simulation, where=f"{case.id}: simulation")
+    settings: dict[tuple[tuple[str, Any], ...], Any] = {}
+
+    def run_params(params: Mapping[str, Any]) -> Any:
+        # sim_params(case, params), built once per distinct variant (its systems share it)
+        try:
+            key = tuple(sorted(params.items()))
+            got = settings.get(key)
+        except TypeError:  # a value that cannot be a key: no sharing
+            key, got = None, None
+        if got is None:
+            got = msgspec.structs.replace(params_schema.with_axes(base, params), record=False)
+            if key is not None:
+                settings[key] = got
+        return got
+
     for idx in groups.values():
         sc = scenario(vary_case(case, runs[idx[0]][1]))
-        jobs = [(runs[i][0], sim_params(case, runs[i][1])) for i in idx]
+        jobs = [(runs[i][0], run_params(runs[i][1])) for i in idx]
         for i, res in zip(idx, simulate_batch(sc, jobs), strict=True):
             out[i] = result_row(res)
     return out

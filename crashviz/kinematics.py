@@ -1,0 +1,340 @@
+"""Compiled motion: the pre-crash (and braked) vehicle motion, outlines and first contact in numba.
+
+The forward simulation evaluates the two vehicles' motions thousands of times per run: every
+frame, the frames again after a system brakes, the section search for the exact first contact and
+the sub-steps of the smallest gap. :mod:`crashviz.motion` and :mod:`crashviz.brake` define that
+motion with numpy (any array shape, any caller); this module evaluates the same formulas in
+compiled loops over one flat array per motion, so a call costs microseconds instead of the
+hundreds numpy's per-call overhead adds to small arrays.
+
+A motion is *packed* (:func:`pack`) into one float64 array::
+
+    [0] pieces P  [1] phases Q  [2] brake pieces B (0: no brake)  [3] path length
+    [4:7] start x, y, heading  [7:10] end x, y, heading  [10] initial speed  [11] brake start
+    then P x 6 (s0, x0, y0, h0, k0, dk), Q x 4 (t0, v0, d0, a), B x 6 (k, v, d, alpha, beta, stop)
+
+with exactly the tables :class:`crashviz.motion.Path`, :class:`crashviz.motion.SpeedProfile` and
+:class:`crashviz.brake.BrakedProfile` build. The kernels apply the evaluators' own formulas (the
+chord formula for lines and arcs, 16-point Gauss-Legendre quadrature for clothoid pieces, the
+piecewise-constant and piecewise-linear accelerations, the straight extensions beyond the path's
+ends, standstill at zero speed); the results agree with the numpy evaluators to rounding
+(``tests/test_kinematics.py`` checks 1e-12 on every library case). The simulation uses this
+module for every motion it can pack and the numpy evaluators for anything else (a motion object
+of another type), so the one-at-a-time and the batched paths run the same arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from crashviz.brake import BrakedProfile
+from crashviz.contact import _overlap_pair
+from crashviz.motion import _GL_W, _GL_X, Path, SpeedProfile
+
+__all__ = ["pack", "packed_of", "states", "outlines", "refine_contact"]
+
+_HEADER = 12
+_P = 6
+_Q = 4
+_B = 6
+
+
+def pack(path: Any, profile: Any) -> np.ndarray | None:
+    """The packed array of a motion on ``path`` (:class:`crashviz.motion.Path`) with ``profile``
+    (:class:`crashviz.motion.SpeedProfile`, or :class:`crashviz.brake.BrakedProfile` on one),
+    or None for anything else."""
+    if type(path) is not Path:
+        return None
+    braked = None
+    nominal = profile
+    if type(profile) is BrakedProfile:
+        braked, nominal = profile, profile.nominal
+    if type(nominal) is not SpeedProfile:
+        return None
+    n_p = len(path._s0)
+    n_q = len(nominal._t0)
+    n_b = 0 if braked is None else len(braked._k)
+    head = np.zeros(_HEADER)
+    head[0], head[1], head[2] = n_p, n_q, n_b
+    head[3] = path.length
+    head[4], head[5], head[6] = path.spec.start[0], path.spec.start[1], path.spec.heading
+    head[7], head[8], head[9] = path.end_pose
+    head[10] = nominal.initial
+    head[11] = -np.inf if braked is None else braked.t_start
+    parts = [
+        head,
+        np.stack([path._s0, path._x0, path._y0, path._h0, path._k0, path._dk], axis=1).ravel(),
+        np.stack([nominal._t0, nominal._v0, nominal._d0, nominal._a], axis=1).ravel(),
+    ]
+    if braked is not None:
+        b = braked
+        parts.append(np.stack([b._k, b._v, b._d, b._alpha, b._beta, b._stop], axis=1).ravel())
+    return np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
+
+
+def packed_of(motion: Any) -> np.ndarray | None:
+    """The packed array of a motion object (``path`` and ``profile`` attributes), cached on the
+    object; None when it cannot be packed."""
+    got = getattr(motion, "_packed", False)
+    if got is not False:
+        return got
+    path = getattr(motion, "path", None)
+    profile = getattr(motion, "profile", None)
+    arr = None if path is None or profile is None else pack(path, profile)
+    try:
+        motion._packed = arr
+    except AttributeError:
+        pass
+    return arr
+
+
+@njit(cache=True, inline="always")
+def _right(arr, base, stride, n, x):
+    """searchsorted(column, x, side='right') - 1 clipped to [0, n - 1] on a strided column."""
+    lo = 0
+    hi = n
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if x < arr[base + mid * stride]:
+            hi = mid
+        else:
+            lo = mid + 1
+    i = lo - 1
+    if i < 0:
+        i = 0
+    if i > n - 1:
+        i = n - 1
+    return i
+
+
+@njit(cache=True)
+def _profile(m, t):
+    """(distance, speed) at time t: SpeedProfile.distance_at / speed_at, or BrakedProfile's."""
+    n_p = int(m[0])
+    n_q = int(m[1])
+    n_b = int(m[2])
+    if n_b > 0 and t > m[11]:
+        base = _HEADER + _P * n_p + _Q * n_q
+        i = _right(m, base, _B, n_b, t)
+        r = base + _B * i
+        tau = t - m[r]
+        if tau < 0.0:
+            tau = 0.0
+        stop = m[r + 5]
+        if tau > stop:
+            tau = stop
+        v0 = m[r + 1]
+        a = m[r + 3]
+        b = m[r + 4]
+        v = v0 + a * tau + 0.5 * b * tau * tau
+        if v < 0.0:
+            v = 0.0
+        d = m[r + 2] + v0 * tau + 0.5 * a * tau * tau + b * tau**3 / 6.0
+        return d, v
+    base = _HEADER + _P * n_p
+    i = _right(m, base, _Q, n_q, t)
+    r = base + _Q * i
+    tau = t - m[r]
+    if tau < 0.0:
+        tau = 0.0
+    v0 = m[r + 1]
+    a = m[r + 3]
+    v = v0 + a * tau
+    if v < 0.0:
+        v = 0.0
+    t_stop = v0 / -a if a < 0.0 else np.inf
+    tt = tau if tau < t_stop else t_stop
+    d = m[r + 2] + v0 * tt + 0.5 * a * tt * tt
+    if t < 0.0:
+        d = m[10] * t
+    return d, v
+
+
+@njit(cache=True)
+def _pose(m, s, glx, glw):
+    """(x, y, heading, curvature) at arc length s: Path.pose_at and curvature_at."""
+    n_p = int(m[0])
+    length = m[3]
+    if s < 0.0:
+        h = m[6]
+        return m[4] + s * math.cos(h), m[5] + s * math.sin(h), h, 0.0
+    if s > length:
+        u = s - length
+        h = m[9]
+        return m[7] + u * math.cos(h), m[8] + u * math.sin(h), h, 0.0
+    i = _right(m, _HEADER, _P, n_p, s)
+    r = _HEADER + _P * i
+    u = s - m[r]
+    x0 = m[r + 1]
+    y0 = m[r + 2]
+    h0 = m[r + 3]
+    k0 = m[r + 4]
+    dk = m[r + 5]
+    heading = h0 + k0 * u + 0.5 * dk * u * u
+    if dk != 0.0:
+        sx = 0.0
+        sy = 0.0
+        for j in range(glx.shape[0]):
+            tau = u * glx[j]
+            th = h0 + k0 * tau + 0.5 * dk * tau * tau
+            sx += math.cos(th) * glw[j]
+            sy += math.sin(th) * glw[j]
+        dx = u * sx
+        dy = u * sy
+    else:
+        # np.sinc(x) = sin(pi x) / (pi x), with x = 0 replaced by 1e-20 (numpy's own rule)
+        xs = k0 * u / (2.0 * math.pi)
+        yv = math.pi * (xs if xs != 0.0 else 1.0e-20)
+        chord = u * (math.sin(yv) / yv)
+        mid = h0 + 0.5 * k0 * u
+        dx = chord * math.cos(mid)
+        dy = chord * math.sin(mid)
+    return x0 + dx, y0 + dy, heading, k0 + dk * u
+
+
+@njit(cache=True)
+def _state(m, t, glx, glw, out, j):
+    d, v = _profile(m, t)
+    x, y, h, k = _pose(m, d, glx, glw)
+    out[0, j] = x
+    out[1, j] = y
+    out[2, j] = h
+    out[3, j] = v * math.cos(h)
+    out[4, j] = v * math.sin(h)
+    out[5, j] = v * k
+
+
+@njit(cache=True)
+def _states_kernel(m, t, glx, glw):
+    out = np.empty((6, t.shape[0]))
+    for j in range(t.shape[0]):
+        _state(m, t[j], glx, glw, out, j)
+    return out
+
+
+def states(packed: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(6, N) ``x, y, heading, vx, vy, yaw_rate`` of a packed motion at times ``t`` (N,):
+    :meth:`crashviz.motion.VehicleMotion.state_at`'s values."""
+    return _states_kernel(packed, np.ascontiguousarray(t, dtype=np.float64).ravel(), _GL_X, _GL_W)
+
+
+@njit(cache=True, inline="always")
+def _corners(dim, x, y, h, o, b):
+    """Outline corners (crashviz.vehicle.outline_world) of a vehicle with dim = (length, width,
+    cog_to_front) at pose (x, y, h) into o[b] (4, 2)."""
+    d = dim[2]
+    rear = d - dim[0]
+    half = 0.5 * dim[1]
+    c = math.cos(h)
+    s = math.sin(h)
+    lx0 = d
+    ly0 = -half
+    o[b, 0, 0] = x + c * lx0 - s * ly0
+    o[b, 0, 1] = y + s * lx0 + c * ly0
+    ly1 = half
+    o[b, 1, 0] = x + c * lx0 - s * ly1
+    o[b, 1, 1] = y + s * lx0 + c * ly1
+    o[b, 2, 0] = x + c * rear - s * ly1
+    o[b, 2, 1] = y + s * rear + c * ly1
+    o[b, 3, 0] = x + c * rear - s * ly0
+    o[b, 3, 1] = y + s * rear + c * ly0
+
+
+@njit(cache=True)
+def _outline_kernel(dim, st):
+    n = st.shape[1]
+    o = np.empty((n, 4, 2))
+    for b in range(n):
+        _corners(dim, st[0, b], st[1, b], st[2, b], o, b)
+    return o
+
+
+def outlines(dim: np.ndarray, st: np.ndarray) -> np.ndarray:
+    """(N, 4, 2) outline corners of a vehicle (``dim`` = length, width, cog_to_front [m]) on the
+    states ``st`` (6, N) (or (3+, N)): :func:`crashviz.vehicle.outline_world`'s corners."""
+    return _outline_kernel(dim, st)
+
+
+@njit(cache=True)
+def _overlap_at(m1, m2, d1, d2, t, glx, glw, st, o1, o2, A, B):
+    _state(m1, t, glx, glw, st, 0)
+    _state(m2, t, glx, glw, st, 1)
+    _corners(d1, st[0, 0], st[1, 0], st[2, 0], o1, 0)
+    _corners(d2, st[0, 1], st[1, 1], st[2, 1], o2, 0)
+    return _overlap_pair(o1[0], o2[0], A, B)
+
+
+@njit(cache=True)
+def _refine_kernel(m1, m2, d1, d2, t_lo, t_hi, tol, ways, glx, glw):
+    st = np.empty((6, 2))
+    o1 = np.empty((1, 4, 2))
+    o2 = np.empty((1, 4, 2))
+    A = np.empty((4, 2))
+    B = np.empty((4, 2))
+    lo = t_lo
+    hi = t_hi
+    # section search: the first overlapping one of ways - 1 interior points per round
+    while hi - lo > tol:
+        span = hi - lo
+        last_free = lo
+        hit = hi
+        found = False
+        moved = False
+        for k in range(1, ways):
+            tk = lo + span * (k / ways)
+            if not (tk > lo and tk < hi):
+                continue
+            moved = True
+            if _overlap_at(m1, m2, d1, d2, tk, glx, glw, st, o1, o2, A, B):
+                hit = tk
+                found = True
+                break
+            last_free = tk
+        if not moved:
+            break  # float resolution reached
+        lo = last_free
+        if found:
+            hi = hit
+    # the contact module's bisection check and finish (first_contact_time)
+    if _overlap_at(m1, m2, d1, d2, lo, glx, glw, st, o1, o2, A, B):
+        return np.nan  # overlapping at the free end: more than one transition
+    if not _overlap_at(m1, m2, d1, d2, hi, glx, glw, st, o1, o2, A, B):
+        return np.nan
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if _overlap_at(m1, m2, d1, d2, mid, glx, glw, st, o1, o2, A, B):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def refine_contact(
+    m1: np.ndarray,
+    m2: np.ndarray,
+    dim1: np.ndarray,
+    dim2: np.ndarray,
+    t_lo: float,
+    t_hi: float,
+    tol: float = 1e-10,
+    ways: int = 64,
+) -> float:
+    """Exact first contact [s] in ``(t_lo, t_hi]`` of two packed motions with outlines ``dim1``,
+    ``dim2`` (length, width, cog_to_front): a ``ways``-way section search (each round scans its
+    interior points in time order and keeps the first overlapping one, so a 10 ms bracket is
+    below 1e-10 s after five rounds of 64), then the bisection of
+    :func:`crashviz.contact.first_contact_time` to ``tol``. The outlines must be free at ``t_lo``
+    and overlap at ``t_hi`` (ValueError otherwise)."""
+    t = _refine_kernel(m1, m2, dim1, dim2, float(t_lo), float(t_hi), float(tol), int(ways),
+                       _GL_X, _GL_W)  # fmt: skip
+    if not math.isfinite(t):
+        raise ValueError(
+            f"refine_contact: the outlines must be free at {t_lo} and overlap at {t_hi}"
+        )
+    return float(t)

@@ -1,0 +1,185 @@
+"""The compiled motion (crashviz.kinematics) against the numpy evaluators it replaces in the
+simulation's hot path, and its first-contact search against shapely."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from crashviz import kinematics
+from crashviz.brake import BrakedProfile
+from crashviz.case import library_dir
+from crashviz.contact import REL_TOL
+from crashviz.motion import (
+    ArcSegment,
+    ClothoidSegment,
+    LineSegment,
+    Path,
+    PathSpec,
+    Phase,
+    SpeedProfile,
+    SpeedSpec,
+    VehicleMotion,
+)
+from crashviz.simulate import _Motion
+from crashviz.study import load_study_cases
+from crashviz.vehicle import Vehicle, outline_world
+
+
+def _numpy_states(m, t):
+    return np.stack(m.state_at(t))
+
+
+@pytest.fixture(scope="module")
+def library():
+    return load_study_cases([library_dir()])
+
+
+def test_every_library_motion_matches_the_numpy_evaluators(library):
+    # before the path starts, through it, past its end; the case's own speed profile and the
+    # same profile braked (ramp, friction limit, standstill)
+    t = np.linspace(-1.0, 14.0, 1501)
+    for case in library:
+        for i in range(2):
+            m = case.motion(i)
+            for motion in (m, _Motion(m.path, BrakedProfile(m.profile, 2.5, 0.2, 8.0, 7.5))):
+                packed = kinematics.packed_of(motion)
+                assert packed is not None
+                got = kinematics.states(packed, t)
+                ref = _numpy_states(motion, t)
+                assert np.allclose(got, ref, rtol=0.0, atol=1e-12), (case.id, i)
+
+
+segments = st.one_of(
+    st.builds(LineSegment, st.floats(1.0, 40.0)),
+    st.builds(
+        ArcSegment,
+        st.floats(1.0, 30.0),
+        st.one_of(st.floats(8.0, 200.0), st.floats(-200.0, -8.0)),
+    ),
+    st.builds(ClothoidSegment, st.floats(2.0, 30.0), st.floats(-0.1, 0.1), st.floats(-0.1, 0.1)),
+)
+phases = st.lists(
+    st.tuples(
+        st.sampled_from(["constant", "accelerate", "brake"]),
+        st.floats(0.1, 3.0),
+        st.floats(0.2, 6.0),
+    ),  # fmt: skip
+    max_size=4,
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(segments, min_size=1, max_size=5),
+    st.floats(0.0, 25.0),
+    phases,
+    st.floats(0.0, 6.0),
+    st.floats(0.0, 0.5),
+    st.one_of(st.just(0.0), st.floats(0.5, 10.0)),
+)
+def test_random_motions_match_the_numpy_evaluators(segs, v0, ph, t_on, lag, full):
+    path = PathSpec((3.0, -2.0), 0.7, segs)
+    spec = SpeedSpec(
+        v0,
+        [
+            Phase(k, d, 0.0 if k == "constant" else (a if k == "accelerate" else -a))
+            for k, d, a in ph
+        ],
+    )
+    m = VehicleMotion(Path(path), SpeedProfile.from_spec(spec))
+    t = np.linspace(-0.5, 12.0, 400)
+    for motion in (m, _Motion(m.path, BrakedProfile(m.profile, t_on, lag, full, 7.8))):
+        got = kinematics.states(kinematics.packed_of(motion), t)
+        ref = _numpy_states(motion, t)
+        scale = max(1.0, float(np.max(np.abs(ref))))
+        assert np.allclose(got, ref, rtol=0.0, atol=1e-12 * scale)
+
+
+def test_motions_it_cannot_pack_are_left_to_their_own_evaluator():
+    class Other:
+        path = None
+        profile = None
+
+    assert kinematics.packed_of(Other()) is None
+    m = VehicleMotion.from_specs(PathSpec((0.0, 0.0), 0.0, [LineSegment(10.0)]), SpeedSpec(5.0))
+
+    class Profile(SpeedProfile):  # a profile of another kind: its own evaluator, not packed
+        pass
+
+    assert kinematics.pack(m.path, Profile(5.0, [])) is None
+    assert kinematics.pack(m.path, BrakedProfile(Profile(5.0, []), 1.0, 0.1, 5.0, 7.0)) is None
+    assert kinematics.pack(m.path, m.profile) is not None
+
+
+def test_outlines_are_outline_world():
+    rng = np.random.default_rng(3)
+    st_ = rng.normal(0.0, 10.0, (6, 200))
+    dim = np.array([4.6, 1.8, 2.1])
+    got = kinematics.outlines(dim, st_)
+    ref = outline_world(4.6, 1.8, 2.1, st_[0], st_[1], st_[2])
+    assert np.allclose(got, ref, rtol=0.0, atol=1e-12)
+
+
+def _poly(v, m, tt):
+    x, y, h = (float(a) for a in m.state_at(float(tt))[:3])
+    return shapely.Polygon(v.outline(x, y, h))
+
+
+def _touch_time_shapely(v1, v2, m1, m2, lo, hi, n=20001):
+    """The first of n grid times in [lo, hi] at which shapely sees the outlines intersect."""
+    for tt in np.linspace(lo, hi, n):
+        if _poly(v1, m1, tt).intersects(_poly(v2, m2, tt)):
+            return float(tt)
+    return math.nan
+
+
+@pytest.mark.parametrize("y2", [-50.0, -53.0, -55.0])  # corner hits a side, fronts, a graze
+def test_first_contact_is_where_shapely_first_sees_the_outlines_touch(y2):
+    car = Vehicle(name="car", mass=1500.0, yaw_inertia=2500.0, length=4.5, width=1.8,
+                  wheelbase=2.7, cog_to_front=2.0)  # fmt: skip
+    m1 = VehicleMotion.from_specs(
+        PathSpec((-66.0, 0.0), 0.0, [LineSegment(200.0)]), SpeedSpec(14.0)
+    )
+    m2 = VehicleMotion.from_specs(
+        PathSpec((0.0, y2), 0.5 * math.pi, [ArcSegment(30.0, 200.0), LineSegment(100.0)]),
+        SpeedSpec(12.5, [Phase("brake", 1.0, -1.0)]),
+    )
+    dims = [np.array([v.length, v.width, v.cog_to_front]) for v in (car, car)]
+    p1, p2 = kinematics.packed_of(m1), kinematics.packed_of(m2)
+    # a coarse bracket from shapely, then the compiled search inside it
+    grid = np.arange(0.0, 10.0, 0.01)
+    hit = None
+    for k, tt in enumerate(grid):
+        if _poly(car, m1, tt).intersects(_poly(car, m2, tt)):
+            hit = k
+            break
+    assert hit is not None and hit > 0
+    lo, hi = float(grid[hit - 1]), float(grid[hit])
+    t_fc = kinematics.refine_contact(p1, p2, dims[0], dims[1], lo, hi, tol=1e-10)
+    assert lo < t_fc <= hi
+    # shapely on a 0.5 us grid agrees to its resolution
+    t_ref = _touch_time_shapely(car, car, m1, m2, lo, hi)
+    assert abs(t_fc - t_ref) <= (hi - lo) / 20000 + 1e-9
+    # touching at the answer within the contact test's tolerance (REL_TOL x the longest edge,
+    # a few nm here), apart 10 ns earlier (about 0.1 um at these closing speeds)
+    a, b = _poly(car, m1, t_fc), _poly(car, m2, t_fc)
+    assert a.distance(b) <= REL_TOL * car.length + 1e-12
+    a, b = _poly(car, m1, t_fc - 1e-8), _poly(car, m2, t_fc - 1e-8)
+    assert not a.intersects(b) and a.distance(b) > REL_TOL * car.length
+
+
+def test_refine_rejects_a_bracket_that_does_not_hold_a_contact():
+    car = Vehicle(name="car", mass=1500.0, yaw_inertia=2500.0, length=4.5, width=1.8,
+                  wheelbase=2.7, cog_to_front=2.0)  # fmt: skip
+    dim = np.array([car.length, car.width, car.cog_to_front])
+    m1 = VehicleMotion.from_specs(PathSpec((0.0, 0.0), 0.0, [LineSegment(50.0)]), SpeedSpec(0.0))
+    m2 = VehicleMotion.from_specs(PathSpec((0.0, 30.0), 0.0, [LineSegment(50.0)]), SpeedSpec(0.0))
+    p1, p2 = kinematics.packed_of(m1), kinematics.packed_of(m2)
+    with pytest.raises(ValueError, match="free at"):
+        kinematics.refine_contact(p1, p2, dim, dim, 0.0, 1.0)
