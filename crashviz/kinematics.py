@@ -37,6 +37,7 @@ from crashviz.motion import _GL_W, _GL_X, Path, SpeedProfile
 
 __all__ = ["pack", "packed_of", "states", "outlines", "refine_contact"]
 
+_UNSET = object()
 _HEADER = 12
 _P = 6
 _Q = 4
@@ -79,9 +80,9 @@ def pack(path: Any, profile: Any) -> np.ndarray | None:
 def packed_of(motion: Any) -> np.ndarray | None:
     """The packed array of a motion object (``path`` and ``profile`` attributes), cached on the
     object; None when it cannot be packed."""
-    got = getattr(motion, "_packed", False)
-    if got is not False:
-        return got
+    got = getattr(motion, "_packed", _UNSET)
+    if got is not _UNSET:
+        return None if got is None else np.asarray(got)
     path = getattr(motion, "path", None)
     profile = getattr(motion, "profile", None)
     arr = None if path is None or profile is None else pack(path, profile)
