@@ -1160,33 +1160,40 @@ def outline_distance_batch(outlines1, outlines2) -> np.ndarray:
 
 
 @njit(cache=True)
+def pair_distance(o1, o2, k):
+    """Smallest vertex-to-edge distance both ways between outlines o1[k] (n, 2) and o2[k]
+    (m, 2): their distance when they do not overlap. Callable from other ``@njit`` code."""
+    best = np.inf
+    for side in range(2):
+        p = o1 if side == 0 else o2
+        q = o2 if side == 0 else o1
+        m = q.shape[1]
+        dmin = np.inf
+        for i in range(p.shape[1]):
+            for e in range(m):
+                e2 = e + 1 if e + 1 < m else 0
+                ax = q[k, e, 0]
+                ay = q[k, e, 1]
+                abx = q[k, e2, 0] - ax
+                aby = q[k, e2, 1] - ay
+                apx = p[k, i, 0] - ax
+                apy = p[k, i, 1] - ay
+                den = max(abx * abx + aby * aby, 1e-300)
+                u = min(max((apx * abx + apy * aby) / den, 0.0), 1.0)
+                rx = apx - u * abx
+                ry = apy - u * aby
+                dmin = min(dmin, rx * rx + ry * ry)
+        best = min(best, math.sqrt(dmin))
+    return best
+
+
+@njit(cache=True)
 def _distance_kernel(o1, o2):
     """(B,) smallest vertex-to-edge distance both ways between outlines (B, n, 2), (B, m, 2)."""
     b = o1.shape[0]
     out = np.empty(b)
     for k in range(b):
-        best = np.inf
-        for side in range(2):
-            p = o1 if side == 0 else o2
-            q = o2 if side == 0 else o1
-            m = q.shape[1]
-            dmin = np.inf
-            for i in range(p.shape[1]):
-                for e in range(m):
-                    e2 = e + 1 if e + 1 < m else 0
-                    ax = q[k, e, 0]
-                    ay = q[k, e, 1]
-                    abx = q[k, e2, 0] - ax
-                    aby = q[k, e2, 1] - ay
-                    apx = p[k, i, 0] - ax
-                    apy = p[k, i, 1] - ay
-                    den = max(abx * abx + aby * aby, 1e-300)
-                    u = min(max((apx * abx + apy * aby) / den, 0.0), 1.0)
-                    rx = apx - u * abx
-                    ry = apy - u * aby
-                    dmin = min(dmin, rx * rx + ry * ry)
-            best = min(best, math.sqrt(dmin))
-        out[k] = best
+        out[k] = pair_distance(o1, o2, k)
     return out
 
 

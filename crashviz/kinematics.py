@@ -32,10 +32,11 @@ import numpy as np
 from numba import njit
 
 from crashviz.brake import BrakedProfile
-from crashviz.contact import _overlap_pair
+from crashviz.cms import _interval_kernel
+from crashviz.contact import _overlap_pair, pair_distance
 from crashviz.motion import _GL_W, _GL_X, Path, SpeedProfile
 
-__all__ = ["pack", "packed_of", "states", "outlines", "refine_contact"]
+__all__ = ["frames", "min_clearance", "outlines", "pack", "packed_of", "refine_contact", "states"]
 
 _UNSET = object()
 _HEADER = 12
@@ -339,3 +340,102 @@ def refine_contact(
             f"refine_contact: the outlines must be free at {t_lo} and overlap at {t_hi}"
         )
     return float(t)
+
+
+@njit(cache=True)
+def _frames_kernel(m1, m2, d1, d2, t, glx, glw):
+    n = t.shape[0]
+    st = np.empty((2, 6, n))
+    o1 = np.empty((n, 4, 2))
+    o2 = np.empty((n, 4, 2))
+    over = np.empty(n, dtype=np.bool_)
+    w = np.empty((n, 2))
+    A = np.empty((4, 2))
+    B = np.empty((4, 2))
+    s1 = st[0]
+    s2 = st[1]
+    for j in range(n):
+        _state(m1, t[j], glx, glw, s1, j)
+        _state(m2, t[j], glx, glw, s2, j)
+        _corners(d1, s1[0, j], s1[1, j], s1[2, j], o1, j)
+        _corners(d2, s2[0, j], s2[1, j], s2[2, j], o2, j)
+        over[j] = _overlap_pair(o1[j], o2[j], A, B)
+        w[j, 0] = s2[3, j] - s1[3, j]  # vehicle 2's velocity relative to vehicle 1's
+        w[j, 1] = s2[4, j] - s1[4, j]
+    enter, leave = _interval_kernel(o1, o2, w)
+    ttc = np.empty(n)
+    for j in range(n):
+        if enter[j] <= leave[j] and leave[j] >= 0.0:
+            ttc[j] = enter[j] if enter[j] > 0.0 else 0.0
+        else:
+            ttc[j] = np.inf
+    return st, o1, o2, over, ttc
+
+
+def frames(
+    m1: np.ndarray, m2: np.ndarray, dim1: np.ndarray, dim2: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Both vehicles on the frame times ``t`` (N,) in one pass: states (2, 6, N), outlines
+    (N, 4, 2) each, whether they overlap or touch (the separating-axis test of
+    :func:`crashviz.contact.outlines_overlap_batch`) and the swept TTC of
+    :func:`crashviz.cms.time_to_collision` (0 when overlapping, inf when never touching)."""
+    t = np.ascontiguousarray(t, dtype=np.float64).ravel()
+    return _frames_kernel(m1, m2, dim1, dim2, t, _GL_X, _GL_W)  # type: ignore[no-any-return]
+
+
+@njit(cache=True)
+def _clearance_kernel(m1, m2, d1, d2, t, o1, o2, over, sub, glx, glw):
+    n = t.shape[0]
+    k = 0
+    dk = np.inf
+    for j in range(n):
+        dj = 0.0 if over[j] else pair_distance(o1, o2, j)
+        if dj < dk:
+            dk = dj
+            k = j
+    lo = t[max(k - 1, 0)]
+    hi = t[min(k + 1, n - 1)]
+    if not hi > lo:
+        return dk, t[k]
+    # np.linspace(lo, hi, 2 sub + 1): i * step + lo, the last point hi exactly
+    num = 2 * sub + 1
+    step = (hi - lo) / (num - 1)
+    st = np.empty((6, 2))
+    q1 = np.empty((1, 4, 2))
+    q2 = np.empty((1, 4, 2))
+    A = np.empty((4, 2))
+    B = np.empty((4, 2))
+    best = np.inf
+    t_best = lo
+    for i in range(num):
+        ti = hi if i == num - 1 else i * step + lo
+        _state(m1, ti, glx, glw, st, 0)
+        _state(m2, ti, glx, glw, st, 1)
+        _corners(d1, st[0, 0], st[1, 0], st[2, 0], q1, 0)
+        _corners(d2, st[0, 1], st[1, 1], st[2, 1], q2, 0)
+        di = 0.0 if _overlap_pair(q1[0], q2[0], A, B) else pair_distance(q1, q2, 0)
+        if di < best:
+            best = di
+            t_best = ti
+    if best < dk:
+        return best, t_best
+    return dk, t[k]
+
+
+def min_clearance(
+    m1: np.ndarray,
+    m2: np.ndarray,
+    dim1: np.ndarray,
+    dim2: np.ndarray,
+    t: np.ndarray,
+    o1: np.ndarray,
+    o2: np.ndarray,
+    over: np.ndarray,
+    sub: int = 64,
+) -> tuple[float, float]:
+    """``(distance, time)`` of the smallest gap between the outlines over frames ``t`` with
+    outlines ``o1``, ``o2`` and overlap flags ``over`` (distance 0 where they overlap), the frame
+    with the smallest gap refined on ``sub`` sub-steps each side: the procedure and arithmetic
+    of :func:`crashviz.simulate.min_clearance` in one compiled pass."""
+    d, tt = _clearance_kernel(m1, m2, dim1, dim2, t, o1, o2, over, int(sub), _GL_X, _GL_W)
+    return float(d), float(tt)

@@ -344,7 +344,9 @@ class SpeedProfile:
         }
 
     def _phase(self, t: np.ndarray):
-        i = np.clip(np.searchsorted(self._t0, t, side="right") - 1, 0, len(self._t0) - 1)
+        # clip by minimum/maximum: the same index, without np.clip's overhead on scalars
+        i = np.minimum(np.maximum(np.searchsorted(self._t0, t, side="right") - 1, 0),
+                       len(self._t0) - 1)  # fmt: skip
         tau = np.maximum(t - self._t0[i], 0.0)
         return i, tau
 

@@ -363,6 +363,18 @@ def _dims(v: Vehicle) -> np.ndarray:
     return np.array([v.length, v.width, v.cog_to_front])
 
 
+def _packed(sc: Scenario, motions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(motion1, motion2, dims1, dims2)`` for the compiled kernels of :mod:`crashviz.kinematics`,
+    or None when a motion cannot be packed or a body is not a :class:`Vehicle`."""
+    v1, v2 = sc.vehicles
+    if not (isinstance(v1, Vehicle) and isinstance(v2, Vehicle)):
+        return None
+    p1, p2 = kinematics.packed_of(motions[0]), kinematics.packed_of(motions[1])
+    if p1 is None or p2 is None:
+        return None
+    return p1, p2, _dims(v1), _dims(v2)
+
+
 def _outlines(sc: Scenario, st: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 4, 2) outlines of both vehicles on states ``st`` (2, 6, N)."""
     v1, v2 = sc.vehicles
@@ -390,6 +402,9 @@ class _Frames:
 
     @classmethod
     def evaluate(cls, sc: Scenario, motions, t: np.ndarray) -> _Frames:
+        packed = _packed(sc, motions)
+        if packed is not None:
+            return cls(t, *kinematics.frames(*packed, t))
         st = _states(motions, t)
         o1, o2 = _outlines(sc, st)
         over = _overlap(o1, o2)
@@ -437,16 +452,9 @@ def _refine_contact(sc, motions, t_lo: float, t_hi: float, tol: float = 1e-10) -
     bisection) checks it and finishes to ``tol``. Same assumption as bisection: one transition
     from free to overlapping inside the bracket. Motions :mod:`crashviz.kinematics` can pack
     take its compiled search (64-way rounds scanned in order, then the same bisection)."""
-    packed = [kinematics.packed_of(m) for m in motions]
-    vs = sc.vehicles
-    if (
-        packed[0] is not None
-        and packed[1] is not None
-        and isinstance(vs[0], Vehicle)
-        and isinstance(vs[1], Vehicle)
-    ):
-        d1, d2 = _dims(sc.vehicles[0]), _dims(sc.vehicles[1])
-        return kinematics.refine_contact(packed[0], packed[1], d1, d2, t_lo, t_hi, tol)
+    packed = _packed(sc, motions)
+    if packed is not None:
+        return kinematics.refine_contact(*packed, t_lo, t_hi, tol)
     lo, hi = t_lo, t_hi
     frac = np.arange(1, 512) / 512.0
     while hi - lo > tol:
@@ -756,6 +764,9 @@ def min_clearance(sc: Scenario, motions, fr: _Frames, sub: int = 64) -> tuple[fl
     of a run without contact. The frame with the smallest gap is refined on ``sub`` sub-steps on
     each side (frame step / 64: at 10 ms frames and 20 m/s closing speed the refined minimum is
     within about 0.1 mm of the continuous one, the gap being smooth near a minimum)."""
+    packed = _packed(sc, motions)
+    if packed is not None:
+        return kinematics.min_clearance(*packed, fr.t, fr.o1, fr.o2, fr.over, sub)
     d = outline_distance_batch(fr.o1, fr.o2)
     k = int(np.argmin(d))
     t = fr.t
