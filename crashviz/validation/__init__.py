@@ -106,10 +106,33 @@ def _si(key: str, value: float) -> float:
     The one place where published units become SI. A key without a unit suffix is
     dimensionless (restitution, impulse ratio) and passes unchanged.
     """
+    return float(value) * _unit(key)[1]
+
+
+def _unit(key: str) -> tuple[str, float]:
+    """The data-file key ``key`` without its unit suffix, and the suffix's SI factor (1.0 for a
+    dimensionless key)."""
     for suffix, factor in _UNITS:
         if key.endswith(suffix):
-            return float(value) * factor
-    return float(value)
+            return key[: -len(suffix)], factor
+    return key, 1.0
+
+
+# A field whose name is not its key's stem: a weight in pounds is read as a mass ("_lb" above).
+_FIELD_NAMES = {"weight": "mass"}
+
+
+def _si_fields(values: dict[str, float], keys: tuple[str, ...]) -> dict[str, Any]:
+    """The SI values of the data-file keys ``keys`` of ``values``, by the name of the field that
+    holds each: the key without its unit suffix (``d1_ft`` -> ``d1``), see :data:`_FIELD_NAMES`.
+
+    The one conversion of a table's published numbers into the fields of its dataclass.
+    """
+    fields: dict[str, Any] = {}
+    for key in keys:
+        stem = _unit(key)[0]
+        fields[_FIELD_NAMES.get(stem, stem)] = _si(key, values[key])
+    return fields
 
 
 def _from_sae(angle: float) -> float:
@@ -271,13 +294,10 @@ class _Reader:
         return s
 
 
+# The inputs of a barrier test (its fields in SI), then its published results.
+_BARRIER_INPUTS = ("restitution", "impulse_ratio_pct", "d1_ft", "phi_deg", "gamma_deg", "speed_fps")
 _BARRIER_NUMBERS = (
-    "restitution",
-    "impulse_ratio_pct",
-    "d1_ft",
-    "phi_deg",
-    "gamma_deg",
-    "speed_fps",
+    *_BARRIER_INPUTS,
     "delta_v_x_fps",
     "delta_v_y_fps",
     "delta_v_fps",
@@ -344,12 +364,7 @@ def load_crash_tests(path: str | Path | None = None) -> CrashTests:
                 id=r.text(t, "id", p),
                 vehicle=r.text(t, "vehicle", p),
                 barrier=r.text(t, "barrier", p),
-                restitution=_si("restitution", pub["restitution"]),
-                impulse_ratio=_si("impulse_ratio_pct", pub["impulse_ratio_pct"]),
-                d1=_si("d1_ft", pub["d1_ft"]),
-                phi=_si("phi_deg", pub["phi_deg"]),
-                gamma=_si("gamma_deg", pub["gamma_deg"]),
-                speed=_si("speed_fps", pub["speed_fps"]),
+                **_si_fields(pub, _BARRIER_INPUTS),
                 source=r.source(t, p, sources),
                 published=pub,
             )
@@ -362,15 +377,7 @@ def load_crash_tests(path: str | Path | None = None) -> CrashTests:
         vehicles[key] = VehicleSpec(
             key=key,
             name=r.text(v, "name", p),
-            mass=_si("weight_lb", n["weight_lb"]),
-            yaw_inertia=_si("yaw_inertia_slug_ft2", n["yaw_inertia_slug_ft2"]),
-            length=_si("length_in", n["length_in"]),
-            width=_si("width_in", n["width_in"]),
-            wheelbase=_si("wheelbase_in", n["wheelbase_in"]),
-            cog_to_front_axle=_si("cog_to_front_axle_in", n["cog_to_front_axle_in"]),
-            cog_to_rear_axle=_si("cog_to_rear_axle_in", n["cog_to_rear_axle_in"]),
-            track=_si("track_in", n["track_in"]),
-            front_overhang=_si("front_overhang_in", n["front_overhang_in"]),
+            **_si_fields(n, _VEHICLE_NUMBERS),
             source=r.source(v, p, sources),
         )
     tests = []
