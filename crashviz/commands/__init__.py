@@ -1,1 +1,29 @@
-"""Subcommands of the ``crashviz`` command (see :mod:`crashviz.cli`)."""
+"""Subcommands of the ``crashviz`` command (see :mod:`crashviz.cli`), and what the commands that
+take one case share: its ``CASE`` argument and how it is loaded."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from crashviz.case import Case
+
+
+def add_case_argument(p: argparse.ArgumentParser) -> None:
+    """The ``CASE`` positional argument of a command that works on one case."""
+    p.add_argument("case", metavar="CASE", help="case file (.toml/.json) or library case id")
+
+
+def load_case_file(path: Path) -> Case:
+    """Load and validate the case file a ``CASE`` argument named (resolved by
+    :func:`crashviz.cli.case_argument`); an invalid case is a :class:`crashviz.cli.UsageError` of
+    one line naming the file and field."""
+    from crashviz.casetools import CaseError, load_case
+    from crashviz.cli import UsageError, one_line
+
+    try:
+        return load_case(path)
+    except CaseError as exc:
+        raise UsageError(one_line(exc.messages)) from None

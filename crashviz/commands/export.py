@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 
+from crashviz.commands import add_case_argument, load_case_file
+
 NAME = "export"
 HELP = "write a case as ASAM OpenSCENARIO 1.2 (.xosc) with its road as OpenDRIVE 1.7 (.xodr)"
 # The docstring doubles as the --help text, so it is plain text (no reST markup).
@@ -21,7 +23,7 @@ DESCRIPTION = (__doc__ or "").split("\n", 1)[1]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("case", metavar="CASE", help="case file (.toml/.json) or library case id")
+    add_case_argument(p)
     p.add_argument(
         "--format",
         default="openscenario",
@@ -46,18 +48,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from crashviz.casetools import CaseError, load_case
-    from crashviz.cli import UsageError, case_argument, one_line, output_dir
+    from crashviz.cli import UsageError, case_argument, output_dir
     from crashviz.openscenario import export_case, validate_file
 
     path = case_argument(args.case)
     out = output_dir(args.out)
     if not args.spacing > 0.0:
         raise UsageError(f"--spacing {args.spacing}: must be > 0")
-    try:
-        case = load_case(path)
-    except CaseError as exc:
-        raise UsageError(one_line(exc.messages)) from None
+    case = load_case_file(path)
     try:
         files = export_case(case, out, spacing=args.spacing)
     except OSError as exc:

@@ -31,7 +31,7 @@ import sys
 from typing import Any
 
 from crashviz.cli import UsageError, case_argument, input_file
-from crashviz.cli import one_line as _one_line
+from crashviz.commands import add_case_argument, load_case_file
 
 NAME = "fit"
 HELP = "fit impact speeds (and more) to the recorded rest positions by least squares"
@@ -42,7 +42,7 @@ KNOWN = ("speed1", "speed2", "poi", "plane", "restitution", "friction")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("case", metavar="CASE", help="case file (.toml/.json) or library case id")
+    add_case_argument(p)
     p.add_argument(
         "--rest",
         metavar="FILE",
@@ -156,16 +156,12 @@ def load_rest(path: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from crashviz.casetools import CaseError, load_case
     from crashviz.reconstruct import fit, from_case, recorded_rest
 
     vary = parse_vary(args.vary)
     start = parse_start(args.start, vary)
     p = case_argument(args.case)
-    try:
-        case = load_case(p)
-    except CaseError as exc:
-        raise UsageError(_one_line(exc.messages)) from None
+    case = load_case_file(p)
     if args.rest:
         recorded = load_rest(args.rest)
     else:

@@ -33,7 +33,7 @@ import msgspec
 
 from crashviz import params as params_schema
 from crashviz.cli import UsageError, case_argument, input_file, output_file
-from crashviz.cli import one_line as _one_line
+from crashviz.commands import add_case_argument, load_case_file
 from crashviz.systems import names as system_names
 
 NAME = "simulate"
@@ -43,7 +43,7 @@ DESCRIPTION = (__doc__ or "").split("\n", 1)[1]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("case", metavar="CASE", help="case file (.toml/.json) or library case id")
+    add_case_argument(p)
     p.add_argument(
         "--system",
         default="baseline",
@@ -80,20 +80,11 @@ def _load_settings(path: str) -> dict[str, Any]:
     return table
 
 
-def _resolve_case(arg: str):
-    from crashviz.casetools import CaseError, load_case
-
-    p = case_argument(arg)
-    try:
-        return load_case(p), str(p)
-    except CaseError as exc:
-        raise UsageError(_one_line(exc.messages)) from None
-
-
 def run(args: argparse.Namespace) -> int:
     from crashviz.simulate import params_from_mapping, scenario, simulate_scenario
 
-    case, where = _resolve_case(args.case)
+    path = case_argument(args.case)
+    case = load_case_file(path)
     if args.trajectory:
         output_file(args.trajectory, "--trajectory")
     if args.openscenario:
@@ -101,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         if Path(args.openscenario).suffix.lower() != ".xosc":
             raise UsageError(f"--openscenario {args.openscenario}: use a .xosc file name")
     try:
-        params = params_from_mapping(case.simulation, where=f"{where}: simulation")
+        params = params_from_mapping(case.simulation, where=f"{path}: simulation")
         if args.settings:
             params = params_from_mapping(
                 _load_settings(args.settings), params, where=f"{args.settings}: simulation"
