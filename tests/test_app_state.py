@@ -21,6 +21,7 @@ from crashviz.casetools import collision_outlines, load_case, resolve_contact
 from crashviz.contact import geometric_contact
 from crashviz.impact import VehicleState, impact
 from crashviz.units import ms_to_kmh, rad
+from tests.helpers import write_rest_case
 
 
 @pytest.fixture(scope="module")
@@ -535,31 +536,6 @@ def test_case_text_in_the_app_panels_is_escaped(tmp_path):
 
 
 # ---------------------------------------------------------------------------------- reconstruction
-def write_rest_case(tmp_path: Path, *, speed_factors=(1.04, 0.97)) -> Path:
-    """The default case with rest poses recorded: where its run-out ends with both pre-impact
-    speeds scaled by ``speed_factors`` (so the case's own speeds leave a rest error)."""
-    import msgspec
-
-    from crashviz import reconstruct
-    from crashviz.case import RestPose, save_case
-
-    case = load_case(default_case_path())
-    rec = reconstruct.from_case(case)
-    for i, f in enumerate(speed_factors):
-        rec = rec.with_speed(i, f * rec.speed(i))
-    rest = reconstruct.post_crash(rec).rest
-    cvs = [
-        msgspec.structs.replace(
-            cv, rest=RestPose(position=(float(r[0]), float(r[1])), heading=float(r[2]))
-        )
-        for cv, r in zip(case.collision.vehicles, rest, strict=True)
-    ]
-    col = msgspec.structs.replace(case.collision, vehicles=cvs)
-    path = tmp_path / "rest_recorded.toml"
-    save_case(msgspec.structs.replace(case, id="rest_recorded", collision=col), path)
-    return path
-
-
 def impact_with(state: AppState, *, speed=None, direction=None, mass=None, inertia=None, pose=None):
     """The impact model on the case file's configuration with per-vehicle overrides
     ({i: value}; speed [m/s], direction [rad], pose (x, y, heading [rad])), the state's POI,

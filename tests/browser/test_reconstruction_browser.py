@@ -11,17 +11,16 @@ import math
 import subprocess
 import sys
 import time
-from pathlib import Path
 
-import msgspec
 import pytest
 
 from crashviz import reconstruct
-from crashviz.case import RestPose, default_case_path, save_case
+from crashviz.case import default_case_path
 from crashviz.casetools import impact_states, load_case, resolve_contact
 from crashviz.impact import VehicleState, impact
 from crashviz.units import kmh_to_ms, ms_to_kmh
 from tests.browser.conftest import field_input, type_number
+from tests.helpers import write_rest_case
 
 pytestmark = pytest.mark.browser
 
@@ -45,25 +44,6 @@ def fill_text(page, label: str, text: str) -> None:
 def open_case_file(page, path) -> None:
     fill_text(page, "Case file", str(path))
     page.get_by_role("button", name="Open case file").click()
-
-
-def write_rest_case(folder: Path) -> Path:
-    """The default case with rest poses recorded where its run-out ends with vehicle 1 4 % faster
-    and vehicle 2 3 % slower (so the case's own speeds leave a visible rest error)."""
-    case = load_case(default_case_path())
-    rec = reconstruct.from_case(case)
-    rec = rec.with_speed(0, 1.04 * rec.speed(0)).with_speed(1, 0.97 * rec.speed(1))
-    rest = reconstruct.post_crash(rec).rest
-    cvs = [
-        msgspec.structs.replace(
-            cv, rest=RestPose(position=(float(r[0]), float(r[1])), heading=float(r[2]))
-        )
-        for cv, r in zip(case.collision.vehicles, rest, strict=True)
-    ]
-    col = msgspec.structs.replace(case.collision, vehicles=cvs)
-    path = folder / "rest_recorded.toml"
-    save_case(msgspec.structs.replace(case, id="rest_recorded", collision=col), path)
-    return path
 
 
 def delta_v_row_at_speed(speed_kmh: float) -> str:
