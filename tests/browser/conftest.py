@@ -209,26 +209,30 @@ def dismiss_notices(page) -> None:
             return
 
 
-def expected_delta_v_row(poi) -> str:
-    """The page's delta-v table row (innerText) for a POI on the default case, computed with the
-    core model directly (so the browser tests check the page against the model, not itself)."""
+def expected_delta_v_row(poi, case=None, unit: str = "km/h", states=None) -> str:
+    """The page's delta-v table row (innerText) for a POI on ``case`` (default: the default
+    case) in ``unit`` ("km/h" or "m/s"), computed with the core model directly (so the browser
+    tests check the page against the model, not itself). ``states``: the two vehicle states to
+    collide instead of the case's own (:func:`crashviz.casetools.impact_states`)."""
     from crashviz.case import default_case_path
     from crashviz.casetools import impact_states, load_case, resolve_contact
     from crashviz.impact import impact
     from crashviz.units import ms_to_kmh
 
-    case = load_case(default_case_path())
+    if case is None:
+        case = load_case(default_case_path())
     _, cpa = resolve_contact(case)
     c = case.collision
     r = impact(
-        *impact_states(case),
+        *(impact_states(case) if states is None else states),
         poi=poi,
         contact_plane_angle=cpa,
         restitution=c.restitution,
         friction=c.friction,
     )
-    a, b = (round(float(ms_to_kmh(v)), 1) + 0.0 for v in r.delta_v_abs)
-    return f"Delta-v\t{a:.1f} km/h\t{b:.1f} km/h"
+    f = ms_to_kmh if unit == "km/h" else (lambda v: v)
+    a, b = (round(float(f(v)), 1) + 0.0 for v in r.delta_v_abs)
+    return f"Delta-v\t{a:.1f} {unit}\t{b:.1f} {unit}"
 
 
 @pytest.fixture(scope="session")

@@ -17,9 +17,9 @@ import pytest
 from crashviz import reconstruct
 from crashviz.case import default_case_path
 from crashviz.casetools import impact_states, load_case, resolve_contact
-from crashviz.impact import VehicleState, impact
+from crashviz.impact import VehicleState
 from crashviz.units import kmh_to_ms, ms_to_kmh
-from tests.browser.conftest import field_input, type_number
+from tests.browser.conftest import expected_delta_v_row, field_input, type_number
 from tests.helpers import write_rest_case
 
 pytestmark = pytest.mark.browser
@@ -49,19 +49,14 @@ def open_case_file(page, path) -> None:
 def delta_v_row_at_speed(speed_kmh: float) -> str:
     """The delta-v row for the default case with vehicle 1 at ``speed_kmh`` (direction kept)."""
     case = load_case(default_case_path())
-    poi, cpa = resolve_contact(case)
+    poi, _ = resolve_contact(case)
     s1, s2 = impact_states(case)
     vx, vy = s1.velocity
     f = kmh_to_ms(speed_kmh) / math.hypot(vx, vy)
     s1 = VehicleState(
         s1.mass, s1.yaw_inertia, s1.position, s1.heading, (f * vx, f * vy), s1.yaw_rate
     )
-    c = case.collision
-    r = impact(
-        s1, s2, poi=poi, contact_plane_angle=cpa, restitution=c.restitution, friction=c.friction
-    )
-    a, b = (round(float(ms_to_kmh(v)), 1) + 0.0 for v in r.delta_v_abs)
-    return f"Delta-v\t{a:.1f} km/h\t{b:.1f} km/h"
+    return expected_delta_v_row(poi, case, states=(s1, s2))
 
 
 def test_typing_a_speed_changes_the_delta_v_readout_to_the_models_value(open_tab, delta_v_row):

@@ -16,10 +16,9 @@ import pytest
 
 from crashviz.app.scene import PANEL_PX
 from crashviz.case import default_case_path
-from crashviz.casetools import impact_states, load_case, resolve_contact
-from crashviz.impact import impact
+from crashviz.casetools import load_case, resolve_contact
 from crashviz.units import ms_to_kmh
-from tests.browser.conftest import field_input, label_locator, type_number
+from tests.browser.conftest import expected_delta_v_row, field_input, label_locator, type_number
 
 pytestmark = pytest.mark.browser
 
@@ -82,21 +81,6 @@ def choose(page, label: str, option: str) -> None:
     box.scroll_into_view_if_needed()
     box.click(force=True)  # the panel re-renders while the page settles
     page.get_by_role("option", name=option, exact=True).click()
-
-
-def delta_v_row(case, poi, unit: str = "km/h") -> str:
-    _, cpa = resolve_contact(case)
-    c = case.collision
-    r = impact(
-        *impact_states(case),
-        poi=poi,
-        contact_plane_angle=cpa,
-        restitution=c.restitution,
-        friction=c.friction,
-    )
-    f = (lambda v: ms_to_kmh(v)) if unit == "km/h" else (lambda v: v)
-    a, b = (round(float(f(v)), 1) + 0.0 for v in r.delta_v_abs)
-    return f"Delta-v\t{a:.1f} {unit}\t{b:.1f} {unit}"
 
 
 def _quat_matrix(wxyz) -> np.ndarray:
@@ -212,9 +196,9 @@ def test_speed_unit_switch_changes_every_explorer_speed(tab):
     page, session = tab()
     case = load_case(default_case_path())
     poi = resolve_contact(case)[0]
-    wait_text(page, delta_v_row(case, poi))
+    wait_text(page, expected_delta_v_row(poi, case))
     choose(page, "Speed unit", "m/s")
-    wait_text(page, delta_v_row(case, poi, "m/s"))
+    wait_text(page, expected_delta_v_row(poi, case, "m/s"))
     speed = math.hypot(*case.collision.vehicles[0].velocity)
     wait_text(page, f"{speed:.1f} m/s")  # the facts
     page.get_by_text("Collision configuration", exact=True).click()
@@ -284,7 +268,7 @@ def test_typed_numbers_are_refused_with_a_message_or_used_exactly(tab):
     page, session = tab()
     case = load_case(default_case_path())
     poi = resolve_contact(case)[0]
-    row = delta_v_row(case, poi)
+    row = expected_delta_v_row(poi, case)
     wait_text(page, row)
     box = field_input(page, "POI x [m]")
     shown = box.input_value()
@@ -303,7 +287,7 @@ def test_typed_numbers_are_refused_with_a_message_or_used_exactly(tab):
         assert session.state.poi[0] == poi[0]
     x = 1.23456
     type_number(page, "POI x [m]", x)
-    wait_text(page, delta_v_row(case, (x, poi[1])))
+    wait_text(page, expected_delta_v_row((x, poi[1]), case))
     assert session.state.poi[0] == x  # exactly what was typed, not 1.23 or 1.2346
     assert box.input_value() == "1.23456"
     assert _wait(lambda: "Not taken" not in page.inner_text("body"))
