@@ -16,6 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 CHROMIUM = os.environ.get("CRASHVIZ_CHROMIUM", "/usr/bin/chromium")
@@ -195,6 +196,35 @@ def type_number(page, label: str, text) -> None:
     box = field_input(page, label)
     box.fill(f"{text}")
     box.press("Enter")
+
+
+def wait_until(cond, timeout: float = 30.0, *, retry_errors: bool = True) -> bool:
+    """Poll ``cond`` until it holds (True) or ``timeout`` [s] passes (False). An exception of
+    ``cond`` is a state in flux, tried again, unless ``retry_errors`` is False (then it raises)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            if cond():
+                return True
+        except Exception:  # noqa: BLE001 - a state in flux; try again
+            if not retry_errors:
+                raise
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+
+
+def quat_matrix(wxyz) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (w, x, y, z), as viser reports a camera's
+    orientation."""
+    w, x, y, z = (float(c) for c in wxyz)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def dismiss_notices(page) -> None:

@@ -10,13 +10,12 @@ model, not from the page.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 
 from crashviz.app.scene import ARROW_Z
-from tests.browser.conftest import field_input
+from tests.browser.conftest import field_input, quat_matrix, wait_until
 
 pytestmark = pytest.mark.browser
 
@@ -41,25 +40,8 @@ def app():
 
 
 def _wait(cond, timeout: float = 15.0) -> bool:
-    """Poll ``cond`` until it holds (True) or ``timeout`` [s] passes (False)."""
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.05)
-    return True
-
-
-def _quat_matrix(wxyz) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = (float(c) for c in wxyz)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    """Poll ``cond`` until it holds (True) or ``timeout`` [s] passes (False); an error raises."""
+    return wait_until(cond, timeout, retry_errors=False)
 
 
 def test_dragging_the_gizmo_moves_the_poi_and_the_delta_v(app, browser_context, delta_v_row):
@@ -92,14 +74,14 @@ def test_dragging_the_gizmo_moves_the_poi_and_the_delta_v(app, browser_context, 
         assert _wait(
             lambda: (
                 np.allclose(cam.position, top_down, atol=1e-3)
-                and _quat_matrix(cam.wxyz)[2, 2] < -0.999
+                and quat_matrix(cam.wxyz)[2, 2] < -0.999
             )
         ), f"camera not top-down: position {cam.position}, wxyz {cam.wxyz}"
         page.wait_for_timeout(500)  # a rendered frame with the new pose
 
         box = page.locator("canvas").first.bounding_box()
         assert box is not None
-        rot = _quat_matrix(cam.wxyz)
+        rot = quat_matrix(cam.wxyz)
         pos = np.asarray(cam.position, dtype=float)
         focal = 0.5 * box["height"] / math.tan(0.5 * cam.fov)
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import re
-import time
 
 import numpy as np
 import pytest
@@ -18,7 +17,14 @@ from crashviz.app.scene import PANEL_PX
 from crashviz.case import default_case_path
 from crashviz.casetools import load_case, resolve_contact
 from crashviz.units import ms_to_kmh
-from tests.browser.conftest import expected_delta_v_row, field_input, label_locator, type_number
+from tests.browser.conftest import (
+    expected_delta_v_row,
+    field_input,
+    label_locator,
+    quat_matrix,
+    type_number,
+    wait_until,
+)
 
 pytestmark = pytest.mark.browser
 
@@ -33,20 +39,6 @@ def app():
     a = serve(port=0)
     yield a
     a.stop()
-
-
-def _wait(cond, timeout: float = 30.0) -> bool:
-    """Poll ``cond`` until it holds (True) or ``timeout`` [s] passes (False)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            if cond():
-                return True
-        except Exception:  # noqa: BLE001 - a state in flux; try again
-            pass
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.05)
 
 
 def wait_text(page, text: str, timeout: float = 30_000) -> None:
@@ -67,7 +59,7 @@ def tab(app, browser_context):
         page.wait_for_function("() => !document.body.innerText.includes('Connecting...')")
         field_input(page, "POI x [m]").wait_for(timeout=60_000)
         wait_text(page, "Delta-v")
-        assert _wait(lambda: set(app.sessions) - before), "no session for the tab"
+        assert wait_until(lambda: set(app.sessions) - before), "no session for the tab"
         (cid,) = set(app.sessions) - before
         return page, app.sessions[cid]
 
@@ -83,22 +75,11 @@ def choose(page, label: str, option: str) -> None:
     page.get_by_role("option", name=option, exact=True).click()
 
 
-def _quat_matrix(wxyz) -> np.ndarray:
-    w, x, y, z = (float(c) for c in wxyz)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def project(cam, box, pts) -> np.ndarray:
     """Page pixels of ground points (N, 3) through the camera the browser reports (pinhole of
     vertical field of view ``fov`` over the canvas height, viser's camera frame: x right, y down,
     z forward)."""
-    rot = _quat_matrix(cam.wxyz)
+    rot = quat_matrix(cam.wxyz)
     pos = np.asarray(cam.position, dtype=float)
     focal = 0.5 * box["height"] / math.tan(0.5 * cam.fov)
     c = (np.asarray(pts, dtype=float) - pos) @ rot  # rows: rot.T @ (p - pos)
@@ -115,10 +96,10 @@ def test_top_down_default_frames_both_cars_at_least_150_px_long(tab, img_dir, di
     page, session = tab(1920, 1080)
     cam = session.client.camera
     # the browser reports the 1920 x 1080 canvas, and the session frames with it
-    assert _wait(lambda: cam.image_width == 1920 and session._camera_known)
-    assert _wait(lambda: _quat_matrix(cam.wxyz)[2, 2] < -0.999), "camera not looking down"
+    assert wait_until(lambda: cam.image_width == 1920 and session._camera_known)
+    assert wait_until(lambda: quat_matrix(cam.wxyz)[2, 2] < -0.999), "camera not looking down"
     frame = session.frame
-    assert _wait(lambda: np.allclose(cam.position, frame.position, atol=1e-3))
+    assert wait_until(lambda: np.allclose(cam.position, frame.position, atol=1e-3))
     box = page.locator("canvas").first.bounding_box()
     assert box is not None and box["width"] == 1920
     sc = session.state.scenario
@@ -140,10 +121,10 @@ def test_top_down_default_frames_both_cars_at_least_150_px_long(tab, img_dir, di
     bar = session.explorer.scale_length
     assert bar in (1.0, 2.0, 5.0, 10.0) and session.explorer.scale_bar.visible
     page.get_by_role("button", name="3D", exact=True).click()
-    assert _wait(lambda: _quat_matrix(cam.wxyz)[2, 2] > -0.95), "3D view not applied"
-    assert _wait(lambda: not session.explorer.scale_bar.visible)
+    assert wait_until(lambda: quat_matrix(cam.wxyz)[2, 2] > -0.95), "3D view not applied"
+    assert wait_until(lambda: not session.explorer.scale_bar.visible)
     page.get_by_role("button", name="Top-down", exact=True).click()
-    assert _wait(lambda: _quat_matrix(cam.wxyz)[2, 2] < -0.999)
+    assert wait_until(lambda: quat_matrix(cam.wxyz)[2, 2] < -0.999)
 
     # the README's picture: top-down, legend and momentum diagram in view
     for folder in ("Collision configuration", "Explain (eqs 15-25)", "POI sensitivity map"):
@@ -202,7 +183,7 @@ def test_speed_unit_switch_changes_every_explorer_speed(tab):
     speed = math.hypot(*case.collision.vehicles[0].velocity)
     wait_text(page, f"{speed:.1f} m/s")  # the facts
     page.get_by_text("Collision configuration", exact=True).click()
-    assert _wait(lambda: label_locator(page, "Speed 1 [m/s]").count() == 1)
+    assert wait_until(lambda: label_locator(page, "Speed 1 [m/s]").count() == 1)
     assert float(field_input(page, "Speed 1 [m/s]").input_value()) == pytest.approx(speed, abs=1e-3)
     body = page.inner_text("body")
     assert "km/h" not in body.split("Momentum")[0].split("Explorer", 1)[-1]
@@ -218,9 +199,9 @@ def test_case_file_follows_the_dropdown_and_opens_the_chosen_case(tab):
         "xpath=//label[text()='Case file']/ancestor::div[contains(@class,'mantine-Flex-root')][1]"
         "//input"
     )
-    assert _wait(lambda: box.input_value().endswith(OTHER_CASE)), box.input_value()
+    assert wait_until(lambda: box.input_value().endswith(OTHER_CASE)), box.input_value()
     page.get_by_role("button", name="Open case file").click()
-    assert _wait(lambda: session.state.scenario.case_id == other.id)
+    assert wait_until(lambda: session.state.scenario.case_id == other.id)
     page.wait_for_timeout(500)
     assert session.state.scenario.case_id == other.id  # not the old case again
     wait_text(page, other.title)
@@ -230,11 +211,13 @@ def test_a_case_switch_in_replay_shows_the_new_cases_replay(tab):
     page, session = tab()
     page.get_by_role("button", name="Replay", exact=True).click()
     page.get_by_label("System", exact=True).wait_for()
-    assert _wait(lambda: session.replay.scene_handles is not None, 60)
+    assert wait_until(lambda: session.replay.scene_handles is not None, 60)
     choose(page, "Case", OTHER_CASE)
     other = load_case(session.config.library[OTHER_CASE])
-    assert _wait(lambda: session.state.scenario.case_id == other.id)
-    assert _wait(lambda: session.replay.scene_handles is not None and session.state.replay_runs, 90)
+    assert wait_until(lambda: session.state.scenario.case_id == other.id)
+    assert wait_until(
+        lambda: session.replay.scene_handles is not None and session.state.replay_runs, 90
+    )
     assert session.mode == "Replay"
     assert "No replay yet" not in page.inner_text("body")
     names = [v.name for v in session.state.scenario.vehicles]
@@ -246,7 +229,7 @@ def test_parked_vehicles_are_drawn_as_cars_on_their_footprints(tab):
     page, session = tab()
     choose(page, "Case", OTHER_CASE)
     case = load_case(session.config.library[OTHER_CASE])
-    assert _wait(lambda: session.state.scenario.case_id == case.id and session.explorer)
+    assert wait_until(lambda: session.state.scenario.case_id == case.id and session.explorer)
     parked = [o for o in case.occluders if o.kind == "parked_vehicle"]
     assert parked
     with session.lock:  # the scene as built for the new case, not half-way through a rebuild
@@ -279,18 +262,18 @@ def test_typed_numbers_are_refused_with_a_message_or_used_exactly(tab):
         assert row in page.inner_text("body")  # the delta-v readout is unchanged
         assert session.state.poi[0] == poi[0]
         # the field shows the value in force again
-        assert _wait(lambda: box.input_value() == shown), box.input_value()
+        assert wait_until(lambda: box.input_value() == shown), box.input_value()
     for bad in ("", "nan"):
         type_number(page, "POI x [m]", bad)
         wait_text(page, "Not taken")
-        assert _wait(lambda: box.input_value() == shown)
+        assert wait_until(lambda: box.input_value() == shown)
         assert session.state.poi[0] == poi[0]
     x = 1.23456
     type_number(page, "POI x [m]", x)
     wait_text(page, expected_delta_v_row((x, poi[1]), case))
     assert session.state.poi[0] == x  # exactly what was typed, not 1.23 or 1.2346
     assert box.input_value() == "1.23456"
-    assert _wait(lambda: "Not taken" not in page.inner_text("body"))
+    assert wait_until(lambda: "Not taken" not in page.inner_text("body"))
 
 
 def test_the_page_shows_the_case_title_speeds_and_masses(tab):
@@ -315,7 +298,7 @@ def test_a_broken_case_keeps_the_open_one_and_shows_the_error_once(tab, tmp_path
     )
     box.fill(str(bad))
     box.press("Tab")
-    assert _wait(lambda: session.case_path_text.value == str(bad))
+    assert wait_until(lambda: session.case_path_text.value == str(bad))
     page.get_by_role("button", name="Open case file").click()
     wait_text(page, "Case error")
     body = page.inner_text("body")
@@ -325,5 +308,5 @@ def test_a_broken_case_keeps_the_open_one_and_shows_the_error_once(tab, tmp_path
     assert session.state.loaded and session.explorer is not None
     assert session.state.scenario.case_id == case.id
     wait_text(page, case.title)
-    assert _wait(lambda: box.input_value() == str(default_case_path()))
+    assert wait_until(lambda: box.input_value() == str(default_case_path()))
     assert "Delta-v" in page.inner_text("body")
