@@ -88,19 +88,28 @@ def batchable(system: str, params: SimParams) -> bool:
 
 
 @njit(cache=True)
-def _cull(vx_, vy_, nv, mid, step, n_rays, a0f, max_range):
-    """The angular and range culling of :func:`crashviz.sensor._cast_kernel` for one polygon
-    (vertices relative to the ray origin): ``(skip, i0, i1)``."""
-    lo = np.inf
-    hi = -np.inf
+def _geometry(vx_, vy_, nv, ang):
+    """The per-origin part of :func:`crashviz.sensor._cast_kernel`'s culling for one polygon
+    (vertices relative to the ray origin): each vertex's bearing into ``ang``, and ``(near,
+    longest)``, the nearest vertex distance and the longest edge."""
     near = np.inf
     longest = 0.0
     for k in range(nv):
         k2 = k + 1 if k + 1 < nv else 0
-        r = math.hypot(vx_[k], vy_[k])
-        near = min(near, r)
+        near = min(near, math.hypot(vx_[k], vy_[k]))
         longest = max(longest, math.hypot(vx_[k2] - vx_[k], vy_[k2] - vy_[k]))
-        rel = math.atan2(vy_[k], vx_[k]) - mid
+        ang[k] = math.atan2(vy_[k], vx_[k])
+    return near, longest
+
+
+@njit(cache=True)
+def _cull(ang, nv, near, longest, mid, step, n_rays, a0f, max_range):
+    """The angular and range culling of :func:`crashviz.sensor._cast_kernel` for one polygon
+    and one sensor configuration, from :func:`_geometry`'s values: ``(skip, i0, i1)``."""
+    lo = np.inf
+    hi = -np.inf
+    for k in range(nv):
+        rel = ang[k] - mid
         rel = (rel + math.pi) % (2.0 * math.pi) - math.pi
         lo = min(lo, rel)
         hi = max(hi, rel)
@@ -134,66 +143,83 @@ def _ray_hits_before(vx_, vy_, nv, dxi, dyi, max_range, best):
 
 
 @njit(cache=True)
-def _detect_kernel(origin, a0, step, n_rays, max_range, other, table_s, first, count):
+def _detect_kernel(
+    uorigin, origin_of, a0, step, n_rays, max_range, other, table_s, first, count
+):  # fmt: skip
     """(C, N) bool: whether the other vehicle (outline ``other`` (N, 4, 2)) is hit first by at
-    least one ray of sensor configuration c in frame n (origins (C, N, 2), first-ray angles
-    a0 (C, N), ray step, ray count and range per configuration; occluders as a static vertex
-    table with per-polygon ``first``/``count``). Same ray arithmetic as the full scan; a frame
-    stops at its first seeing ray."""
+    least one ray of sensor configuration c in frame n (origins ``uorigin[origin_of[c]]``
+    (U, N, 2): configurations with one mount share them; first-ray angles a0 (C, N), ray step,
+    ray count and range per configuration; occluders as a static vertex table with per-polygon
+    ``first``/``count``). Same ray arithmetic as the full scan; a frame stops at its first
+    seeing ray. The geometry that depends only on the origin (relative vertices, bearings,
+    nearest vertex, longest edge) is computed once per origin and frame."""
     n_cfg, n_frames = a0.shape
+    n_org = uorigin.shape[0]
     n_occ = first.shape[0]
     det = np.zeros((n_cfg, n_frames), dtype=np.bool_)
     nv0 = other.shape[1]
     vx0 = np.empty(nv0)
     vy0 = np.empty(nv0)
+    ang0 = np.empty(nv0)
     vmax = 4
     for p in range(n_occ):
         vmax = max(vmax, count[p])
-    ox_ = np.empty((max(n_occ, 1), vmax))
-    oy_ = np.empty((max(n_occ, 1), vmax))
-    skip = np.zeros(max(n_occ, 1), dtype=np.bool_)
-    lo_ = np.zeros(max(n_occ, 1), dtype=np.int64)
-    hi_ = np.zeros(max(n_occ, 1), dtype=np.int64)
-    for c in range(n_cfg):
-        nr = n_rays[c]
-        st = step[c]
-        rng = max_range[c]
-        for f in range(n_frames):
-            ox = origin[c, f, 0]
-            oy = origin[c, f, 1]
-            a0f = a0[c, f]
-            mid = a0f + 0.5 * st * (nr - 1)
+    m_occ = max(n_occ, 1)
+    ox_ = np.empty((m_occ, vmax))
+    oy_ = np.empty((m_occ, vmax))
+    oang = np.empty((m_occ, vmax))
+    onear = np.empty(m_occ)
+    olong = np.empty(m_occ)
+    skip = np.zeros(m_occ, dtype=np.bool_)
+    lo_ = np.zeros(m_occ, dtype=np.int64)
+    hi_ = np.zeros(m_occ, dtype=np.int64)
+    for f in range(n_frames):
+        for u in range(n_org):
+            ox = uorigin[u, f, 0]
+            oy = uorigin[u, f, 1]
             for k in range(nv0):
                 vx0[k] = other[f, k, 0] - ox
                 vy0[k] = other[f, k, 1] - oy
-            out, i0, i1 = _cull(vx0, vy0, nv0, mid, st, nr, a0f, rng)
-            if out or i1 < i0:
-                continue  # out of range or outside the opening angle: no ray cast
+            near0, long0 = _geometry(vx0, vy0, nv0, ang0)
             for p in range(n_occ):
                 for k in range(count[p]):
                     ox_[p, k] = table_s[first[p] + k, 0] - ox
                     oy_[p, k] = table_s[first[p] + k, 1] - oy
-                s, j0, j1 = _cull(ox_[p], oy_[p], count[p], mid, st, nr, a0f, rng)
-                skip[p] = s
-                lo_[p] = j0
-                hi_[p] = j1
-            for i in range(i0, i1 + 1):
-                a = a0f + i * st
-                dxi = math.cos(a)
-                dyi = math.sin(a)
-                best = _ray_hits_before(vx0, vy0, nv0, dxi, dyi, rng, np.inf)
-                if not best < np.inf:
+                onear[p], olong[p] = _geometry(ox_[p], oy_[p], count[p], oang[p])
+            for c in range(n_cfg):
+                if origin_of[c] != u:
                     continue
-                seen = True
+                nr = n_rays[c]
+                st = step[c]
+                rng = max_range[c]
+                a0f = a0[c, f]
+                mid = a0f + 0.5 * st * (nr - 1)
+                out, i0, i1 = _cull(ang0, nv0, near0, long0, mid, st, nr, a0f, rng)
+                if out or i1 < i0:
+                    continue  # out of range or outside the opening angle: no ray cast
                 for p in range(n_occ):
-                    if skip[p] or i < lo_[p] or i > hi_[p]:
+                    sk, j0, j1 = _cull(oang[p], count[p], onear[p], olong[p], mid, st, nr, a0f,
+                                       rng)  # fmt: skip
+                    skip[p] = sk
+                    lo_[p] = j0
+                    hi_[p] = j1
+                for i in range(i0, i1 + 1):
+                    a = a0f + i * st
+                    dxi = math.cos(a)
+                    dyi = math.sin(a)
+                    best = _ray_hits_before(vx0, vy0, nv0, dxi, dyi, rng, np.inf)
+                    if not best < np.inf:
                         continue
-                    if _ray_hits_before(ox_[p], oy_[p], count[p], dxi, dyi, rng, best) < best:
-                        seen = False  # an occluder is hit first on this ray
+                    seen = True
+                    for p in range(n_occ):
+                        if skip[p] or i < lo_[p] or i > hi_[p]:
+                            continue
+                        if _ray_hits_before(ox_[p], oy_[p], count[p], dxi, dyi, rng, best) < best:
+                            seen = False  # an occluder is hit first on this ray
+                            break
+                    if seen:
+                        det[c, f] = True
                         break
-                if seen:
-                    det[c, f] = True
-                    break
     return det
 
 
@@ -326,25 +352,27 @@ class _Batch:
         st = fr.st[eq]
         other = np.ascontiguousarray(fr.o2[:k] if eq == 0 else fr.o1[:k])
         n_cfg = len(configs)
-        origin = np.empty((n_cfg, k, 2))
+        origin_of = np.empty(n_cfg, dtype=np.int64)
         a0 = np.empty((n_cfg, k))
         step = np.empty(n_cfg)
         n_rays = np.empty(n_cfg, dtype=np.int64)
         rng = np.empty(n_cfg)
-        origins: dict[Any, np.ndarray] = {}  # configurations with one mount share the origins
+        origins: dict[Any, int] = {}  # configurations with one mount share the origins
+        uorigin: list[np.ndarray] = []
         for c, p in enumerate(configs):
             s = p.sensor
             offsets = s.ray_offsets()
             mkey = None if s.mount is None else tuple(s.mount)
-            o = origins.get(mkey)
-            if o is None:
+            u = origins.get(mkey)
+            if u is None:
                 o = np.empty((k, 2))
                 for k0 in range(0, k, _CHUNK):
                     k1 = min(k0 + _CHUNK, k)
                     x, y, h = st[0, k0:k1], st[1, k0:k1], st[2, k0:k1]
                     o[k0:k1] = mount_point_world(x, y, h, sc.vehicles[eq].cog_to_front, s.mount)
-                origins[mkey] = o
-            origin[c] = o
+                u = origins[mkey] = len(uorigin)
+                uorigin.append(o)
+            origin_of[c] = u
             for k0 in range(0, k, _CHUNK):
                 k1 = min(k0 + _CHUNK, k)
                 a0[c, k0:k1] = np.asarray(st[2, k0:k1], dtype=float) + offsets[0]
@@ -359,7 +387,8 @@ class _Batch:
             first[i], count[i] = acc, o.shape[0]
             acc += o.shape[0]
         table = np.ascontiguousarray(np.concatenate(occ) if occ else np.zeros((0, 2)))
-        return _detect_kernel(origin, a0, step, n_rays, rng, other, table, first, count)
+        uo = np.ascontiguousarray(np.stack(uorigin)) if uorigin else np.zeros((0, k, 2))
+        return _detect_kernel(uo, origin_of, a0, step, n_rays, rng, other, table, first, count)
 
 
 def simulate_batch(sc: Scenario, runs: Sequence[tuple[str, SimParams]]) -> list[SimResult]:

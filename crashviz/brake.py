@@ -68,8 +68,12 @@ class BrakedProfile:
         alphas = [0.0] * n
         betas = [0.0] * n
         stops = [math.inf] * n  # duration into the piece after which speed is 0
-        v = float(nominal.speed_at(self.t_start))
-        d = float(nominal.distance_at(self.t_start))
+        fast = getattr(nominal, "speed_distance", None)
+        if fast is not None:
+            v, d = fast(self.t_start)
+        else:
+            v = float(nominal.speed_at(self.t_start))
+            d = float(nominal.distance_at(self.t_start))
         last_stop: float | None = self.t_start if v <= 0.0 else None
         for i, k0 in enumerate(ks):
             k1 = ks[i + 1] if i + 1 < n else math.inf

@@ -69,13 +69,23 @@ def pack(path: Any, profile: Any) -> np.ndarray | None:
     head[11] = -np.inf if braked is None else braked.t_start
     parts = [
         head,
-        np.stack([path._s0, path._x0, path._y0, path._h0, path._k0, path._dk], axis=1).ravel(),
-        np.stack([nominal._t0, nominal._v0, nominal._d0, nominal._a], axis=1).ravel(),
+        _table(path, ("_s0", "_x0", "_y0", "_h0", "_k0", "_dk")),
+        _table(nominal, ("_t0", "_v0", "_d0", "_a")),
     ]
     if braked is not None:
         b = braked
         parts.append(np.stack([b._k, b._v, b._d, b._alpha, b._beta, b._stop], axis=1).ravel())
     return np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
+
+
+def _table(obj: Any, names: tuple[str, ...]) -> np.ndarray:
+    """The row-major table of an evaluator's column arrays, built once per object (the path
+    and the case's speed profile are shared by every braked variant of a run)."""
+    got = getattr(obj, "_packed_table", None)
+    if got is None:
+        got = np.stack([getattr(obj, n) for n in names], axis=1).ravel()
+        obj._packed_table = got
+    return got  # type: ignore[no-any-return]
 
 
 def packed_of(motion: Any) -> np.ndarray | None:
@@ -343,44 +353,92 @@ def refine_contact(
 
 
 @njit(cache=True)
-def _frames_kernel(m1, m2, d1, d2, t, glx, glw):
+def _frames_kernel(m1, m2, d1, d2, t, j0, glx, glw, fixed, b_st, b_o1, b_o2, b_over, b_ttc, stop):
     n = t.shape[0]
-    st = np.empty((2, 6, n))
-    o1 = np.empty((n, 4, 2))
-    o2 = np.empty((n, 4, 2))
-    over = np.empty(n, dtype=np.bool_)
+    st = np.full((2, 6, n), np.nan)
+    o1 = np.full((n, 4, 2), np.nan)
+    o2 = np.full((n, 4, 2), np.nan)
+    over = np.zeros(n, dtype=np.bool_)
+    ttc = np.full(n, np.inf)
+    for j in range(j0):  # the base frames before j0, as they are
+        st[:, :, j] = b_st[:, :, j]
+        o1[j] = b_o1[j]
+        o2[j] = b_o2[j]
+        over[j] = b_over[j]
+        ttc[j] = b_ttc[j]
     w = np.empty((n, 2))
     A = np.empty((4, 2))
     B = np.empty((4, 2))
     s1 = st[0]
     s2 = st[1]
-    for j in range(n):
-        _state(m1, t[j], glx, glw, s1, j)
-        _state(m2, t[j], glx, glw, s2, j)
-        _corners(d1, s1[0, j], s1[1, j], s1[2, j], o1, j)
-        _corners(d2, s2[0, j], s2[1, j], s2[2, j], o2, j)
+    m = n
+    for j in range(j0, n):
+        if fixed == 0:
+            s1[:, j] = b_st[0, :, j]
+            o1[j] = b_o1[j]
+        else:
+            _state(m1, t[j], glx, glw, s1, j)
+            _corners(d1, s1[0, j], s1[1, j], s1[2, j], o1, j)
+        if fixed == 1:
+            s2[:, j] = b_st[1, :, j]
+            o2[j] = b_o2[j]
+        else:
+            _state(m2, t[j], glx, glw, s2, j)
+            _corners(d2, s2[0, j], s2[1, j], s2[2, j], o2, j)
         over[j] = _overlap_pair(o1[j], o2[j], A, B)
         w[j, 0] = s2[3, j] - s1[3, j]  # vehicle 2's velocity relative to vehicle 1's
         w[j, 1] = s2[4, j] - s1[4, j]
-    enter, leave = _interval_kernel(o1, o2, w)
-    ttc = np.empty(n)
-    for j in range(n):
-        if enter[j] <= leave[j] and leave[j] >= 0.0:
-            ttc[j] = enter[j] if enter[j] > 0.0 else 0.0
-        else:
-            ttc[j] = np.inf
+        if stop and over[j]:
+            m = j + 1
+            break
+    enter, leave = _interval_kernel(o1[j0:m], o2[j0:m], w[j0:m])
+    for j in range(j0, m):
+        e = enter[j - j0]
+        x = leave[j - j0]
+        if e <= x and x >= 0.0:
+            ttc[j] = e if e > 0.0 else 0.0
     return st, o1, o2, over, ttc
 
 
+_NO_ST = np.zeros((2, 6, 0))
+_NO_O = np.zeros((0, 4, 2))
+_NO_B = np.zeros(0, dtype=np.bool_)
+_NO_T = np.zeros(0)
+
+
 def frames(
-    m1: np.ndarray, m2: np.ndarray, dim1: np.ndarray, dim2: np.ndarray, t: np.ndarray
+    m1: np.ndarray,
+    m2: np.ndarray,
+    dim1: np.ndarray,
+    dim2: np.ndarray,
+    t: np.ndarray,
+    *,
+    base: tuple[np.ndarray, ...] | None = None,
+    start: int = 0,
+    fixed: int | None = None,
+    stop_at_overlap: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Both vehicles on the frame times ``t`` (N,) in one pass: states (2, 6, N), outlines
     (N, 4, 2) each, whether they overlap or touch (the separating-axis test of
     :func:`crashviz.contact.outlines_overlap_batch`) and the swept TTC of
-    :func:`crashviz.cms.time_to_collision` (0 when overlapping, inf when never touching)."""
+    :func:`crashviz.cms.time_to_collision` (0 when overlapping, inf when never touching).
+
+    ``base = (states, outlines1, outlines2, overlap, ttc)``: frames on the same times computed
+    by this function; frames before ``start`` are taken from it as they are, and with ``fixed =
+    i`` vehicle i's frames from ``start`` on too (it drives on unchanged), so only the other
+    vehicle is evaluated there. ``stop_at_overlap``: nothing after the first overlapping frame
+    from ``start`` on is evaluated (states and outlines NaN, no overlap, TTC inf), for a
+    caller that reads only the frames up to the first contact."""
     t = np.ascontiguousarray(t, dtype=np.float64).ravel()
-    return _frames_kernel(m1, m2, dim1, dim2, t, _GL_X, _GL_W)  # type: ignore[no-any-return]
+    if base is None:
+        b: tuple[np.ndarray, ...] = (_NO_ST, _NO_O, _NO_O, _NO_B, _NO_T)
+        start, fixed = 0, None
+    else:
+        b = tuple(np.ascontiguousarray(x) for x in base)
+    return _frames_kernel(  # type: ignore[no-any-return, call-arg]
+        m1, m2, dim1, dim2, t, int(start), _GL_X, _GL_W, -1 if fixed is None else int(fixed),
+        *b, bool(stop_at_overlap),
+    )  # fmt: skip
 
 
 @njit(cache=True)
@@ -388,7 +446,15 @@ def _clearance_kernel(m1, m2, d1, d2, t, o1, o2, over, sub, glx, glw):
     n = t.shape[0]
     k = 0
     dk = np.inf
+    # every corner of an outline lies within its diagonal of its first corner: a frame whose
+    # first corners are farther apart than both diagonals plus the best gap so far cannot have
+    # a smaller gap, and is skipped (the minimum and its first index are those of the full scan)
+    reach = math.hypot(d1[0], d1[1]) + math.hypot(d2[0], d2[1])
     for j in range(n):
+        if not over[j] and dk < np.inf:
+            c = math.hypot(o1[j, 0, 0] - o2[j, 0, 0], o1[j, 0, 1] - o2[j, 0, 1])
+            if c - reach > dk * (1.0 + 1e-9) + 1e-9:
+                continue
         dj = 0.0 if over[j] else pair_distance(o1, o2, j)
         if dj < dk:
             dk = dj

@@ -40,6 +40,9 @@ constant extra deceleration that ramps up linearly.
 
 from __future__ import annotations
 
+import bisect
+import functools
+import math
 from typing import Literal
 
 import msgspec
@@ -363,12 +366,51 @@ class SpeedProfile:
         i, tau = self._phase(t)
         v0 = self._v0[i]
         a = self._a[i]
-        # time until standstill inside this phase (inf when not braking to a stop)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_stop = np.where(a < 0.0, v0 / np.where(a < 0.0, -a, 1.0), np.inf)
+        # time until standstill inside this phase (inf when not braking to a stop); the
+        # divisor is -a > 0 or 1, never 0
+        t_stop = np.where(a < 0.0, v0 / np.where(a < 0.0, -a, 1.0), np.inf)
         tt = np.minimum(tau, t_stop)
         d = self._d0[i] + v0 * tt + 0.5 * a * tt * tt
         return np.where(t < 0.0, self.initial * t, d)
+
+    def speed_distance(self, t: float) -> tuple[float, float]:
+        """``(speed_at(t), distance_at(t))`` for one time, in plain floats: the same arithmetic
+        without numpy's per-call overhead (the brake model asks for it once per act)."""
+        t0 = self._t0_list
+        i = min(max(bisect.bisect_right(t0, t) - 1, 0), len(t0) - 1)
+        tau = max(t - t0[i], 0.0)
+        v0 = self._v0_list[i]
+        a = self._a_list[i]
+        v = max(v0 + a * tau, 0.0)
+        t_stop = v0 / -a if a < 0.0 else math.inf
+        tt = min(tau, t_stop)
+        d = self._d0_list[i] + v0 * tt + 0.5 * a * tt * tt
+        return v, (self.initial * t if t < 0.0 else d)
+
+    def acceleration_scalar(self, t: float) -> float:
+        """:meth:`acceleration_at` for one time, in plain floats (same arithmetic)."""
+        t0 = self._t0_list
+        i = min(max(bisect.bisect_right(t0, t) - 1, 0), len(t0) - 1)
+        tau = max(t - t0[i], 0.0)
+        a = self._a_list[i]
+        moving = (self._v0_list[i] + a * tau > 0.0) or (a > 0.0)
+        return 0.0 if (t < 0.0 or not moving) else a
+
+    @functools.cached_property
+    def _t0_list(self) -> list[float]:
+        return [float(x) for x in self._t0]
+
+    @functools.cached_property
+    def _v0_list(self) -> list[float]:
+        return [float(x) for x in self._v0]
+
+    @functools.cached_property
+    def _d0_list(self) -> list[float]:
+        return [float(x) for x in self._d0]
+
+    @functools.cached_property
+    def _a_list(self) -> list[float]:
+        return [float(x) for x in self._a]
 
     def acceleration_at(self, t) -> np.ndarray:
         """Nominal longitudinal acceleration [m/s^2] at time ``t`` (0 while at rest)."""

@@ -33,6 +33,7 @@ replays); :meth:`SimResult.to_dict` is the JSON contract of ``crashviz simulate 
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Iterable, Mapping
@@ -360,7 +361,14 @@ def _states(motions, t):
 
 
 def _dims(v: Vehicle) -> np.ndarray:
-    return np.array([v.length, v.width, v.cog_to_front])
+    return _dims_of(v.length, v.width, v.cog_to_front)
+
+
+@functools.lru_cache(maxsize=256)
+def _dims_of(length: float, width: float, cog_to_front: float) -> np.ndarray:
+    d = np.array([length, width, cog_to_front])
+    d.setflags(write=False)
+    return d
 
 
 def _packed(sc: Scenario, motions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
@@ -551,7 +559,19 @@ def _intervene(
     run.motions = list(run.motions)
     run.motions[eq] = _Motion(run.motions[eq].path, run.braked)
     j = k_t + 1
-    run.fr = run.fr.splice(j, _Frames.evaluate(sc, run.motions, t[j:]))
+    packed = _packed(sc, run.motions)
+    if packed is not None:
+        # frames before j are the case's own; the other vehicle drives on unchanged, so its
+        # frames are known; and nothing reads the frames after the first contact, so their
+        # evaluation stops there
+        fr = run.fr
+        base = (fr.st, fr.o1, fr.o2, fr.over, fr.ttc)
+        run.fr = _Frames(
+            t,
+            *kinematics.frames(*packed, t, base=base, start=j, fixed=1 - eq, stop_at_overlap=True),
+        )
+    else:
+        run.fr = run.fr.splice(j, _Frames.evaluate(sc, run.motions, t[j:]))
     run.bracket = _contact_bracket(sc, run.motions, run.fr, params.dt)
     run.det = run.det[:j]  # the latched system no longer decides: the log ends at the act
     if params.record and run.scan is not None:
@@ -640,7 +660,11 @@ def _system_events(spec: SystemSpec, run: _Run, t_end_pre: float) -> list[Event]
 def driver_deceleration(sc: Scenario, i: int, t: float) -> float:
     """The deceleration [m/s^2 >= 0] vehicle i's own speed profile brakes at at time ``t`` [s]
     (0 when it does not brake, or when its motion has no speed profile)."""
-    acc = getattr(getattr(sc.motions[i], "profile", None), "acceleration_at", None)
+    profile = getattr(sc.motions[i], "profile", None)
+    fast = getattr(profile, "acceleration_scalar", None)
+    if fast is not None:
+        return max(-fast(t), 0.0)
+    acc = getattr(profile, "acceleration_at", None)
     return 0.0 if acc is None else max(-float(np.asarray(acc(np.array([t])))[0]), 0.0)
 
 

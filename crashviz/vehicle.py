@@ -7,6 +7,8 @@ to each side. Corners are returned counter-clockwise starting at the front-right
 
 from __future__ import annotations
 
+import functools
+
 import msgspec
 import numpy as np
 
@@ -27,13 +29,24 @@ def outline_local(length, width, cog_to_front) -> np.ndarray:
     return np.stack([xs, ys], axis=-1)
 
 
+@functools.lru_cache(maxsize=256)
+def _local_scalar(length: float, width: float, cog_to_front: float) -> np.ndarray:
+    """:func:`outline_local` of one vehicle, computed once per dimensions (read-only)."""
+    local = outline_local(length, width, cog_to_front)
+    local.setflags(write=False)
+    return local
+
+
 def outline_world(length, width, cog_to_front, x, y, heading) -> np.ndarray:
     """Outline corners in the ground frame [m], shape (..., 4, 2), counter-clockwise.
 
     ``x, y`` is the CoG position [m] and ``heading`` the yaw angle [rad], counter-clockwise from +x.
     All arguments broadcast against each other (a leading batch axis is the usual case).
     """
-    local = outline_local(length, width, cog_to_front)
+    if np.ndim(length) == 0 and np.ndim(width) == 0 and np.ndim(cog_to_front) == 0:
+        local = _local_scalar(float(length), float(width), float(cog_to_front))
+    else:
+        local = outline_local(length, width, cog_to_front)
     x, y, heading = (np.asarray(a, dtype=float) for a in (x, y, heading))
     c = np.cos(heading)[..., None]
     s = np.sin(heading)[..., None]

@@ -194,6 +194,26 @@ def _variation(params: Mapping[str, Any]) -> tuple[float, float, int]:
     return float(params.get("speed_scale", 1.0)), sigma, seed
 
 
+_SETTINGS: dict[tuple[Any, ...], Any] = {}
+_SETTINGS_MAX = 4096
+
+
+def _run_params(case: Any, params: Mapping[str, Any]) -> Any:
+    """:func:`sim_params`, built once per distinct (case settings, variant) in this process:
+    the systems of a variant, and every case without a ``[simulation]`` table of its own,
+    share it. Settings are immutable, so sharing one object is safe."""
+    try:
+        key = (msgspec.json.encode(case.simulation), tuple(sorted(params.items())))
+        got = _SETTINGS.get(key)
+    except TypeError:  # a value that cannot be a key: no sharing
+        return sim_params(case, params)
+    if got is None:
+        if len(_SETTINGS) >= _SETTINGS_MAX:
+            _SETTINGS.clear()
+        got = _SETTINGS[key] = sim_params(case, params)
+    return got
+
+
 def simulate_rows(case: Any, runs: Sequence[tuple[str, Mapping[str, Any]]]) -> list[dict[str, Any]]:
     """Rows of many ``(system, variant params)`` runs of one case, in order: the runs that share a
     case variation go to :func:`crashviz.batch.simulate_batch` together. Each row equals
@@ -202,25 +222,9 @@ def simulate_rows(case: Any, runs: Sequence[tuple[str, Mapping[str, Any]]]) -> l
     for i, (_, params) in enumerate(runs):
         groups.setdefault(_variation(params), []).append(i)
     out: list[dict[str, Any]] = [{} for _ in runs]
-    base = params_schema.from_mapping(case.simulation, where=f"{case.id}: simulation")
-    settings: dict[tuple[tuple[str, Any], ...], Any] = {}
-
-    def run_params(params: Mapping[str, Any]) -> Any:
-        # sim_params(case, params), built once per distinct variant (its systems share it)
-        try:
-            key = tuple(sorted(params.items()))
-            got = settings.get(key)
-        except TypeError:  # a value that cannot be a key: no sharing
-            key, got = None, None
-        if got is None:
-            got = msgspec.structs.replace(params_schema.with_axes(base, params), record=False)
-            if key is not None:
-                settings[key] = got
-        return got
-
     for idx in groups.values():
         sc = scenario(vary_case(case, runs[idx[0]][1]))
-        jobs = [(runs[i][0], run_params(runs[i][1])) for i in idx]
+        jobs = [(runs[i][0], _run_params(case, runs[i][1])) for i in idx]
         for i, res in zip(idx, simulate_batch(sc, jobs), strict=True):
             out[i] = result_row(res)
     return out
