@@ -49,7 +49,6 @@ from crashviz import systems
 from crashviz.params import SimParams
 from crashviz.sensor import mount_point_world
 from crashviz.simulate import (
-    _CHUNK,
     Event,
     Scenario,
     SimResult,
@@ -346,8 +345,8 @@ class _Batch:
 
     def detections(self, g: _Grid, eq: int, configs: list[SimParams]) -> np.ndarray:
         """(C, k_dec) detections of the other vehicle by vehicle ``eq``'s sensor in each
-        configuration over the decision frames (origins computed in the simulation's scan
-        chunks, so they are the scan's own)."""
+        configuration over the decision frames (origins and first-ray angles by the scan's own
+        numpy expressions, so they are the scan's values)."""
         sc, fr, k = self.sc, g.fr, g.k_dec
         st = fr.st[eq]
         other = np.ascontiguousarray(fr.o2[:k] if eq == 0 else fr.o1[:k])
@@ -365,17 +364,14 @@ class _Batch:
             mkey = None if s.mount is None else tuple(s.mount)
             u = origins.get(mkey)
             if u is None:
-                o = np.empty((k, 2))
-                for k0 in range(0, k, _CHUNK):
-                    k1 = min(k0 + _CHUNK, k)
-                    x, y, h = st[0, k0:k1], st[1, k0:k1], st[2, k0:k1]
-                    o[k0:k1] = mount_point_world(x, y, h, sc.vehicles[eq].cog_to_front, s.mount)
+                # numpy's elementwise arithmetic does not depend on the array's length, so one
+                # call gives the origins the scan computes chunk by chunk, bit for bit
+                o = mount_point_world(st[0, :k], st[1, :k], st[2, :k], sc.vehicles[eq].cog_to_front,
+                                      s.mount)  # fmt: skip
                 u = origins[mkey] = len(uorigin)
                 uorigin.append(o)
             origin_of[c] = u
-            for k0 in range(0, k, _CHUNK):
-                k1 = min(k0 + _CHUNK, k)
-                a0[c, k0:k1] = np.asarray(st[2, k0:k1], dtype=float) + offsets[0]
+            a0[c] = st[2, :k] + offsets[0]
             step[c] = (offsets[-1] - offsets[0]) / (len(offsets) - 1) if len(offsets) > 1 else 0.0
             n_rays[c] = len(offsets)
             rng[c] = float(s.range)
