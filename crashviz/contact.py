@@ -1205,6 +1205,9 @@ def advance_pose(x, y, heading, vx, vy, yaw_rate, dt=PENETRATION_TIME):
     the path is straight. Returns (x, y, heading) [m, m, rad]; the heading is not wrapped so that
     it stays continuous. Broadcasts like numpy (floats in, floats out).
     """
+    if all(type(a) is float for a in (x, y, heading, vx, vy, yaw_rate, dt)):
+        # plain floats: the same IEEE double arithmetic without numpy's per-call overhead
+        return x + vx * dt, y + vy * dt, heading + yaw_rate * dt
     x2 = np.add(x, np.multiply(vx, dt))
     y2 = np.add(y, np.multiply(vy, dt))
     h2 = np.add(heading, np.multiply(yaw_rate, dt))

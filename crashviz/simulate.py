@@ -639,11 +639,10 @@ def _system_events(spec: SystemSpec, run: _Run, t_end_pre: float) -> list[Event]
     t = run.fr.t
     det = run.det
     if det is not None and len(det):
-        before = np.concatenate([[False], det[:-1]])
-        rising = np.flatnonzero(det & ~before)
-        falling = np.flatnonzero(~det & before)
-        events.extend(Event(float(t[k]), "detected", who) for k in rising)
-        events.extend(Event(float(t[k]), "lost", who) for k in falling)
+        # edges: where the detection changes, rising ones detected, falling ones lost
+        change = np.flatnonzero(np.diff(det.astype(np.int8), prepend=np.int8(0)))
+        for k in change.tolist():
+            events.append(Event(float(t[k]), "detected" if det[k] else "lost", who))
     braked = run.braked
     if braked is not None and run.t_act is not None:
         events.append(Event(run.t_act, spec.trigger_event, who))

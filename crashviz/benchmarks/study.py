@@ -10,15 +10,20 @@
   through the batch impact kernel; part of ``library_study_s``). Target: well under 1 s.
 * ``bootstrap_ci_s``: the summary's bootstrap intervals alone (2000 resamples of the accidents).
 * ``pool_startup_s``: creating the process pool and running one trivial task on each worker.
-* ``sweep_sims_per_s``: forward simulations per second in a random sweep over the library
-  (CMS and sensor parameters, speed scaling), batched (:mod:`crashviz.batch`), pool of all
-  cores, end to end: tasks, rows streamed to a fresh Parquet store, store closed.
+* ``sweep_sims_per_s``: forward simulations per second in a sweep of a system assessment over
+  the library (random CMS and sensor parameters: TTC threshold, deceleration, latency, ray
+  count; 64 variants x 32 cases x 3 systems = 6144 runs), batched (:mod:`crashviz.batch`), pool
+  of all cores, end to end: tasks, rows streamed to a fresh Parquet store, store closed. Every
+  variant drives the case's own motion, so the batch shares the pre-crash frames, the baseline
+  and the sensor geometry. Target: >= 2000 /s on 2 cores. ``sweep_system_sims_per_s`` is the
+  same figure under its earlier name.
 * ``sweep_single_sims_per_s``: the same sweep one simulation per call (the path before the
   batched simulation), same pool and store; ``sweep_batch_ratio`` = batched / one at a time,
   measured in the same run.
-* ``sweep_system_sims_per_s``: batched, a sweep of CMS and sensor parameters only (latency
-  instead of speed scaling): every variant of a case drives the case's own motion, so the
-  variants share the pre-crash frames and the baseline, as in a system assessment.
+* ``sweep_varied_sims_per_s`` (and ``_single_``, ``_batch_ratio``): a sweep with a case
+  variation (speed scaling, with TTC threshold, deceleration and ray count; 16 variants, 1536
+  runs): every variant drives its own motion, so only the three systems of one variant share
+  work. This was ``sweep_sims_per_s`` before the system-assessment sweep took the name.
 """
 
 from __future__ import annotations
@@ -101,32 +106,32 @@ def run(quick: bool = False) -> dict[str, float]:
         t_full = median_time(report, repeats=max(1, repeats // 2))
         out["library_study_report_s"] = max(0.0, t_full - out["library_study_s"])
 
-        samples = 4 if quick else 16
-
-        def sweep_specs_of(parameters: dict) -> list:
+        def sweep_specs_of(parameters: dict, samples: int) -> list:
             variants = parse_sweep(
                 {"mode": "random", "samples": samples, "seed": 1, "parameters": parameters}
             )
             return [s for s in make_specs(cases, variants) if s.variant != NOMINAL.name]
 
-        # the sweep of the earlier figures: CMS and sensor parameters and a case variation, so
-        # every variant drives its own motion (only the runs of one variant share it)
-        sweep_specs = sweep_specs_of(
-            {
-                "ttc_threshold": {"min": 1.0, "max": 2.5},
-                "deceleration": {"min": 4.0, "max": 10.0},
-                "rays": {"min": 30, "max": 145},
-                "speed_scale": {"min": 0.9, "max": 1.1},
-            }
-        )
-        # a system assessment: CMS and sensor parameters only, every variant on the case motion
+        # a system assessment: CMS and sensor parameters, every variant on the case's own motion
         system_specs = sweep_specs_of(
             {
                 "ttc_threshold": {"min": 1.0, "max": 2.5},
                 "deceleration": {"min": 4.0, "max": 10.0},
                 "latency": {"min": 0.0, "max": 0.3},
                 "rays": {"min": 30, "max": 145},
-            }
+            },
+            16 if quick else 64,
+        )
+        # with a case variation: every variant drives its own motion (only the systems of one
+        # variant share it)
+        varied_specs = sweep_specs_of(
+            {
+                "ttc_threshold": {"min": 1.0, "max": 2.5},
+                "deceleration": {"min": 4.0, "max": 10.0},
+                "rays": {"min": 30, "max": 145},
+                "speed_scale": {"min": 0.9, "max": 1.1},
+            },
+            4 if quick else 16,
         )
 
         def sweep(specs_, batched: bool) -> None:
@@ -143,15 +148,23 @@ def run(quick: bool = False) -> dict[str, float]:
                 collect=False,
             )
 
-        # one untimed pass of each: every worker has loaded its compiled kernels before timing
-        sweep(sweep_specs, True)
-        sweep(sweep_specs, False)
-        reps = max(1, repeats // 3)
-        t_batch = median_time(lambda: sweep(sweep_specs, True), repeats=reps)
-        t_single = median_time(lambda: sweep(sweep_specs, False), repeats=reps)
-        out["sweep_sims_per_s"] = len(sweep_specs) / t_batch
-        out["sweep_single_sims_per_s"] = len(sweep_specs) / t_single
-        out["sweep_batch_ratio"] = t_single / t_batch
-        t_sys = median_time(lambda: sweep(system_specs, True), repeats=reps)
-        out["sweep_system_sims_per_s"] = len(system_specs) / t_sys
+        # one untimed pass of each path: every worker has loaded its compiled kernels
+        sweep(varied_specs, True)
+        sweep(varied_specs, False)
+        reps = 1 if quick else 3
+        for key, specs_ in (("sweep", system_specs), ("sweep_varied", varied_specs)):
+
+            def batched(s: list = specs_) -> None:
+                sweep(s, True)
+
+            def single(s: list = specs_) -> None:
+                sweep(s, False)
+
+            t_batch = median_time(batched, repeats=reps)
+            t_single = median_time(single, repeats=max(1, reps - 1))
+            out[f"{key}_runs"] = float(len(specs_))
+            out[f"{key}_sims_per_s"] = len(specs_) / t_batch
+            out[f"{key}_single_sims_per_s"] = len(specs_) / t_single
+            out[f"{key}_batch_ratio"] = t_single / t_batch
+        out["sweep_system_sims_per_s"] = out["sweep_sims_per_s"]
     return out
