@@ -32,7 +32,7 @@ import re
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -306,13 +306,31 @@ def _progress(total: int, mode: bool | str):
     return _Line(total, mode == "line")
 
 
+IN_FLIGHT_PER_WORKER = 4
+"""Tasks kept submitted per worker: enough to keep every worker busy, few enough that the driver
+holds only a bounded number of tasks and results (a finished task's rows are written and
+dropped before the next task goes out)."""
+
+
 def _run_pool(ex, cases, runner, batch, chunks, emit) -> None:
-    futs = []
-    for chunk in chunks:
-        sub = {s.case_id: cases[s.case_id] for s in chunk}
-        futs.append(ex.submit(run_chunk, chunk, sub, runner, batch))
-    for fut in as_completed(futs):
-        emit(fut.result())
+    it = iter(chunks)
+    window = IN_FLIGHT_PER_WORKER * max(1, getattr(ex, "_max_workers", 2))
+    pending: set[Any] = set()
+
+    def submit_next() -> None:
+        chunk = next(it, None)
+        if chunk is not None:
+            sub = {s.case_id: cases[s.case_id] for s in chunk}
+            pending.add(ex.submit(run_chunk, chunk, sub, runner, batch))
+
+    for _ in range(window):
+        submit_next()
+    while pending:
+        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+        for fut in finished:
+            pending.discard(fut)
+            emit(fut.result())
+            submit_next()
 
 
 def _run_dask(todo, cases, runner, batch, address, chunks, emit) -> None:
@@ -330,11 +348,22 @@ def _run_dask(todo, cases, runner, batch, address, chunks, emit) -> None:
         [shared] = client.scatter([dict(cases)], broadcast=True, hash=False)
         # A task whose worker dies is rerun elsewhere by the scheduler (its result was never
         # delivered, so nothing is written twice); allow a few such losses per task.
-        futs = [
-            client.submit(run_chunk, chunk, shared, runner, batch, pure=False, retries=3)
-            for chunk in chunks(n)
-        ]
-        for fut in as_completed(futs):
+        it = iter(chunks(n))
+        running = as_completed()
+
+        def submit_next() -> None:
+            chunk = next(it, None)
+            if chunk is not None:
+                running.add(
+                    client.submit(run_chunk, chunk, shared, runner, batch, pure=False, retries=3)
+                )
+
+        # a bounded window of tasks in flight: the cluster holds no more results than that
+        for _ in range(IN_FLIGHT_PER_WORKER * n):
+            submit_next()
+        for fut in running:
             emit(fut.result())
+            fut.release()
+            submit_next()
     finally:
         client.close()
