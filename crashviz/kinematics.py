@@ -444,17 +444,29 @@ def frames(
 @njit(cache=True)
 def _clearance_kernel(m1, m2, d1, d2, t, o1, o2, over, sub, glx, glw):
     n = t.shape[0]
+    # every corner of an outline lies within its diagonal of its first corner, so the first
+    # corners' distance minus both diagonals is a lower bound of a frame's gap. The frame with
+    # the smallest bound gives an upper bound of the minimum; only frames whose bound does not
+    # exceed it can hold the minimum, and only those are measured (the minimum and its first
+    # index are those of the full scan)
+    reach = math.hypot(d1[0], d1[1]) + math.hypot(d2[0], d2[1])
+    lb = np.empty(n)
+    j_best = 0
+    for j in range(n):
+        if over[j]:
+            lb[j] = 0.0
+        else:
+            c = math.hypot(o1[j, 0, 0] - o2[j, 0, 0], o1[j, 0, 1] - o2[j, 0, 1])
+            lb[j] = c - reach
+        if lb[j] < lb[j_best]:
+            j_best = j
+    upper = 0.0 if over[j_best] else pair_distance(o1, o2, j_best)
+    cut = upper * (1.0 + 1e-9) + 1e-9
     k = 0
     dk = np.inf
-    # every corner of an outline lies within its diagonal of its first corner: a frame whose
-    # first corners are farther apart than both diagonals plus the best gap so far cannot have
-    # a smaller gap, and is skipped (the minimum and its first index are those of the full scan)
-    reach = math.hypot(d1[0], d1[1]) + math.hypot(d2[0], d2[1])
     for j in range(n):
-        if not over[j] and dk < np.inf:
-            c = math.hypot(o1[j, 0, 0] - o2[j, 0, 0], o1[j, 0, 1] - o2[j, 0, 1])
-            if c - reach > dk * (1.0 + 1e-9) + 1e-9:
-                continue
+        if lb[j] > cut:
+            continue
         dj = 0.0 if over[j] else pair_distance(o1, o2, j)
         if dj < dk:
             dk = dj

@@ -183,3 +183,79 @@ def test_refine_rejects_a_bracket_that_does_not_hold_a_contact():
     p1, p2 = kinematics.packed_of(m1), kinematics.packed_of(m2)
     with pytest.raises(ValueError, match="free at"):
         kinematics.refine_contact(p1, p2, dim, dim, 0.0, 1.0)
+
+
+def _clearance_by_full_scan(sc, motions, t, sub=64):
+    """The smallest gap by measuring every frame with contact.outline_distance_batch, then the
+    sub-steps around the smallest (the procedure min_clearance documents), in numpy."""
+    from crashviz.contact import outline_distance_batch
+
+    st = np.stack([np.stack(m.state_at(t)) for m in motions])
+    o1, o2 = (sc.vehicles[i].outline(st[i, 0], st[i, 1], st[i, 2]) for i in range(2))
+    d = outline_distance_batch(o1, o2)
+    k = int(np.argmin(d))
+    lo, hi = t[max(k - 1, 0)], t[min(k + 1, len(t) - 1)]
+    ts = np.linspace(lo, hi, 2 * sub + 1)
+    st = np.stack([np.stack(m.state_at(ts)) for m in motions])
+    q1, q2 = (sc.vehicles[i].outline(st[i, 0], st[i, 1], st[i, 2]) for i in range(2))
+    ds = outline_distance_batch(q1, q2)
+    j = int(np.argmin(ds))
+    return (float(ds[j]), float(ts[j])) if ds[j] < d[k] else (float(d[k]), float(t[k]))
+
+
+def test_smallest_gap_equals_the_full_scan_on_avoided_library_runs(library):
+    from crashviz import systems
+    from crashviz.params import SimParams
+    from crashviz.simulate import scenario, simulate_scenario
+
+    checked = 0
+    for case in library[::3]:
+        sc = scenario(case)
+        for system in ("cms-1", "cms-2"):
+            r = simulate_scenario(sc, system)
+            if r.collision:
+                continue
+            # the run's own motion: the equipped vehicle braked by its system from the trigger
+            spec = systems.get(system)
+            motions = list(sc.motions)
+            eq = spec.vehicle
+            braked = spec.intervene(motions[eq].profile, r.trigger_time, SimParams(),
+                                    sc.road_friction)  # fmt: skip
+            motions[eq] = _Motion(motions[eq].path, braked)
+            t = np.arange(int(r.horizon / 0.01 + 1e-9) + 1) * 0.01
+            fr = kinematics.frames(
+                *(kinematics.packed_of(m) for m in motions),
+                *(np.array([v.length, v.width, v.cog_to_front]) for v in sc.vehicles),
+                t,
+            )
+            got = kinematics.min_clearance(
+                *(kinematics.packed_of(m) for m in motions),
+                *(np.array([v.length, v.width, v.cog_to_front]) for v in sc.vehicles),
+                t, fr[1], fr[2], fr[3],
+            )  # fmt: skip
+            ref = _clearance_by_full_scan(sc, motions, t)
+            assert got[0] == pytest.approx(ref[0], abs=1e-12)
+            assert got[1] == pytest.approx(ref[1], abs=1e-12)
+            # and it is the simulation's own figure for the run
+            assert got[0] == pytest.approx(r.clearance[0], abs=1e-12)
+            checked += 1
+    assert checked >= 3
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 25.0), phases, st.lists(st.floats(-1.0, 15.0), min_size=1, max_size=20))
+def test_scalar_profile_lookups_are_the_array_evaluators_bit_for_bit(v0, ph, times):
+    # the brake model and the wheel settings read the case's profile one time at a time
+    spec = SpeedSpec(
+        v0,
+        [
+            Phase(k, d, 0.0 if k == "constant" else (a if k == "accelerate" else -a))
+            for k, d, a in ph
+        ],
+    )
+    p = SpeedProfile.from_spec(spec)
+    for t in times:
+        v, d = p.speed_distance(t)
+        assert v == float(p.speed_at(np.array([t]))[0])
+        assert d == float(p.distance_at(np.array([t]))[0])
+        assert p.acceleration_scalar(t) == float(p.acceleration_at(np.array([t]))[0])
