@@ -47,9 +47,13 @@ class BrakedProfile:
         self.lag = float(lag)
         self.full = float(full)
         self.limit = float(limit)
-        table = nominal.phase_table()
-        phase_t = [float(x) for x in table["t_start"]]
-        phase_a = [float(x) for x in table["acceleration"]]
+        lists = getattr(nominal, "phase_lists", None)
+        if lists is not None:
+            phase_t, phase_a = lists()
+        else:
+            table = nominal.phase_table()
+            phase_t = [float(x) for x in table["t_start"]]
+            phase_a = [float(x) for x in table["acceleration"]]
         t_full = self.t_start + self.lag
         knots = {self.t_start}
         if self.lag > 0.0:

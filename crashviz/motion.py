@@ -373,6 +373,11 @@ class SpeedProfile:
         d = self._d0[i] + v0 * tt + 0.5 * a * tt * tt
         return np.where(t < 0.0, self.initial * t, d)
 
+    def phase_lists(self) -> tuple[list[float], list[float]]:
+        """``phase_table()``'s ``t_start`` and ``acceleration`` as lists of floats (cached; do
+        not modify)."""
+        return self._t0_list, self._a_list
+
     def speed_distance(self, t: float) -> tuple[float, float]:
         """``(speed_at(t), distance_at(t))`` for one time, in plain floats: the same arithmetic
         without numpy's per-call overhead (the brake model asks for it once per act)."""

@@ -639,9 +639,12 @@ def _system_events(spec: SystemSpec, run: _Run, t_end_pre: float) -> list[Event]
     t = run.fr.t
     det = run.det
     if det is not None and len(det):
-        # edges: where the detection changes, rising ones detected, falling ones lost
-        change = np.flatnonzero(np.diff(det.astype(np.int8), prepend=np.int8(0)))
-        for k in change.tolist():
+        # edges: where the detection changes (and frame 0 if it detects), rising ones
+        # detected, falling ones lost
+        change = (np.flatnonzero(det[1:] != det[:-1]) + 1).tolist()
+        if det[0]:
+            change.insert(0, 0)
+        for k in change:
             events.append(Event(float(t[k]), "detected" if det[k] else "lost", who))
     braked = run.braked
     if braked is not None and run.t_act is not None:
