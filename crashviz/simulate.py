@@ -434,7 +434,11 @@ class _Frames:
 def _contact_bracket(sc, motions, fr: _Frames, dt: float) -> tuple[float, float] | None:
     """Stage 5, collision check: (t_free, t_overlap) around the first contact, or None."""
     n = len(fr.t)
-    k_over = int(np.argmax(fr.over)) if fr.over.any() else n
+    if n == 0:
+        return None
+    k_over = int(fr.over.argmax())
+    if not fr.over[k_over]:
+        k_over = n
     # a contact shorter than a frame (a grazing corner) can fall between two free frames: the
     # swept TTC under the frame's velocities flags those steps, which are then sub-sampled
     guard = np.flatnonzero((fr.ttc[:k_over] > 0.0) & (fr.ttc[:k_over] < dt))

@@ -45,6 +45,17 @@ def outline_world(length, width, cog_to_front, x, y, heading) -> np.ndarray:
     """
     if np.ndim(length) == 0 and np.ndim(width) == 0 and np.ndim(cog_to_front) == 0:
         local = _local_scalar(float(length), float(width), float(cog_to_front))
+        if type(x) is float and type(y) is float and type(heading) is float:
+            # one pose: the same arithmetic on scalars, without the array machinery
+            c0 = np.cos(np.float64(heading))
+            s0 = np.sin(np.float64(heading))
+            out = np.empty((4, 2))
+            for k in range(4):
+                lx0 = local[k, 0]
+                ly0 = local[k, 1]
+                out[k, 0] = x + c0 * lx0 - s0 * ly0
+                out[k, 1] = y + s0 * lx0 + c0 * ly0
+            return out
     else:
         local = outline_local(length, width, cog_to_front)
     x, y, heading = (np.asarray(a, dtype=float) for a in (x, y, heading))

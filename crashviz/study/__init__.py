@@ -291,7 +291,6 @@ def summary_from_store(
     failure counts, then the nominal rows, then the sweep variants a block of
     :data:`SUMMARY_VARIANT_BLOCK` at a time. Rows of keys not in ``specs`` (an edited case, an
     older crashviz) are ignored. A JSON-lines store is small by nature: it is read whole."""
-    keys = {s.key for s in specs}
     if isinstance(store, JsonlStore):
         have = rows_by_key(store, [s.key for s in specs])
         rows = [have[s.key] for s in specs if s.key in have]
@@ -300,25 +299,32 @@ def summary_from_store(
     import pyarrow as pa
     import pyarrow.dataset as ds
 
-    seen: set[str] = set()
+    # one flag per spec instead of a set of the stored keys' strings (a million keys read back
+    # from the store would be a second million strings in memory)
+    index: dict[str, int] = {}
+    for spec in specs:
+        index.setdefault(spec.key, len(index))
+    seen = bytearray(len(index))
+    n_runs = 0
     failed: list[dict[str, Any]] = []
     for b in store.batches(["key", "error"]):
         names = b.schema.names
         ks = b.column(names.index("key")).to_pylist()
         errs = b.column(names.index("error")).to_pylist() if "error" in names else [None] * len(ks)
         for k, e in zip(ks, errs, strict=True):
-            if k in keys and k not in seen:
-                seen.add(k)
+            i = index.get(k)
+            if i is not None and not seen[i]:
+                seen[i] = 1
+                n_runs += 1
                 if e:
                     failed.append({"key": k, "error": e})
-    n_runs = len(seen)
     del seen
 
     def rows_of(names: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
         where = ds.field("variant").isin(pa.array(list(names), type=pa.string()))
         out: dict[str, list[dict[str, Any]]] = {}
         for r in store.rows(where):
-            if r["key"] in keys:
+            if r["key"] in index:
                 out.setdefault(r["variant"], []).append(r)
         return out
 
