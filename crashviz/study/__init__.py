@@ -27,6 +27,7 @@ from crashviz.casetools import CaseError, load_case
 from crashviz.study.executor import RunSpec, StudyError, execute, write_atomic
 from crashviz.study.metrics import (
     BOOTSTRAP_RESAMPLES,
+    SITUATION_COLUMNS,
     SYSTEMS,
     bootstrap_ci95,
     clearance_table,
@@ -320,10 +321,12 @@ def summary_from_store(
                     failed.append({"key": k, "error": e})
     del seen
 
-    def rows_of(names: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
+    def rows_of(
+        names: Sequence[str], columns: Sequence[str] | None = None
+    ) -> dict[str, list[dict[str, Any]]]:
         where = ds.field("variant").isin(pa.array(list(names), type=pa.string()))
         out: dict[str, list[dict[str, Any]]] = {}
-        for r in store.rows(where):
+        for r in store.rows(where, columns):
             if r["key"] in index:
                 out.setdefault(r["variant"], []).append(r)
         return out
@@ -335,7 +338,7 @@ def summary_from_store(
     sweep: dict[str, Any] = {}
     for i in range(0, len(names), SUMMARY_VARIANT_BLOCK):
         block = names[i : i + SUMMARY_VARIANT_BLOCK]
-        got = rows_of(block)
+        got = rows_of(block, SITUATION_COLUMNS)  # the sweep needs only what pairing reads
         for name in block:
             sweep[name] = _effectivity_block(got.get(name, []), headline, margin)
     summary = _summary(

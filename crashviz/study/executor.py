@@ -44,6 +44,7 @@ from crashviz.study.store import (  # noqa: F401
     StudyError,
     _jsonable,
     open_store,
+    present_flags,
     read_rows,
     row_line,
     rows_by_key,
@@ -216,14 +217,17 @@ def execute(
     store = open_store(runs_path, **dict(store_options or {}))
     store.open()
     try:
-        done = store.keys()
+        index: dict[str, int] = {}
+        for s in specs:
+            index.setdefault(s.key, len(index))
+        pending = present_flags(store, index)  # 1: stored (or queued below)
         todo: list[RunSpec] = []
-        queued: set[str] = set()
         for s in specs:  # each missing key once, in spec order
-            if s.key not in done and s.key not in queued:
-                queued.add(s.key)
+            i = index[s.key]
+            if not pending[i]:
+                pending[i] = 1
                 todo.append(s)
-        del queued
+        del index, pending
         if todo:
             bar = _progress(len(todo), progress)
 

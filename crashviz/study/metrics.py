@@ -107,6 +107,15 @@ class Situation:
     near_miss: bool = False
 
 
+SITUATION_COLUMNS = (
+    "key", "variant", "case_id", "system", "error", "family", "collision", "sliding",
+    "separating", "delta_v_1", "delta_v_2", "pdof_deg_1", "pdof_deg_2", "delta_v_total_1",
+    "delta_v_total_2", "impacts", "min_clearance_m",
+)  # fmt: skip
+"""The run-table columns :func:`pair_situations` reads (a reader of a large store can project
+on them)."""
+
+
 def pair_situations(
     rows: Iterable[Row],
     *,

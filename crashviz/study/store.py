@@ -302,6 +302,25 @@ class JsonlStore:
 Store = ParquetStore | JsonlStore
 
 
+def present_flags(store: Store, index: Mapping[str, int]) -> bytearray:
+    """One byte per key of ``index`` (key -> position): 1 where the store holds a row of that
+    key. Reads the stored keys batch by batch and keeps none of them (a million stored keys
+    would otherwise be a million strings in memory next to the run specs' own)."""
+    flags = bytearray(len(index))
+    if isinstance(store, ParquetStore):
+        for b in store.batches(["key"]):
+            for k in b.column(0).to_pylist():
+                i = index.get(k)
+                if i is not None:
+                    flags[i] = 1
+    else:
+        for k in store.keys():
+            i = index.get(k)
+            if i is not None:
+                flags[i] = 1
+    return flags
+
+
 def open_store(path: str | Path, **options: Any) -> Store:
     """The store for ``path`` by its suffix: ``.parquet`` (a folder) or ``.jsonl``."""
     p = Path(path)
