@@ -1072,9 +1072,10 @@ def first_contact_bracket(
 
 
 def warm_up() -> float:
-    """Compile, or load from numba's on-disk cache, every kernel a simulation uses (sensor,
-    CMS, contact search, geometric rule, impact model, run-out with an obstacle) by running one
-    small CMS simulation; returns the seconds it took. On a fresh install compiling takes tens
+    """Compile, or load from numba's on-disk cache, every kernel a simulation uses (motion,
+    sensor, CMS, contact search, geometric rule, impact model, run-out with an obstacle, the
+    smallest gap) by running one small CMS simulation and one gap search; returns the seconds
+    it took. On a fresh install compiling takes tens
     of seconds, once: ``crashviz view`` calls this before it serves, so no user action waits for
     the compiler."""
     t0 = time.perf_counter()
@@ -1090,5 +1091,8 @@ def warm_up() -> float:
     )
     building = np.array([[-30.0, -40.0], [-4.0, -40.0], [-4.0, -4.0], [-30.0, -4.0]])
     sc = Scenario("warm-up", (vehicle, vehicle), motions, (building,), 0.1, 0.4, 0.8, 0.03, 4.5)
-    simulate_scenario(sc, "cms-1", SimParams(horizon=5.0))
+    simulate_scenario(sc, "cms-1", SimParams(horizon=5.0))  # collides: contact search, run-out
+    # the smallest gap of a run without contact (the first second: the cars are far apart)
+    fr = _Frames.evaluate(sc, list(motions), np.arange(100) * 0.01)
+    min_clearance(sc, list(motions), fr)
     return time.perf_counter() - t0
