@@ -107,6 +107,12 @@ class ViewServer:
 
 @pytest.fixture(scope="session")
 def view_server():
+    # Compile the kernels here first: on a fresh clone (an empty numba cache) the server and
+    # this process would otherwise compile the same kernels at the same time on two cores,
+    # next to a software-rendering browser; after this the server loads them from the cache.
+    from crashviz.simulate import warm_up
+
+    warm_up()
     server = ViewServer([])
     yield server
     server.stop()

@@ -68,7 +68,8 @@ def test_replay_plays_to_the_impact(open_tab, img_dir, dismiss):
     page.get_by_role("option", name="CMS in vehicle 1").click()
     page.get_by_label("Ghost", exact=True).click()
     page.get_by_role("option", name="Baseline").click()
-    wait_text(page, "ghost: Baseline")
+    # two replays with the sensor scan: as long as the first one may take on a cold machine
+    wait_text(page, "ghost: Baseline", timeout=30_000)
     from crashviz.simulate import simulate
 
     run = simulate(case, "cms-1")
