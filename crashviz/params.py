@@ -161,12 +161,21 @@ class RunOutParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=T
     title: ClassVar[str] = "run-out"
 
     step: Annotated[
-        float, Meta(gt=0.0, le=0.05, description="run-out step near contacts and rest [s]")
-    ] = 0.002
+        float,
+        Meta(
+            gt=0.0,
+            le=0.05,
+            description="longest run-out step while a contact is ongoing or could start [s]",
+        ),
+    ] = 0.0005
     coarse_step: Annotated[
         float,
-        Meta(gt=0.0, le=0.1, description="run-out step far from contacts and from rest [s]"),
+        Meta(gt=0.0, le=0.1, description="longest run-out step far from contacts [s]"),
     ] = 0.01
+    tolerance: Annotated[
+        float,
+        Meta(gt=0.0, le=0.01, description="run-out error tolerance per free step [m]"),
+    ] = 1e-3
     rolling_resistance: Annotated[
         float, Meta(ge=0.0, le=0.5, description="rolling resistance coefficient of a rolling wheel")
     ] = 0.015
@@ -183,6 +192,22 @@ class RunOutParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=T
         float,
         Meta(ge=0.0, description="slower contacts are persistent contacts, not impacts [m/s]"),
     ] = 0.5
+    reaction_time: Annotated[
+        float,
+        Meta(
+            ge=0.0,
+            description="default post-crash wheels: a driver who was not braking brakes after "
+            "this time from the impact [s]",
+        ),
+    ] = 1.5
+    driver_deceleration: Annotated[
+        float,
+        Meta(
+            gt=0.0,
+            description="default post-crash wheels: the deceleration that driver brakes at "
+            "[m/s^2]",
+        ),
+    ] = 6.5
     wheels1: Annotated[
         Literal["case", "locked", "rolling", "braked"],
         Meta(description="vehicle 1 wheels: case, locked, rolling or braked"),

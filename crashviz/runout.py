@@ -70,6 +70,8 @@ import numpy as np
 from numba import njit
 
 from crashviz.contact import contact_convex, overlap_convex
+from crashviz.contact import contact_convex as contact_polygon  # TEMP until occl merge
+from crashviz.contact import overlap_convex as overlap_polygon  # TEMP
 from crashviz.impact import _COL, _solve_one
 from crashviz.params import RunOutParams
 from crashviz.units import G
@@ -106,13 +108,24 @@ FRONT_OVERHANG_SHARE = 0.5
 ``cog_to_front_axle``: the wheelbase centred in the outline (the passenger cars of the case
 library's vehicle table have a mean share of 0.487)."""
 
-SLOW = 2.0
-"""Speed [m/s] (CoG speed plus yaw rate times the outline radius) below which a vehicle whose
-wheels slide (locked, braked or at the friction limit) runs at the fine step: its last instants
-before rest, where Coulomb friction changes fastest."""
-
 MAX_IMPACTS = 64
 """Most listed impacts one run-out holds; more stop the run-out with a warning flag."""
+
+MERGE_WINDOW = 0.05
+"""Time [s] after a listed impact of a pair (the first impact of the simulation included) within
+which every further exchange of that pair is part of the same collision, not a new impact: it is
+resolved as a persistent contact (plastic, counted in :attr:`RunOut.persistent_delta_v`). It stops
+the re-resolution of a rotating contact from listing an "impact" per step (chattering). 50 ms is
+about the duration of a car-to-car crash pulse (the paper's model takes it as instantaneous; the
+penetration phase it replaces is 30 ms)."""
+
+ERROR_TIME = 1.0
+"""Time scale [s] that turns a velocity error of a step into a position error in the step control
+(a velocity error ``dv`` moves the rest pose by about ``dv`` times the time left to rest, which is
+of the order of a second after a junction crash)."""
+
+MIN_STEP = 1e-5
+"""Smallest step [s] the error control takes (a guard: never reached on the library)."""
 
 # Output layout of one listed impact (rows of the kernel's impact buffer)
 _I_FIELDS = (
@@ -165,10 +178,15 @@ def wheel_layout(vehicle) -> tuple[np.ndarray, np.ndarray]:
 class WheelSetting:
     """The state of each wheel of one vehicle during the run-out: ``states`` (4,) names from
     :data:`WHEEL_STATES` (front-left, front-right, rear-left, rear-right) and the vehicle
-    deceleration [m/s^2] that braked wheels ask for."""
+    deceleration [m/s^2] that braked wheels ask for; optionally a switch ``after`` seconds from
+    the start of the run-out (the impact) to the states ``then`` at ``then_deceleration`` (e.g.
+    the driver brakes after a reaction time)."""
 
     states: tuple[str, str, str, str]
     deceleration: float = 0.0
+    then: tuple[str, str, str, str] | None = None
+    then_deceleration: float = 0.0
+    after: float = math.inf
 
     @classmethod
     def uniform(cls, state: str, deceleration: float = 0.0) -> WheelSetting:
@@ -177,11 +195,22 @@ class WheelSetting:
     def codes(self) -> np.ndarray:
         return np.array([WHEEL_STATES.index(s) for s in self.states], dtype=np.int64)
 
+    def then_codes(self) -> np.ndarray:
+        states = self.states if self.then is None else self.then
+        return np.array([WHEEL_STATES.index(s) for s in states], dtype=np.int64)
+
+    @staticmethod
+    def _text(states: tuple[str, ...], deceleration: float) -> str:
+        first = states[0]
+        text = first if all(s == first for s in states) else "/".join(states)
+        if "braked" in states:
+            text += f" at {deceleration:g} m/s^2"
+        return text
+
     def describe(self) -> str:
-        first = self.states[0]
-        text = first if all(s == first for s in self.states) else "/".join(self.states)
-        if "braked" in self.states:
-            text += f" at {self.deceleration:g} m/s^2"
+        text = self._text(self.states, self.deceleration)
+        if self.then is not None and math.isfinite(self.after):
+            text += f", {self._text(self.then, self.then_deceleration)} after {self.after:g} s"
         return text
 
 
@@ -397,26 +426,19 @@ def _pair_bodies(p, n_obs):
     return (p - 1) // n_obs, (p - 1) % n_obs, False
 
 
-@njit(cache=True)
-def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout,
-             resting, rest_t, imp, n_imp, persistent_dv):  # fmt: skip
-    """The geometric rule and the impact model for pair p at the current configuration.
-
-    Returns (code, n_imp): code 0 nothing exchanged (no contact or separating), 1 a persistent
-    contact impulse (approach below ``v_min``: plastic), 2 a listed impact, 3 the impact buffer
-    is full."""
+@njit(cache=True, inline="always")
+def _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, A, B, fout, iout):
+    """The geometric rule and the impact model for pair p at the current configuration, without
+    applying anything: ``(approach, r)`` with ``approach`` the normal approach speed at the POI
+    [m/s] (-1 without contact or when the POI already separates) and ``r`` the impact model's
+    result tuple."""
     i, j, vv = _pair_bodies(p, obs.shape[0])
     _place(local[i], st[i], A)
     if vv:
         _place(local[1], st[1], B)
         contact_convex(A, B, fout, iout)
     else:
-        contact_convex(A, obs[j, : obs_n[j]], fout, iout)
-    if iout[0] == 0:
-        return 0, n_imp
-    px = fout[0]
-    py = fout[1]
-    th = fout[2]
+        contact_polygon(A, obs[j, : obs_n[j]], fout, iout)
     if vv:
         m2, i2 = m[1], inertia[1]
         x2, y2, vx2, vy2, w2 = st[1, 0], st[1, 1], st[1, 3], st[1, 4], st[1, 5]
@@ -424,16 +446,36 @@ def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A,
         m2, i2 = np.inf, np.inf
         x2, y2, vx2, vy2, w2 = obs_c[j, 0], obs_c[j, 1], 0.0, 0.0, 0.0
     r = _solve_one(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
-               m2, i2, x2, y2, vx2, vy2, w2, px, py, th, e, mu_ic)  # fmt: skip
-    if r[_SEP] != 0.0:
+               m2, i2, x2, y2, vx2, vy2, w2, fout[0], fout[1], fout[2], e, mu_ic)  # fmt: skip
+    if iout[0] == 0 or r[_SEP] != 0.0:
+        return -1.0, r
+    return -r[_VN], r
+
+
+@njit(cache=True)
+def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout,
+             resting, rest_t, imp, n_imp, persistent_dv, last_t):  # fmt: skip
+    """The geometric rule and the impact model for pair p at the current configuration.
+
+    A contact is a listed impact when its normal approach speed at the POI reaches ``v_min``
+    and the pair's last listed impact (``last_t[p]``) is at least :data:`MERGE_WINDOW` ago;
+    otherwise it is a persistent contact, resolved perfectly plastic (restitution 0).
+
+    Returns (code, n_imp): code 0 nothing exchanged (no contact or separating), 1 a persistent
+    contact impulse, 2 a listed impact, 3 the impact buffer is full."""
+    i, j, vv = _pair_bodies(p, obs.shape[0])
+    approach, r = _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, A, B,
+                                fout, iout)  # fmt: skip
+    if approach < 0.0:
         return 0, n_imp
-    approach = -r[_VN]
-    listed = approach >= v_min
+    listed = approach >= v_min and t - last_t[p] >= MERGE_WINDOW
     if listed and n_imp >= imp.shape[0]:
         return 3, n_imp
-    if not listed:
-        r = _solve_one(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
-                   m2, i2, x2, y2, vx2, vy2, w2, px, py, th, 0.0, mu_ic)  # fmt: skip
+    if not listed and e != 0.0:
+        approach, r = _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, 0.0, mu_ic, A,
+                                    B, fout, iout)  # fmt: skip
+        if approach < 0.0:
+            return 0, n_imp
     st[i, 3] += r[_DVX1]
     st[i, 4] += r[_DVY1]
     st[i, 5] += r[_DW1]
@@ -452,14 +494,15 @@ def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A,
             persistent_dv[1, 0] += r[_DVX2]
             persistent_dv[1, 1] += r[_DVY2]
         return 1, n_imp
+    last_t[p] = t
     row = imp[n_imp]
     row[0] = t
     row[1] = 0.0 if vv else 1.0
     row[2] = i
     row[3] = j
-    row[4] = px
-    row[5] = py
-    row[6] = th
+    row[4] = fout[0]
+    row[5] = fout[1]
+    row[6] = fout[2]
     row[7] = r[_SLID]
     row[8] = r[_DVX1]
     row[9] = r[_DVY1]
@@ -490,7 +533,7 @@ def _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B):
     if dx * dx + dy * dy > (radius[i] + obs_r[j] + 1e-3) ** 2:
         return False
     _place(local[i], st[i], A)
-    return overlap_convex(A, obs[j, : obs_n[j]])
+    return overlap_polygon(A, obs[j, : obs_n[j]])
 
 
 @njit(cache=True, inline="always")
@@ -575,7 +618,7 @@ def _first_touch(fresh, moved, prev, tmp, hh, m, inertia, wp, load, mode, dec, m
                     _place(local[q], tmp, A if q == 0 else B)
                 elif q == i:
                     _place(local[q], tmp, A)
-            hit = overlap_convex(A, B) if vv else overlap_convex(A, obs[j, : obs_n[j]])
+            hit = overlap_convex(A, B) if vv else overlap_polygon(A, obs[j, : obs_n[j]])
             if hit:
                 hi = mid
             else:
@@ -586,33 +629,91 @@ def _first_touch(fresh, moved, prev, tmp, hh, m, inertia, wp, load, mode, dec, m
     return best, best_s
 
 
+@njit(cache=True, inline="always")
+def _at_rest(x, v_rest, w_rest):
+    return math.hypot(x[3], x[4]) < v_rest and abs(x[5]) < w_rest
+
+
+@njit(cache=True)
+def _free_step(prev, st, moved, hh, m, inertia, wp, load, mode, dec, mu, crr, kc, radius,
+               v_rest, w_rest, full, half, two):  # fmt: skip
+    """A step of ``hh`` with no contact possible, with an error estimate (step doubling).
+
+    Each moving vehicle takes the step once whole (``full``) and once as two halves (``two``);
+    their difference estimates the local error of the halves (the scheme is first order). The
+    result written to ``st`` is the Richardson extrapolation ``2 two - full`` (second order),
+    unless that would raise the vehicle's kinetic energy above its start value or the halves
+    already end at rest (the stop is not smooth): then the halves themselves. Returns the error
+    estimate [m]: the largest over the vehicles of the pose difference (CoG distance plus the
+    heading difference times the outline radius) and :data:`ERROR_TIME` times the velocity
+    difference (CoG plus yaw rate times the radius)."""
+    err = 0.0
+    for i in range(2):
+        if not moved[i]:
+            continue
+        _step(prev[i], full, hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu, crr, kc)
+        _step(prev[i], half, 0.5 * hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu,
+              crr, kc)  # fmt: skip
+        _step(half, two, 0.5 * hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu, crr, kc)
+        r = radius[i]
+        e_pos = math.hypot(two[0] - full[0], two[1] - full[1]) + r * abs(two[2] - full[2])
+        e_vel = math.hypot(two[3] - full[3], two[4] - full[4]) + r * abs(two[5] - full[5])
+        err = max(err, e_pos, ERROR_TIME * e_vel)
+        e0 = m[i] * (prev[i, 3] ** 2 + prev[i, 4] ** 2) + inertia[i] * prev[i, 5] ** 2
+        for k in range(6):
+            st[i, k] = 2.0 * two[k] - full[k]
+        e1 = m[i] * (st[i, 3] ** 2 + st[i, 4] ** 2) + inertia[i] * st[i, 5] ** 2
+        if e1 > e0 or _at_rest(two, v_rest, w_rest):
+            st[i, :] = two
+    return err
+
+
 @njit(cache=True)
 def _kernel(
-    st, t0, t_end, m, inertia, wp, load, mode, dec, local, radius,
-    obs, obs_n, obs_c, obs_r, mu, e, mu_ic, pen, h, h_coarse, crr, kc, v_rest, w_rest, v_min,
-    contact0, record, rec, imp, persistent_dv, counts, rest_t,
+    st, t0, t_end, m, inertia, wp, load, mode, dec, sw_t, mode2, dec2, local, radius,
+    obs, obs_n, obs_c, obs_r, mu, e, mu_ic, pen, h, h_coarse, tol, crr, kc, v_rest, w_rest,
+    v_min, contact0, record, rec, imp, persistent_dv, counts, rest_t,
 ):  # fmt: skip
     """The run-out loop. ``st`` (2, 6) is updated in place to the final state.
 
-    Per step: tyre forces give the new velocities; every ongoing contact (the pair overlapped at
-    the end of the last step) is resolved on them; the poses move; vehicles below the rest
-    thresholds stop; new contacts are found (first touch by bisection, penetration, impact).
+    Two kinds of step:
+
+    - *free* steps, when no contact is ongoing and none can start within the step (every pair's
+      gap exceeds how far its bodies can move in it): step doubling with Richardson
+      extrapolation (:func:`_free_step`) and an error control that keeps the estimate below
+      ``tol`` [m] per step, the step at most ``h_coarse``;
+    - *contact* steps of ``h`` otherwise: tyre forces give the new velocities; every ongoing
+      contact (the pair overlapped at the end of the last step) is resolved on them; the poses
+      move; new contacts are found (first touch by bisection; a contact fast enough to be an
+      impact gets the penetration and the impact, a slower one becomes an ongoing contact
+      resolved by the next steps with the tyres working).
+
+    After every step vehicles below the rest thresholds stop. At ``sw_t[i]`` (absolute time,
+    ``inf``: never) vehicle i's wheels switch to ``mode2[i]``/``dec2[i]`` (e.g. the driver
+    brakes after a reaction time); no step crosses that instant.
 
     Writes ``rec`` rows ``[t, x1, y1, psi1, x2, y2, psi2, speed1, speed2, w1, w2]`` (when
-    ``record``),
-    ``imp`` rows in the layout of ``_I_FIELDS``, ``persistent_dv`` (2, 2) summed persistent-contact
-    delta-v, ``counts = [n_rec, n_imp, n_persistent, status]`` (status 1: impact buffer full)
-    and ``rest_t`` (2,) the time each vehicle came to rest (NaN: not at rest at the end).
+    ``record``), ``imp`` rows in the layout of ``_I_FIELDS``, ``persistent_dv`` (2, 2) summed
+    persistent-contact delta-v, ``counts = [n_rec, n_imp, n_persistent, status, n_free,
+    n_contact, n_rejected]`` (status 1: impact buffer full) and ``rest_t`` (2,) the time each
+    vehicle came to rest (NaN: not at rest at the end).
     """
     n_obs = obs.shape[0]
     n_pairs = 1 + 2 * n_obs
     ep = np.zeros(n_pairs, dtype=np.bool_)
+    last_t = np.full(n_pairs, -np.inf)
     resting = np.zeros(2, dtype=np.bool_)
     moved = np.zeros(2, dtype=np.bool_)
+    switched = np.zeros(2, dtype=np.bool_)
     fresh = np.zeros(n_pairs, dtype=np.bool_)
     safe = np.zeros(n_pairs, dtype=np.bool_)
     prev = np.empty((2, 6))
+    probe = np.empty((2, 6))
+    tyre = np.empty((2, 6))
     tmp = np.empty(6)
+    full = np.empty(6)
+    half = np.empty(6)
+    two = np.empty(6)
     A = np.empty((4, 2))
     B = np.empty((4, 2))
     fout = np.zeros(4)
@@ -622,13 +723,16 @@ def _kernel(
     n_imp = counts[1]
     n_pers = counts[2]
     status = counts[3]
+    n_free = counts[4]
+    n_contact = counts[5]
+    n_rej = counts[6]
     rest_t[0] = np.nan
     rest_t[1] = np.nan
     t = t0
     if record:
         n_rec = _record(rec, n_rec, t, st)
     for i in range(2):
-        if math.hypot(st[i, 3], st[i, 4]) < v_rest and abs(st[i, 5]) < w_rest:
+        if _at_rest(st[i], v_rest, w_rest):
             resting[i] = True
             st[i, 3] = 0.0
             st[i, 4] = 0.0
@@ -639,56 +743,97 @@ def _kernel(
         # ongoing contacts, not new ones
         if p == 0:
             ep[p] = contact0 or _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B)
+            if contact0:
+                last_t[p] = t0  # the first impact: the merge window starts there
         else:
             ep[p] = _overlapping(p, st, local, radius, obs, obs_n, obs_c, obs_r, A, B)
 
-    sliding = np.zeros(2, dtype=np.bool_)
+    h_free = h
     while t < t_end - 1e-12 and not (resting[0] and resting[1]) and status == 0:
-        # fine step while a sliding vehicle is close to rest, while a contact is ongoing, or
-        # where one could start within a coarse step
-        coarse = True
+        # wheel switches due now; no step crosses the next one
+        limit = t_end - t
         for i in range(2):
-            if (
-                not resting[i]
-                and sliding[i]
-                and math.hypot(st[i, 3], st[i, 4]) + abs(st[i, 5]) * radius[i] < SLOW
-            ):
-                coarse = False
-        if not _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r,
-                           h_coarse, A, B):  # fmt: skip
-            coarse = False
-        hh = min(h_coarse if coarse else h, t_end - t)
-        # 1. tyre forces: new velocities (poses still at the start of the step)
+            if not switched[i]:
+                if t >= sw_t[i] - 1e-12:
+                    switched[i] = True
+                    for k in range(4):
+                        mode[i, k] = mode2[i, k]
+                        dec[i, k] = dec2[i, k]
+                else:
+                    limit = min(limit, sw_t[i] - t)
         for i in range(2):
             prev[i, :] = st[i]
             moved[i] = not resting[i]
-            sliding[i] = False
-            if moved[i]:
-                sliding[i] = _velocities(prev[i], st[i], hh, m[i], inertia[i], wp[i], load[i],
-                                   mode[i], dec[i], mu, crr, kc)  # fmt: skip
-        # 2. ongoing contacts on the new velocities
-        for p in range(n_pairs):
-            if ep[p]:
-                code, n_imp = _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic,
-                                       v_min, A, B, fout, iout, resting, rest_t, imp, n_imp,
-                                       persistent_dv)  # fmt: skip
-                if code == 1:
-                    n_pers += 1
-                elif code == 3:
-                    status = 1
-        # 3. poses move; 4. rest
+        h_try = min(h_free, h_coarse, limit)
+        free = _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r,
+                           h_try, A, B)  # fmt: skip
+        if not free and h_try > h:
+            h_try = min(h, limit)
+            free = _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r,
+                               h_try, A, B)  # fmt: skip
+        # tyre forces: step doubling with extrapolation and error control (poses and
+        # velocities of the moving vehicles, no contact impulses yet)
+        if not free:
+            h_try = min(h, limit)
+        rejected = False
+        while True:
+            err = _free_step(prev, st, moved, h_try, m, inertia, wp, load, mode, dec, mu, crr,
+                             kc, radius, v_rest, w_rest, full, half, two)  # fmt: skip
+            if err <= tol or h_try <= MIN_STEP:
+                break
+            n_rej += 1
+            rejected = True
+            h_try = max(MIN_STEP, h_try * max(0.2, 0.9 * math.sqrt(tol / err)))
+        grow = 2.0 if err <= 0.0 else min(2.0, max(0.2, 0.9 * math.sqrt(tol / err)))
+        if rejected:
+            grow = min(grow, 1.0)
+        h_free = max(MIN_STEP, h_try * grow)
+        hh = h_try
         t_prev = t
         t += hh
-        for i in range(2):
-            if not resting[i]:
-                moved[i] = True
-                _move(prev[i], st[i], hh)
-                if math.hypot(st[i, 3], st[i, 4]) < v_rest and abs(st[i, 5]) < w_rest:
+        if free:  # no contact to resolve or look for (every pair is safe)
+            n_free += 1
+            for i in range(2):
+                if moved[i] and _at_rest(st[i], v_rest, w_rest):
                     resting[i] = True
                     st[i, 3] = 0.0
                     st[i, 4] = 0.0
                     st[i, 5] = 0.0
                     rest_t[i] = t
+            if record:
+                n_rec = _record(rec, n_rec, t, st)
+            continue
+        n_contact += 1
+        # ongoing contacts: resolved at the start-of-step poses on the velocities the tyres
+        # have just produced; the poses then move on by the mean of the velocity change
+        if ep.any():
+            for i in range(2):
+                tyre[i, :] = st[i]
+                st[i, 0] = prev[i, 0]
+                st[i, 1] = prev[i, 1]
+                st[i, 2] = prev[i, 2]
+            for p in range(n_pairs):
+                if ep[p]:
+                    code, n_imp = _resolve(p, t_prev, st, m, inertia, local, obs, obs_n, obs_c,
+                                           e, mu_ic, v_min, A, B, fout, iout, resting, rest_t,
+                                           imp, n_imp, persistent_dv, last_t)  # fmt: skip
+                    if code == 1:
+                        n_pers += 1
+                    elif code == 3:
+                        status = 1
+            for i in range(2):
+                for k in range(3):
+                    st[i, k] = tyre[i, k] + 0.5 * hh * (st[i, 3 + k] - tyre[i, 3 + k])
+                if not moved[i] and (st[i, 3] != 0.0 or st[i, 4] != 0.0 or st[i, 5] != 0.0):
+                    # set moving by the contact at the start of this step
+                    moved[i] = True
+        for i in range(2):
+            if moved[i] and _at_rest(st[i], v_rest, w_rest):
+                resting[i] = True
+                st[i, 3] = 0.0
+                st[i, 4] = 0.0
+                st[i, 5] = 0.0
+                rest_t[i] = t
         # 5. overlap tests: ongoing contacts that ended, new ones
         any_fresh = False
         for p in range(n_pairs):
@@ -718,30 +863,47 @@ def _kernel(
                     resting[q] = False  # had it come to rest in this step, not any more
                     rest_t[q] = np.nan
             t = t_prev + best_s
-            # penetration: the touching bodies at constant velocity, the other one runs out
             i, j, vv = _pair_bodies(best, n_obs)
-            for q in range(2):
-                if q == i or vv:
-                    st[q, 0] += st[q, 3] * pen
-                    st[q, 1] += st[q, 4] * pen
-                    st[q, 2] += st[q, 5] * pen
-                elif not resting[q]:
-                    _advance(st, pen, q, h, m, inertia, wp, load, mode, dec, mu, crr, kc, tmp)
-            t += pen
             ep[best] = True
-            code, n_imp = _resolve(best, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic,
-                                   v_min, A, B, fout, iout, resting, rest_t, imp, n_imp,
-                                   persistent_dv)  # fmt: skip
-            if code == 1:
-                n_pers += 1
-            elif code == 3:
-                status = 1
+            # is it an impact? The touching bodies after the penetration time at constant
+            # velocity, probed without changing anything: a contact slower than v_min (or within
+            # the merge window of the pair's last impact) is not, and it does not get the
+            # penetration phase (tyres off): it is an ongoing contact from the touch on
+            for q in range(2):
+                probe[q, :] = st[q]
+                if q == i or vv:
+                    probe[q, 0] += st[q, 3] * pen
+                    probe[q, 1] += st[q, 4] * pen
+                    probe[q, 2] += st[q, 5] * pen
+            approach, _r = _pair_contact(best, probe, m, inertia, local, obs, obs_n, obs_c, e,
+                                         mu_ic, A, B, fout, iout)  # fmt: skip
+            if approach >= v_min and t + pen - last_t[best] >= MERGE_WINDOW:
+                # penetration: the touching bodies at constant velocity, the other one runs out
+                for q in range(2):
+                    if q == i or vv:
+                        st[q, 0] = probe[q, 0]
+                        st[q, 1] = probe[q, 1]
+                        st[q, 2] = probe[q, 2]
+                    elif not resting[q]:
+                        _advance(st, pen, q, h, m, inertia, wp, load, mode, dec, mu, crr, kc,
+                                 tmp)  # fmt: skip
+                t += pen
+                code, n_imp = _resolve(best, t, st, m, inertia, local, obs, obs_n, obs_c, e,
+                                       mu_ic, v_min, A, B, fout, iout, resting, rest_t, imp,
+                                       n_imp, persistent_dv, last_t)  # fmt: skip
+                if code == 1:
+                    n_pers += 1
+                elif code == 3:
+                    status = 1
         if record:
             n_rec = _record(rec, n_rec, t, st)
     counts[0] = n_rec
     counts[1] = n_imp
     counts[2] = n_pers
     counts[3] = status
+    counts[4] = n_free
+    counts[5] = n_contact
+    counts[6] = n_rej
     return t
 
 
@@ -783,7 +945,9 @@ class RunOut:
     (2,) when each came to rest (NaN: still moving at the limit), ``impacts`` the listed impacts
     in time order, ``persistent_contacts`` how many persistent-contact impulses were exchanged and
     ``persistent_delta_v`` (2, 2) their summed delta-v per vehicle [m/s]; ``t_end`` the end of the
-    run-out; ``truncated`` True when more than :data:`MAX_IMPACTS` impacts stopped it. With
+    run-out; ``truncated`` True when more than :data:`MAX_IMPACTS` impacts stopped it;
+    ``end_velocity`` (2, 3) ``[vx, vy, yaw_rate]`` at the end (zero for a vehicle at rest);
+    ``steps`` (free steps, contact steps, rejected free steps) of the integration. With
     recording: ``t`` (T,), ``pose`` (T, 2, 3), ``speed`` (T, 2), ``yaw_rate`` (T, 2) at every
     integration step (and at the configuration of every new contact).
     """
@@ -797,10 +961,20 @@ class RunOut:
     persistent_contacts: int
     persistent_delta_v: np.ndarray
     truncated: bool
+    end_velocity: np.ndarray | None = None
+    steps: tuple[int, int, int] = (0, 0, 0)
     t: np.ndarray | None = None
     pose: np.ndarray | None = None
     speed: np.ndarray | None = None
     yaw_rate: np.ndarray | None = None
+
+    @property
+    def end_speed(self) -> tuple[float, float]:
+        """CoG speed [m/s] of each vehicle at the end of the run-out (0 at rest)."""
+        v = self.end_velocity
+        if v is None:
+            return (0.0, 0.0)
+        return (float(math.hypot(v[0, 0], v[0, 1])), float(math.hypot(v[1, 0], v[1, 1])))
 
     @property
     def at_rest(self) -> tuple[bool, bool]:
@@ -886,17 +1060,25 @@ def run_out(
     mass, inertia, wp, load, local, radius, obs, obs_n, obs_c, obs_r = bodies
     mode = np.stack([w.codes() for w in wheels])
     dec = np.array([[w.deceleration] * 4 for w in wheels], dtype=float)
-    n_steps = int(math.ceil(limit / p.step)) + 2
+    mode2 = np.stack([w.then_codes() for w in wheels])
+    dec2 = np.array(
+        [[w.deceleration if w.then is None else w.then_deceleration] * 4 for w in wheels],
+        dtype=float,
+    )
+    sw_t = np.array(
+        [float(t0) + w.after if w.then is not None else math.inf for w in wheels], dtype=float
+    )
+    n_steps = int(math.ceil(limit / min(p.step, MIN_STEP * 100))) + 2
     rec = np.zeros((n_steps + 2 * MAX_IMPACTS + 2048 if record else 1, 11))
     imp = np.zeros((MAX_IMPACTS, _NI))
     persistent_dv = np.zeros((2, 2))
-    counts = np.zeros(4, dtype=np.int64)
+    counts = np.zeros(7, dtype=np.int64)
     rest_t = np.zeros(2)
     t_end = _kernel(
-        st, float(t0), float(t0) + float(limit), mass, inertia, wp, load, mode, dec, local,
-        radius, obs, obs_n, obs_c, obs_r, float(road_friction), float(restitution),
-        float(friction), float(penetration_time), p.step, max(p.coarse_step, p.step),
-        p.rolling_resistance,
+        st, float(t0), float(t0) + float(limit), mass, inertia, wp, load, mode, dec, sw_t,
+        mode2, dec2, local, radius, obs, obs_n, obs_c, obs_r, float(road_friction),
+        float(restitution), float(friction), float(penetration_time), p.step,
+        max(p.coarse_step, p.step), p.tolerance, p.rolling_resistance,
         p.cornering_stiffness, p.rest_speed, p.rest_yaw_rate, p.min_approach_speed,
         bool(in_contact), bool(record), rec, imp, persistent_dv, counts, rest_t,
     )  # fmt: skip
@@ -918,6 +1100,8 @@ def run_out(
         persistent_contacts=int(counts[2]),
         persistent_delta_v=persistent_dv,
         truncated=bool(counts[3]),
+        end_velocity=st[:, 3:].copy(),
+        steps=(int(counts[4]), int(counts[5]), int(counts[6])),
         t=t,
         pose=pose,
         speed=speed,

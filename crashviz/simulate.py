@@ -34,6 +34,7 @@ replays); :meth:`SimResult.to_dict` is the JSON contract of ``crashviz simulate 
 from __future__ import annotations
 
 import functools
+import dataclasses
 import math
 import time
 from collections.abc import Iterable, Mapping
@@ -57,7 +58,7 @@ from crashviz.contact import (
 )
 from crashviz.impact import VehicleState, impact
 from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
-from crashviz.params import CMSParams, SensorParams, SimParams
+from crashviz.params import CMSParams, RunOutParams, SensorParams, SimParams
 from crashviz.runout import Impact, RunOut, WheelSetting, run_out
 from crashviz.sensor import Scan
 from crashviz.systems import SenseInput, SystemSpec
@@ -285,13 +286,16 @@ class SimResult:
         return out
 
     def delta_v_total_vector(self) -> np.ndarray:
-        """(2, 2) vector sum [m/s] of each vehicle's delta-v over all its impacts."""
+        """(2, 2) vector sum [m/s] of each vehicle's delta-v over all its impacts and every
+        persistent-contact impulse of the run-out (every impulse the vehicle exchanged)."""
         total = np.zeros((2, 2))
         if self.impact is not None:
             total += np.asarray(self.impact.delta_v, dtype=float)
         for imp in self.secondary:
             for i, dv in zip(imp.vehicles, imp.delta_v, strict=True):
                 total[i] += dv
+        if self.runout is not None:
+            total += np.asarray(self.runout.persistent_delta_v, dtype=float)
         return total
 
     def delta_v_total(self) -> tuple[float, float]:
@@ -329,12 +333,45 @@ class SimResult:
             },
             "wheels": None if self.wheels is None else [w.describe() for w in self.wheels],
             "at_rest": None if ro is None else list(ro.at_rest),
+            "at_limit": self.at_limit(),
             "min_clearance": None
             if self.clearance is None
             else {"distance": self.clearance[0], "time": self.clearance[1]},
             "events": [e.to_dict() for e in self.events],
-            "rest": [[float(v) for v in row] for row in self.rest],
+            "rest": self.rest_poses(),
         }
+
+    def rest_poses(self) -> list[list[float] | None]:
+        """Per vehicle its rest pose ``[x, y, heading]``, or None for a vehicle that was still
+        moving at the run-out limit (its pose is in :meth:`at_limit`). Without a collision the
+        vehicles' final poses of the simulation (they stop or leave on their own motion)."""
+        ro = self.runout
+        rows = [[float(v) for v in row] for row in self.rest]
+        if ro is None:
+            return list(rows)
+        return [row if ro.at_rest[i] else None for i, row in enumerate(rows)]
+
+    def at_limit(self) -> list[dict[str, Any] | None] | None:
+        """Per vehicle still moving when the run-out hit its limit: ``{"t", "pose", "speed",
+        "yaw_rate"}`` (None for a vehicle at rest; None without a run-out)."""
+        ro = self.runout
+        if ro is None:
+            return None
+        out: list[dict[str, Any] | None] = []
+        for i in range(2):
+            if ro.at_rest[i]:
+                out.append(None)
+                continue
+            v = ro.end_velocity
+            out.append(
+                {
+                    "t": float(ro.t_end),
+                    "pose": [float(a) for a in ro.rest[i]],
+                    "speed": float(ro.end_speed[i]),
+                    "yaw_rate": None if v is None else float(v[i, 2]),
+                }
+            )
+        return out
 
     def delta_v(self) -> tuple[float, float]:
         """|delta-v| [m/s] of both vehicles in the first impact (0, 0 when avoided): what the
@@ -675,16 +712,24 @@ def driver_deceleration(sc: Scenario, i: int, t: float) -> float:
 
 
 def _precrash_wheels(sc: Scenario, braked: BrakedProfile | None, equipped: int | None, i: int,
-                     t: float) -> WheelSetting:  # fmt: skip
+                     t: float, rp: RunOutParams) -> WheelSetting:  # fmt: skip
     """Default wheels of vehicle i from its state at the impact: a system that acted keeps
     braking (it never releases; its full deceleration, or the driver's if harder), a driver who
-    brakes at the impact keeps braking at that deceleration, otherwise the wheels roll."""
+    brakes at the impact keeps braking at that deceleration, otherwise the wheels roll until the
+    driver brakes, ``rp.reaction_time`` after the impact at ``rp.driver_deceleration`` (limited
+    by the road's grip in the tyre model)."""
     driver = driver_deceleration(sc, i, t)
     if equipped == i and braked is not None and braked.full > 0.0:
         return WheelSetting.uniform("braked", max(braked.full, driver))
     if driver > 1e-9:
         return WheelSetting.uniform("braked", driver)
-    return WheelSetting.uniform("rolling")
+    return WheelSetting(
+        ("rolling",) * 4,
+        0.0,
+        then=("braked",) * 4,
+        then_deceleration=float(rp.driver_deceleration),
+        after=float(rp.reaction_time),
+    )
 
 
 def _wheels(
@@ -709,18 +754,25 @@ def wheel_settings(
     out = []
     rp = params.runout
     for i in range(2):
-        setting = _precrash_wheels(sc, braked, equipped, i, t)
+        setting = _precrash_wheels(sc, braked, equipped, i, t, rp)
+        # a braked-wheel deceleration to fall back on: the pre-crash one, else the driver's
+        # post-crash braking of the default
+        fallback = setting.deceleration if setting.deceleration > 0.0 else setting.then_deceleration
         own = None if sc.runout is None else sc.runout[i]
         if own is not None and own.wheels != "pre-crash":
             states = (own.wheels,) * 4 if isinstance(own.wheels, str) else tuple(own.wheels)
-            dec = own.deceleration if own.deceleration is not None else setting.deceleration
+            dec = own.deceleration if own.deceleration is not None else fallback
             setting = WheelSetting(states, float(dec))  # type: ignore[arg-type]
         per_run = rp.wheels1 if i == 0 else rp.wheels2
         dec_run = rp.deceleration1 if i == 0 else rp.deceleration2
         if per_run != "case":
-            setting = WheelSetting.uniform(per_run, setting.deceleration)
+            setting = WheelSetting.uniform(per_run, fallback)
         if dec_run is not None:
-            setting = WheelSetting(setting.states, float(dec_run))
+            setting = dataclasses.replace(
+                setting,
+                deceleration=float(dec_run),
+                then_deceleration=float(dec_run) if setting.then is not None else 0.0,
+            )
         if "braked" in setting.states and setting.deceleration <= 0.0:
             raise ValueError(
                 f"runout.deceleration{i + 1}: braked wheels of vehicle {i + 1} need a "

@@ -96,10 +96,11 @@ def test_locked_vehicle_slides_straight_at_mu_g(v0, heading, mu):
     moving = ro.speed[:, 0] > 1.0
     slope = np.polyfit(ro.t[moving], ro.speed[moving, 0], 1)[0]
     assert -slope == pytest.approx(mu * G, rel=2e-3)
-    # it stops once slower than the rest speed, within a step of the closed form
+    # it stops once slower than the rest speed, within a step of the closed form (the error
+    # control's step, at most the coarse step, far from any contact)
     p = RunOutParams()
     assert ro.rest_time[0] == pytest.approx(
-        (v0 - p.rest_speed) / (mu * G), abs=p.step + 1e-3 * v0 / (mu * G)
+        (v0 - p.rest_speed) / (mu * G), abs=p.coarse_step + 1e-3 * v0 / (mu * G)
     )
 
 

@@ -188,7 +188,13 @@ def _print_summary(r) -> None:
         what = "" if imp.obstacle is None else f" with obstacle {imp.obstacle}"
         dv = " / ".join(f"{ms_to_kmh(math.hypot(*d)):.1f}" for d in imp.delta_v)
         out.write(f"  secondary impact at t = {imp.t:.3f} s: {who}{what}, delta-v {dv} km/h\n")
-    if r.secondary:
+    ro = r.runout
+    if ro is not None and ro.persistent_contacts:
+        dv = " / ".join(f"{ms_to_kmh(math.hypot(*d)):.1f}" for d in ro.persistent_delta_v)
+        out.write(
+            f"  persistent contact: {ro.persistent_contacts} impulses, delta-v {dv} km/h\n"
+        )
+    if r.secondary or (ro is not None and ro.persistent_contacts):
         t1, t2 = r.delta_v_total()
         out.write(f"  total delta-v {ms_to_kmh(t1):.1f} / {ms_to_kmh(t2):.1f} km/h\n")
     at_rest = r.runout.at_rest if r.runout is not None else (True, True)
