@@ -209,16 +209,22 @@ def _parallel(ax, ay, bx, by):
 
 
 @njit(cache=True)
-def _nearest_edge(px, py, Q, tol, out):
+def _nearest_edge(px, py, Q, tol, out, segments=False):
     """Direction of the edge of Q whose line is nearest to p (p inside Q).
 
-    Returns False when a non-parallel edge is as near (within tol): the nearest side is then
-    ambiguous, and picking one would make the result depend on the orientation of the scene.
+    For a convex Q the nearest line is the nearest side; for a non-convex Q pass
+    ``segments=True``: the distances are then to the edges themselves (a notch edge's line can
+    pass near p far from the edge). Returns False when a non-parallel edge is as near (within
+    tol): the nearest side is then ambiguous, and picking one would make the result depend on the
+    orientation of the scene.
     """
     n = Q.shape[0]
     dist = np.empty(n)
     for k in range(n):
         j = (k + 1) % n
+        if segments:
+            dist[k] = _seg_dist(px, py, Q[k, 0], Q[k, 1], Q[j, 0], Q[j, 1])
+            continue
         ex = Q[j, 0] - Q[k, 0]
         ey = Q[j, 1] - Q[k, 1]
         dist[k] = abs(ex * (py - Q[k, 1]) - ey * (px - Q[k, 0])) / math.hypot(ex, ey)
@@ -236,7 +242,8 @@ def _nearest_edge(px, py, Q, tol, out):
 
 @njit(cache=True)
 def _load_ccw(src, dst, rx, ry, n):
-    """Copy a convex polygon src (n, 2) into dst (n, 2) relative to (rx, ry), counter-clockwise."""
+    """Copy a simple polygon src (n, 2) into dst (n, 2) relative to (rx, ry), counter-clockwise
+    (the sign of the shoelace sum is the orbit direction of any simple polygon)."""
     s = 0.0
     for i in range(n):
         j = i + 1 if i + 1 < n else 0
@@ -249,7 +256,11 @@ def _load_ccw(src, dst, rx, ry, n):
 
 @njit(cache=True)
 def _clip(A, B, tol, buf1, buf2):
-    """Sutherland-Hodgman: clip convex CCW A by each edge of convex CCW B.
+    """Sutherland-Hodgman: clip CCW A by each edge of convex CCW B.
+
+    A may be any simple polygon (:func:`contact_polygon` clips a non-convex obstacle by the
+    vehicle): the result then may contain zero-width bridges along B's edges where the overlap
+    falls apart in pieces; they add nothing to its area or first moments.
 
     A vertex within ``tol`` outside an edge counts as inside, so touching outlines give a
     degenerate (zero-area) polygon instead of nothing. Returns (vertex count, buffer holding them).
@@ -485,10 +496,16 @@ def _fallback_centres(A, B, tol, d):
 
 @njit(cache=True)
 def _contact_pair(
-    o1, o2, A, B, buf1, buf2, clean, pts, runs, flags, d, poly_out, cross_out, fout, iout
+    o1, o2, A, B, buf1, buf2, clean, pts, runs, flags, d, poly_out, cross_out, fout, iout, general
 ):
     """The geometric rule for one pair of convex outlines o1 (nA, 2), o2 (nB, 2); see the module
     docstring.
+
+    ``general``: o2 may be any simple polygon (o1 stays convex). The overlap is then o2 clipped
+    by o1 (instead of o1 by o2), its vertex count is not capped at nA + nB (poly_out and
+    cross_out need the work buffers' rows), and the "contained" rule asks whether o1 lies inside
+    o2 by area and takes o2's nearest edge, not edge line. With ``general`` False the arithmetic
+    is the convex rule's, operation for operation.
 
     A (nA, 2) and B (nB, 2) are work arrays for the CCW copies; buf1, buf2, clean, pts (R, 2),
     runs (R, 3) and flags (R, 2) are work buffers with R >= _buf_size(nA, nB) rows (exactly _BUF
@@ -501,12 +518,15 @@ def _contact_pair(
     # Work relative to a point symmetric in the two outlines: precision does not depend on where
     # the scene is, and swapping the outlines does not change the reference.
     rx, ry, tol = _prepare(o1, o2, A, B)
-    maxv = A.shape[0] + B.shape[0]
+    maxv = clean.shape[0] if general else A.shape[0] + B.shape[0]
+    # the clip polygon must be convex: o1 (a vehicle) in the general case
+    S = B if general else A
+    C = A if general else B
 
     # The overlap comes from exact clipping (inside means not outside at all), so the tolerance
     # never enlarges it; only when that leaves no area does the tolerant clip decide whether the
     # outlines touch and where.
-    n, P = _clip(A, B, 0.0, buf1, buf2)
+    n, P = _clip(S, C, 0.0, buf1, buf2)
     k = _dedupe(P, n, clean, tol)
     area = 0.0
     cx = 0.0
@@ -519,10 +539,25 @@ def _contact_pair(
         perim += math.hypot(clean[j, 0] - clean[i, 0], clean[j, 1] - clean[i, 1])
     degenerate = k < 3 or area <= tol * perim
     if degenerate:
-        n, P = _clip(A, B, tol, buf1, buf2)
+        if general and not _touching(A, B, tol):
+            # clipping a non-convex polygon leaves bridges along A's edges even when nothing
+            # overlaps: whether they touch is the edge test's (overlap_polygon's) answer
+            return
+        n, P = _clip(S, C, tol, buf1, buf2)
         if n == 0:
             return
         k = _dedupe(P, n, clean, tol)
+        if general:
+            # the contact set: the clipped vertices on B's boundary (bridge vertices are not)
+            kk = 0
+            for i in range(k):
+                if _boundary_dist(clean[i, 0], clean[i, 1], B) <= tol:
+                    clean[kk, 0] = clean[i, 0]
+                    clean[kk, 1] = clean[i, 1]
+                    kk += 1
+            k = kk
+            if k == 0:
+                return
     iout[0] = 1
 
     if degenerate:
@@ -729,8 +764,8 @@ def _contact_pair(
         if _inside_all(B, A, tol):
             if _nearest_edge(cx, cy, A, tol, d):
                 case = _CONTAINED
-        elif _inside_all(A, B, tol):
-            if _nearest_edge(cx, cy, B, tol, d):
+        elif _covered(A, area, tol) if general else _inside_all(A, B, tol):
+            if _nearest_edge(cx, cy, B, tol, d, general):
                 case = _CONTAINED
     if case < 0 and _polygon_axis(clean, k, cx, cy, d):
         case = _OVERLAP_AXIS
@@ -750,8 +785,29 @@ def _contact_pair(
 
 
 @njit(cache=True)
+def _covered(A, area, tol):
+    """Whether convex CCW A lies inside the other polygon, from the overlap area ``area``: the
+    overlap is then A itself (to the rule's tolerance, tol times A's perimeter). For a
+    non-convex polygon corners inside do not imply the whole (a notch can cut through A)."""
+    n = A.shape[0]
+    a, _, _ = _area_centroid(A, n)
+    perim = 0.0
+    for i in range(n):
+        j = (i + 1) % n
+        perim += math.hypot(A[j, 0] - A[i, 0], A[j, 1] - A[i, 1])
+    return area >= a - tol * perim
+
+
+@njit(cache=True)
 def _contact_kernel(o1, o2, poly, cross, fout, iout):
     """The rule for a batch: o1 (B, nA, 2), o2 (B, nB, 2); poly, cross (B, >= nA + nB, 2)."""
+    _contact_rows(o1, o2, poly, cross, fout, iout, False)
+
+
+@njit(cache=True)
+def _contact_rows(o1, o2, poly, cross, fout, iout, general):
+    """:func:`_contact_kernel` with :func:`_contact_pair`'s ``general`` flag (then poly and
+    cross need _buf_size(nA, nB) rows)."""
     na = o1.shape[1]
     nb = o2.shape[1]
     A = np.empty((na, 2))
@@ -781,6 +837,7 @@ def _contact_kernel(o1, o2, poly, cross, fout, iout):
             cross[b],
             fout[b],
             iout[b],
+            general,
         )
 
 
@@ -866,6 +923,144 @@ def _separated(P, Q, tol):
         if far:
             return True
     return False
+
+
+@njit(cache=True)
+def is_convex(P):
+    """True when polygon ``P`` (n, 2), n >= 3, is convex with positive area and no repeated
+    corner (either orbit direction): the test :func:`geometric_contact` validates outlines with.
+    Callable from other ``@njit`` code."""
+    n = P.shape[0]
+    if n < 3:
+        return False
+    _, reason = _check_outlines(np.ascontiguousarray(P).reshape((1, n, 2)))
+    return reason == 0
+
+
+@njit(cache=True)
+def _inside_polygon(px, py, Q):
+    """Whether p lies inside polygon Q (n, 2) of either orientation (crossing number; a point on
+    the boundary may go either way: callers test the boundary with a tolerance first)."""
+    n = Q.shape[0]
+    inside = False
+    j = n - 1
+    for i in range(n):
+        yi = Q[i, 1]
+        yj = Q[j, 1]
+        if (yi > py) != (yj > py):
+            x = Q[i, 0] + (py - yi) * (Q[j, 0] - Q[i, 0]) / (yj - yi)
+            if px < x:
+                inside = not inside
+        j = i
+    return inside
+
+
+@njit(cache=True)
+def _segments_within(ax, ay, bx, by, cx, cy, dx, dy, tol):
+    """Whether segments ab and cd come within tol of each other (crossing or near)."""
+    o1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    o2 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
+    o3 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
+    o4 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
+    if ((o1 > 0.0 and o2 < 0.0) or (o1 < 0.0 and o2 > 0.0)) and (
+        (o3 > 0.0 and o4 < 0.0) or (o3 < 0.0 and o4 > 0.0)
+    ):
+        return True
+    return (
+        _seg_dist(ax, ay, cx, cy, dx, dy) <= tol
+        or _seg_dist(bx, by, cx, cy, dx, dy) <= tol
+        or _seg_dist(cx, cy, ax, ay, bx, by) <= tol
+        or _seg_dist(dx, dy, ax, ay, bx, by) <= tol
+    )
+
+
+@njit(cache=True)
+def _overlap_general(o1, o2):
+    """Overlap-or-touch of convex o1 and any simple polygon o2 (:func:`_touching`) on the copies
+    and with the tolerance of :func:`overlap_convex`."""
+    A = np.empty((o1.shape[0], 2))
+    B = np.empty((o2.shape[0], 2))
+    _, _, tol = _prepare(o1, o2, A, B)
+    return _touching(A, B, tol)
+
+
+@njit(cache=True)
+def _touching(A, B, tol):
+    """Whether polygons A and B (any simple ones) overlap or come within tol: some edge of one
+    comes within tol of an edge of the other, or one lies inside the other (then so does its
+    first corner)."""
+    na = A.shape[0]
+    nb = B.shape[0]
+    for k in range(na):
+        k2 = k + 1 if k + 1 < na else 0
+        for i in range(nb):
+            i2 = i + 1 if i + 1 < nb else 0
+            if _segments_within(
+                A[k, 0], A[k, 1], A[k2, 0], A[k2, 1], B[i, 0], B[i, 1], B[i2, 0], B[i2, 1], tol
+            ):
+                return True
+    return _inside_polygon(A[0, 0], A[0, 1], B) or _inside_polygon(B[0, 0], B[0, 1], A)
+
+
+@njit(cache=True)
+def overlap_polygon(A, P):
+    """True when convex ``A`` (nA, 2) (a vehicle outline) and simple polygon ``P`` (nP, 2) [m],
+    convex or not, either orbit direction, overlap or touch. Callable from other ``@njit`` code.
+
+    A convex P (:func:`is_convex`) goes through :func:`overlap_convex`, so the answer is the
+    same. Otherwise: some edge pair crosses or comes within the rule's tolerance (``REL_TOL``
+    times the longest edge), or one polygon lies inside the other. The two tolerance conventions
+    differ only for outlines a few nanometres apart (the separating-axis test on edge normals
+    only counts a corner-to-corner gap up to about 1.4 tol as touching). Input is not validated.
+    """
+    if is_convex(P):
+        return overlap_convex(A, P)
+    return _overlap_general(A, P)
+
+
+@njit(cache=True)
+def _contact_general(A, P, fout, iout):
+    """:func:`contact_polygon`'s rule for any simple P (no convexity dispatch)."""
+    na = A.shape[0]
+    nb = P.shape[0]
+    rows = _buf_size(na, nb)
+    poly = np.empty((1, rows, 2))
+    cross = np.empty((1, rows, 2))
+    fo = np.empty((1, 4))
+    io = np.empty((1, 4), dtype=np.int64)
+    _contact_rows(
+        np.ascontiguousarray(A).reshape((1, na, 2)),
+        np.ascontiguousarray(P).reshape((1, nb, 2)),
+        poly,
+        cross,
+        fo,
+        io,
+        True,
+    )
+    for k in range(4):
+        fout[k] = fo[0, k]
+        iout[k] = io[0, k]
+
+
+@njit(cache=True)
+def contact_polygon(A, P, fout, iout):
+    """The geometric rule for convex ``A`` (nA, 2) (a vehicle outline) against simple polygon
+    ``P`` (nP, 2) [m], convex or not, either orbit direction. Callable from other ``@njit`` code;
+    same output layout as :func:`contact_convex`: ``fout[0:4] = [poi_x, poi_y, angle, area]``,
+    ``iout[0:4] = [contact, case, n_poly, n_cross]`` (``case`` indexes :data:`CASE_NAMES`).
+
+    A convex P (:func:`is_convex`) goes through :func:`contact_convex`: bit-identical results.
+    Otherwise the overlap is P clipped by the convex A (Sutherland-Hodgman; where the overlap
+    falls apart in pieces the clipped polygon joins them by zero-width bridges along A's edges,
+    which change neither area nor centroid); POI = its centroid; the plane comes from the
+    crossings of the two outlines by the same rules as for convex pairs (the bridge ends are
+    crossings, so two prongs of a U give two or more). ``n_poly`` may exceed nA + nP.
+    Input is not validated. Allocates its workspace on every call.
+    """
+    if is_convex(P):
+        contact_convex(A, P, fout, iout)
+    else:
+        _contact_general(A, P, fout, iout)
 
 
 # --------------------------------------------------------------------------------------------
