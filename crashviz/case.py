@@ -461,12 +461,23 @@ def _finite_walk(obj: Any, path: str, out: list[Problem]) -> None:
 
 
 def _polygon_problems(points: list[tuple[float, float]], path: str, out: list[Problem]) -> None:
-    if len(points) < 3:
-        out.append(Problem(path, f"a polygon needs >= 3 points, got {len(points)}"))
+    """A simple polygon, convex or not (an L-shaped building is fine): >= 3 distinct vertices,
+    no self-intersection, positive area."""
+    distinct = len({(float(x), float(y)) for x, y in points})
+    if distinct < 3:
+        out.append(Problem(path, f"a polygon needs >= 3 distinct vertices, got {distinct}"))
         return
     poly = shapely.Polygon(points)
-    if not poly.is_valid:
-        out.append(Problem(path, f"must be a simple polygon ({shapely.is_valid_reason(poly)})"))
+    if poly.convex_hull.area <= 0.0:
+        out.append(Problem(path, "must have a positive area (the vertices lie on one line)"))
+    elif not poly.is_valid:
+        reason = shapely.is_valid_reason(poly)
+        if "Self-intersection" in reason:
+            at = reason[reason.find("[") + 1 : reason.find("]")].split()
+            where = f" (edges meet at ({', '.join(at)}))" if len(at) == 2 else ""
+            out.append(Problem(path, f"self-intersecting{where}"))
+        else:
+            out.append(Problem(path, f"must be a simple polygon ({reason})"))
     elif poly.area <= 0.0:
         out.append(Problem(path, "must have a positive area"))
 

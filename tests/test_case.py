@@ -296,3 +296,54 @@ def test_library_comparison_tolerates_last_digit_noise_and_nothing_else():
     assert not same_file(name, text, text.replace('rule = "manual"', 'rule = "geometric"'))
     assert not same_file(name, text, text.replace("# Synthetic", "# synthetic", 1))
     assert not same_file("README.md", "a 0.77", "a 0.7700000000001")
+
+
+def _with_occluder(tmp_path: Path, polygon, index: int = 0) -> Path:
+    """The obstructed library case with occluder ``index`` replaced by ``polygon``."""
+    from crashviz.case import toml_dumps
+
+    d = msgspec.to_builtins(
+        load_case(library_dir() / "15_scp_farside_obstructed_slide_manual.toml")
+    )
+    assert len(d["occluders"]) > index
+    d["occluders"][index]["polygon"] = [list(map(float, p)) for p in polygon]
+    f = tmp_path / "x.toml"
+    f.write_text(toml_dumps(d))
+    return f
+
+
+@pytest.mark.parametrize("orbit", [1, -1])
+def test_non_convex_occluders_validate(tmp_path, orbit):
+    """An L- or U-shaped building is a simple polygon: accepted (the run-out and the sensor
+    handle non-convex occluders), in either orbit direction."""
+    ell = [[-40, 30], [-30, 30], [-30, 34], [-36, 34], [-36, 40], [-40, 40]][::orbit]
+    u = [[-40, 45], [-31, 45], [-31, 53], [-34, 53], [-34, 48], [-37, 48], [-37, 53], [-40, 53]]
+    for poly in (ell, u[::orbit]):
+        f = _with_occluder(tmp_path, poly)
+        assert validate_file(f) == []
+        assert not shapely.Polygon(poly).equals(shapely.Polygon(poly).convex_hull)
+
+
+@pytest.mark.parametrize(
+    ("polygon", "message"),
+    [
+        (
+            [[-20, 20], [-18, 22], [-18, 20], [-20, 22]],
+            "self-intersecting (edges meet at (-19, 21))",
+        ),
+        # a figure eight whose loops share a vertex
+        (
+            [[0, 0], [2, 0], [1, 1], [2, 2], [0, 2], [1, 1]],
+            "self-intersecting (edges meet at (1, 1))",
+        ),
+        ([[0, 0], [1, 0], [0, 0], [1, 0]], "a polygon needs >= 3 distinct vertices, got 2"),
+        ([[0, 0], [1, 0], [1, 0], [1, 0], [0, 0]], "a polygon needs >= 3 distinct vertices, got 2"),
+        ([[0, 0], [1, 0], [2, 0]], "must have a positive area (the vertices lie on one line)"),
+    ],
+)
+def test_bad_occluders_are_refused_naming_file_and_field(tmp_path, polygon, message):
+    f = _with_occluder(tmp_path, polygon, index=1)
+    assert validate_file(f) == [f"{f}: occluders[1].polygon: {message}"]
+    r = _cli("validate", str(f))
+    assert r.returncode == 2
+    assert r.stdout.splitlines() == [f"{f}: occluders[1].polygon: {message}"]

@@ -203,12 +203,12 @@ def corpus() -> dict[str, tuple[list[str], str]]:
     )
     add(
         "occluder_two_points.toml",
-        "occluders[0].polygon: a polygon needs >= 3 points, got 2",
+        "occluders[0].polygon: a polygon needs >= 3 distinct vertices, got 2",
         edit(b, lambda d: d["occluders"][0].__setitem__("polygon", [[0.0, 0.0], [1.0, 0.0]])),
     )
     add(
         "occluder_bow_tie.toml",
-        "occluders[0].polygon: must be a simple polygon",
+        "occluders[0].polygon: self-intersecting",
         edit(
             b,
             lambda d: d["occluders"][0].__setitem__(
