@@ -139,3 +139,107 @@ def test_scan_is_frame_independent_and_deterministic():
         assert np.array_equal(one.hit[0], batch.hit[k])
     again = scan_vehicle(x, y, h, 2.0, [other, occ])
     assert np.array_equal(again.distance, batch.distance)
+
+
+# ---------------------------------------------------------------------------------------------
+# non-convex occluders (an L- or U-shaped building): rays into the notch
+# ---------------------------------------------------------------------------------------------
+
+L_SHAPE = np.array([[0, 0], [10, 0], [10, 4], [4, 4], [4, 10], [0, 10]], dtype=float)
+U_SHAPE = np.array([[0, 0], [9, 0], [9, 8], [6, 8], [6, 3], [3, 3], [3, 8], [0, 8]], dtype=float)
+
+
+def _placed(shape, theta, tx, ty):
+    c, s = math.cos(theta), math.sin(theta)
+    return np.stack(
+        [c * shape[:, 0] - s * shape[:, 1] + tx, s * shape[:, 0] + c * shape[:, 1] + ty], -1
+    )
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.sampled_from(["L", "U"]),
+    st.booleans(),
+    st.floats(-math.pi, math.pi),
+    st.tuples(st.floats(-4, 14), st.floats(-4, 14)),
+    st.floats(-math.pi, math.pi),
+    st.integers(3, 60),
+    st.floats(0.2, 2 * math.pi),
+)
+def test_non_convex_occluder_closest_hit_matches_shapely(shape, flip, theta, at, boresight, n, op):
+    """Origins anywhere outside an L or U (in the notch too), any fan: shapely's nearest point of
+    the ray on the polygon's boundary; a car beside it as a second polygon."""
+    base = (L_SHAPE if shape == "L" else U_SHAPE)[:: -1 if flip else 1]
+    occ = _placed(base, theta, 0.0, 0.0)
+    origin = _placed(np.array([at], dtype=float), theta, 0.0, 0.0)[0]
+    polys = [
+        outline_world(4.5, 1.8, 3.4, *_placed(np.array([[6.5, 6.5]]), theta, 0, 0)[0], 0.3),
+        occ,
+    ]
+    if any(shapely.Polygon(p).buffer(1e-6).contains(shapely.Point(origin)) for p in polys):
+        return
+    params = SensorParams(rays=n, opening_deg=deg(op), range=40.0)
+    scan = cast_rays(origin[None], np.array([boresight]), polys, params)
+    for i, a in enumerate(scan.angle[0]):
+        d_ref, p_ref = _shapely_closest(origin, a, polys, 40.0)
+        if math.isinf(d_ref):
+            assert scan.hit[0, i] == -1
+        else:
+            assert abs(scan.distance[0, i] - d_ref) < 1e-7
+            if scan.hit[0, i] != p_ref:
+                d_other, _ = _shapely_closest(origin, a, [polys[scan.hit[0, i]]], 40.0)
+                assert abs(d_other - d_ref) < 1e-7
+
+
+def test_rays_into_the_notch_of_an_l():
+    """From inside the notch, rays towards the inner corner hit the near walls (not the far
+    outer walls a convex shortcut would report), at the closed-form distances."""
+    origin = np.array([[7.0, 7.0]])
+    params = SensorParams(rays=3, opening_deg=90.0, range=50.0)  # rays at -180, -135, -90 deg
+    scan = cast_rays(origin, np.array([math.radians(-135.0)]), [L_SHAPE], params)
+    # ray at -180 deg hits the wall x = 4 at 3 m; at -135 deg the corner (4, 4); at -90 deg y = 4
+    assert np.allclose(scan.distance[0], [3.0, 3.0 * math.sqrt(2.0), 3.0], atol=1e-12)
+    assert (scan.hit[0] == 0).all()
+    # looking out of the notch (+45 deg) nothing is hit
+    out = cast_rays(origin, np.array([math.radians(45.0)]), [L_SHAPE], params)
+    assert (out.hit[0] == -1).all()
+
+
+def test_batched_detection_with_non_convex_occluders_equals_the_full_scan():
+    """crashviz.batch's detection kernel (the other vehicle seen first by >= 1 ray) against the
+    full scan, with an L and a U as occluders and origins and targets around and inside their
+    notches."""
+    from crashviz.batch import _detect_kernel
+
+    rng = np.random.default_rng(3)
+    occ = [L_SHAPE, U_SHAPE + [20.0, 0.0]]
+    n = 400
+    origin = rng.uniform([-5.0, -5.0], [32.0, 15.0], (n, 2))
+    heading = rng.uniform(-math.pi, math.pi, n)
+    tx, ty = rng.uniform([-5.0, -5.0], [32.0, 15.0], (n, 2)).T
+    other = outline_world(4.5, 1.8, 3.4, tx, ty, rng.uniform(-math.pi, math.pi, n))
+    inside = [
+        any(shapely.Polygon(p).buffer(1e-6).contains(shapely.Point(o)) for p in [*occ, other[k]])
+        for k, o in enumerate(origin)
+    ]
+    keep = ~np.array(inside)
+    origin, heading, other = origin[keep], heading[keep], np.ascontiguousarray(other[keep])
+    params = SensorParams(rays=61, opening_deg=145.0, range=40.0)
+    full = cast_rays(origin, heading, [other, *occ], params).detected(1)[:, 0]
+    offsets = params.ray_offsets()
+    step = (offsets[-1] - offsets[0]) / (len(offsets) - 1)
+    table = np.ascontiguousarray(np.concatenate(occ))
+    det = _detect_kernel(
+        np.ascontiguousarray(origin[None]),
+        np.zeros(1, dtype=np.int64),
+        np.ascontiguousarray((heading + offsets[0])[None]),
+        np.array([step]),
+        np.array([len(offsets)], dtype=np.int64),
+        np.array([40.0]),
+        other,
+        table,
+        np.array([0, len(L_SHAPE)], dtype=np.int64),
+        np.array([len(L_SHAPE), len(U_SHAPE)], dtype=np.int64),
+    )[0]
+    assert np.array_equal(det, full)
+    assert 0.2 < full.mean() < 0.8  # both seen and hidden targets in the sample
