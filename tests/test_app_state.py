@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -979,3 +980,26 @@ def test_facts_call_the_librarys_manual_poi_a_synthetic_perturbation():
     )
     assert load_case(geometric.case_path).collision.contact.rule != "manual"
     assert SYNTHETIC_POI_NOTE not in facts_markdown(geometric)
+
+
+@pytest.mark.parametrize("orbit", [1, -1])
+def test_prism_top_of_a_non_convex_building_stays_in_its_footprint(orbit):
+    """The extruded top of an L or U (drawn by the app) covers the footprint exactly: its
+    triangles' areas add up to the polygon's and none covers the notch (a fan from vertex 0
+    would for the U)."""
+    from crashviz.app.scene import _prism
+
+    ell = np.array([[0, 0], [10, 0], [10, 4], [4, 4], [4, 10], [0, 10]], dtype=float)
+    u = np.array([[0, 0], [9, 0], [9, 8], [6, 8], [6, 3], [3, 3], [3, 8], [0, 8]], dtype=float)
+    for poly in (ell[::orbit], u[::orbit], np.roll(u, 2, axis=0)[::orbit]):
+        v, f = _prism(poly, 4.0)
+        top = [tri for tri in f if (v[tri, 2] == 4.0).all()]
+        assert len(top) == len(poly) - 2
+        foot = shapely.Polygon(poly)
+        total = 0.0
+        for tri in top:
+            t = shapely.Polygon(v[tri, :2])
+            total += t.area
+            assert foot.buffer(1e-9).contains(t)
+        assert total == pytest.approx(foot.area, rel=1e-12)
+        assert len(f) == 2 * len(poly) + len(top)  # the side walls as before

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import shapely
 
 from crashviz.app.carmesh import PART_NAMES, car_vertices, load_car_parts
 from crashviz.app.state import AppState, SensitivityMap
@@ -524,8 +525,8 @@ def _points_of(obj) -> np.ndarray | None:
 
 
 def _prism(poly: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vertical prism over a simple polygon; the top is a fan (fine for the convex and
-    near-convex footprints cases use; side walls are always right)."""
+    """Vertical prism over a simple polygon, convex or not (an L-shaped building): the top is
+    its constrained Delaunay triangulation, which stays inside the footprint."""
     n = len(poly)
     bottom = np.column_stack([poly, np.zeros(n)])
     top = np.column_stack([poly, np.full(n, height)])
@@ -534,8 +535,29 @@ def _prism(poly: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
     for i in range(n):
         j = (i + 1) % n
         faces += [(i, j, n + j), (i, n + j, n + i)]
-    faces += [(n, n + i, n + i + 1) for i in range(1, n - 1)]
+    faces += [tuple(n + k for k in tri) for tri in _triangles(poly)]
     return v, np.asarray(faces, dtype=np.uint32)
+
+
+def _triangles(poly: np.ndarray) -> list[tuple[int, int, int]]:
+    """Triangles (vertex indices) covering a simple polygon (n, 2): shapely's constrained
+    Delaunay triangulation, whose corners are the polygon's own vertices; a fan from vertex 0
+    if the polygon is not valid (a fan covers a convex polygon, not a notch)."""
+    n = len(poly)
+    fan = [(0, i, i + 1) for i in range(1, n - 1)]
+    shape = shapely.Polygon(poly)
+    if n < 3 or not shape.is_valid:
+        return fan
+    index: dict[tuple[float, float], int] = {}
+    for k, (x, y) in enumerate(np.asarray(poly, dtype=float)):
+        index.setdefault((float(x), float(y)), k)
+    out = []
+    for tri in shapely.constrained_delaunay_triangles(shape).geoms:
+        corners = [index.get((float(x), float(y))) for x, y in tri.exterior.coords[:3]]
+        if any(c is None for c in corners):
+            return fan
+        out.append((int(corners[0]), int(corners[1]), int(corners[2])))  # type: ignore[arg-type]
+    return out
 
 
 def _segments3(pts: np.ndarray, z: float, *, closed: bool = False) -> np.ndarray:
