@@ -22,6 +22,12 @@ Python; :func:`contact_convex` and :func:`overlap_convex` are the ``@njit`` entr
 numba code (a post-crash run-out). The batch API stays quadrilateral-only. For two quadrilaterals
 every path gives bit-identical results (same floating-point operations in the same order).
 
+Obstacles need not be convex (an L-shaped building): :func:`contact_polygon` and
+:func:`overlap_polygon` take a convex vehicle outline and any simple polygon. A convex polygon
+goes through the convex functions (bit-identical); otherwise the obstacle is clipped by the
+vehicle (Sutherland-Hodgman clips any subject by a convex clip polygon) and touching is decided
+by edge proximity (see docs/contact.md).
+
 Degenerate configurations (documented in ``docs/contact.md`` and tested in
 ``tests/test_contact.py``) are resolved by the first rule of this list that applies; the rule used
 is reported as ``case``:
