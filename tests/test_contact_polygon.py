@@ -98,7 +98,7 @@ def check_against_shapely(a: np.ndarray, p: np.ndarray, fout, iout, ov) -> bool:
 
 
 @pytest.mark.parametrize("shape", ["L", "U"])
-def test_car_against_non_convex_polygons_matches_shapely(shape):
+def test_car_against_non_convex_polygons_matches_shapely(shape: str) -> None:
     """Random placements of a car over an L or U (random pose of the building, either orbit
     direction, far from the origin): shapely's intersects, area and centroid."""
     rng = np.random.default_rng(23 if shape == "L" else 24)

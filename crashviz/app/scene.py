@@ -535,7 +535,7 @@ def _prism(poly: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
     for i in range(n):
         j = (i + 1) % n
         faces += [(i, j, n + j), (i, n + j, n + i)]
-    faces += [tuple(n + k for k in tri) for tri in _triangles(poly)]
+    faces += [(n + a, n + b, n + c) for a, b, c in _triangles(poly)]
     return v, np.asarray(faces, dtype=np.uint32)
 
 
@@ -553,10 +553,10 @@ def _triangles(poly: np.ndarray) -> list[tuple[int, int, int]]:
         index.setdefault((float(x), float(y)), k)
     out = []
     for tri in shapely.constrained_delaunay_triangles(shape).geoms:
-        corners = [index.get((float(x), float(y))) for x, y in tri.exterior.coords[:3]]
-        if any(c is None for c in corners):
+        corners = [index.get((float(x), float(y)), -1) for x, y in tri.exterior.coords[:3]]
+        if min(corners) < 0:
             return fan
-        out.append((int(corners[0]), int(corners[1]), int(corners[2])))  # type: ignore[arg-type]
+        out.append((corners[0], corners[1], corners[2]))
     return out
 
 
