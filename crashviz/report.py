@@ -35,7 +35,7 @@ from crashviz.study.metrics import (
     sensitivity_points,
 )
 from crashviz.units import ms_to_kmh
-from crashviz.validation import run_validation, validation_summary
+from crashviz.validation import PREDICTION_FRICTION, run_validation, validation_summary
 
 # The paper's results, for side-by-side orientation (its cases are CEDATU accidents, not ours).
 PAPER: dict[str, Any] = {
@@ -840,11 +840,29 @@ def _assumptions(items: Sequence[tuple[str, str]]) -> list[str]:
 
 _VALIDATION_VARIANTS = {
     "barrier": (
-        ("brach_critical", "impulse ratio = published % of Brach's critical ratio"),
+        (
+            "brach_critical",
+            "(a) re-run with the analysts' fitted parameters: impulse ratio = published % of "
+            "Brach's critical ratio",
+        ),
+        (
+            "prediction",
+            f"(b) prediction with crashviz's own friction limit: friction {PREDICTION_FRICTION:g}, "
+            "the published impulse ratio not read",
+        ),
         ("ks_critical", "impulse ratio = published % of the Kudlich-Slibar critical ratio"),
     ),
     "vehicle": (
-        ("critical_ratio", "friction = |published critical impulse ratio| (sliding)"),
+        (
+            "critical_ratio",
+            "(a) re-run with the analysts' fitted parameters: friction = |published critical "
+            "impulse ratio| (sliding)",
+        ),
+        (
+            "prediction",
+            f"(b) prediction with crashviz's own friction limit: friction {PREDICTION_FRICTION:g}, "
+            "the published impulse ratio not read",
+        ),
         ("full", "full impact (Kudlich-Slibar)"),
         ("geometric_full", "geometric POI/plane on the undeformed outlines, full impact"),
         ("geometric_critical_ratio", "geometric POI/plane, Brach's critical ratio there"),

@@ -23,7 +23,10 @@ from crashviz import units
 from crashviz.cli import main
 from crashviz.errors import InputError
 from crashviz.impact import impact
+from crashviz.openscenario import IMPORT_DEFAULTS
 from crashviz.validation import (
+    PREDICTION_FRICTION,
+    ROWS,
     _barrier_states,
     _from_sae,
     _geometric,
@@ -501,6 +504,144 @@ def test_geometric_rule_without_overlap_says_so(data):
 
 
 # --------------------------------------------------------------------------------------------
+# The two rows: re-run with the analysts' fit, prediction with crashviz's friction limit
+# --------------------------------------------------------------------------------------------
+
+
+def _refitted(data, factor):
+    """The data with every published impulse ratio (barrier mu %, vehicle critical ratio) scaled
+    by ``factor``; nothing else changed."""
+    barrier = tuple(
+        dataclasses.replace(
+            t,
+            impulse_ratio=t.impulse_ratio * factor,
+            published={
+                **t.published,
+                "impulse_ratio_pct": t.published["impulse_ratio_pct"] * factor,
+            },
+        )
+        for t in data.barrier
+    )
+    vehicle_tests = tuple(
+        dataclasses.replace(t, critical_impulse_ratio=t.critical_impulse_ratio * factor)
+        for t in data.vehicle_tests
+    )
+    return dataclasses.replace(data, barrier=barrier, vehicle_tests=vehicle_tests)
+
+
+def test_the_prediction_does_not_read_the_published_impulse_ratio(data, rows):
+    # a law: whatever impulse ratio the analysts published, the prediction row is the same; the
+    # rows that use it (the re-run, and ks_critical, which is mu % of crashviz's own critical
+    # ratio) move with it
+    for factor in (0.6, 0.8):  # below 1: every ks_critical run slides, so each must move
+        other = run_validation(_refitted(data, factor))
+        s, so = validation_summary(rows), validation_summary(other)
+        for r, o in zip(rows, other, strict=True):
+            assert o["crashviz"]["prediction"] == r["crashviz"]["prediction"]
+            assert o["deviation"]["prediction"] == r["deviation"]["prediction"]
+        assert so["prediction"] == s["prediction"]
+        for kind in ("barrier", "vehicle"):
+            assert so["rerun"][kind]["delta_v_kmh"] != s["rerun"][kind]["delta_v_kmh"]
+        moved = [
+            o["crashviz"]["ks_critical"]["delta_v_m_s"]
+            != r["crashviz"]["ks_critical"]["delta_v_m_s"]
+            for r, o in zip(rows, other, strict=True)
+            if r["kind"] == "barrier"
+        ]
+        assert all(moved)
+
+
+def test_the_prediction_is_crashvizs_model_at_the_stated_friction(data):
+    m, inertia = data.barrier_mass, data.barrier_yaw_inertia
+    assert PREDICTION_FRICTION == IMPORT_DEFAULTS["friction"]  # crashviz's default, not a new one
+    for mu in (0.3, PREDICTION_FRICTION, 2.5, math.inf):
+        rows = run_validation(data, friction=mu)
+        for t, r in zip(data.barrier, rows, strict=False):
+            c = r["crashviz"]["prediction"]
+            car, wall, poi, plane = _barrier_states(t, m, inertia)
+            res = impact(
+                car, wall, poi=poi, contact_plane_angle=plane, restitution=t.restitution,
+                friction=mu,
+            )  # fmt: skip
+            np.testing.assert_allclose(c["delta_v_vector_m_s"], res.delta_v[0], rtol=1e-12)
+            assert c["friction"] == (None if mu == math.inf else mu)
+            # the friction limit binds exactly where the full impact needs more than mu
+            assert c["sliding"] == (c["critical_ratio_ks"] > mu)
+            if c["sliding"]:
+                assert abs(c["impulse_ratio"]) == pytest.approx(mu, rel=1e-9)
+        for t, r in zip(data.vehicle_tests, rows[len(data.barrier) :], strict=True):
+            v1, v2, poi, plane = _vehicle_states(t)
+            res = impact(
+                v1, v2, poi=poi, contact_plane_angle=plane, restitution=t.restitution, friction=mu
+            )
+            for i in range(2):
+                got = r["crashviz"]["prediction"]["vehicles"][i]["delta_v_m_s"]
+                assert got == pytest.approx(res.delta_v_abs[i], rel=1e-12)
+            if mu == math.inf:
+                assert r["crashviz"]["prediction"] == r["crashviz"]["full"]
+    # no other variant depends on the stated friction
+    a, b = run_validation(data, friction=0.3), run_validation(data, friction=math.inf)
+    for ra, rb in zip(a, b, strict=True):
+        assert {k: v for k, v in ra["crashviz"].items() if k != "prediction"} == {
+            k: v for k, v in rb["crashviz"].items() if k != "prediction"
+        }
+    with pytest.raises(InputError, match="friction"):
+        run_validation(data, friction=-0.1)
+    with pytest.raises(InputError, match="friction"):
+        run_validation(data, friction=math.nan)
+
+
+def test_the_two_rows_summarise_their_per_test_deviations(rows):
+    s = validation_summary(rows)
+    assert s["prediction"]["friction"] == PREDICTION_FRICTION
+    for key in ("rerun", "prediction"):
+        b = s[key]
+        assert b["label"] == ROWS[key]["label"] and b["from_publication"] and b["from_crashviz"]
+        for kind, n in (("barrier", 21), ("vehicle", 8)):
+            variant = ROWS[key]["variants"][kind]
+            assert b[kind]["variant"] == variant
+            if kind == "barrier":
+                per = [r["deviation"][variant] for r in rows if r["kind"] == kind]
+            else:
+                per = [
+                    v
+                    for r in rows
+                    if r["kind"] == kind
+                    for v in r["deviation"][variant]["vehicles"]
+                ]
+            for q in ("delta_v_kmh", "delta_v_m_s", "yaw_rate_change_deg_s"):
+                a = np.abs([d[q] for d in per])
+                assert b[kind][q] == {
+                    "n": n,
+                    "mean_abs": pytest.approx(a.mean()),
+                    "max_abs": pytest.approx(a.max()),
+                }
+            # the same deviations in both units
+            assert b[kind]["delta_v_m_s"]["max_abs"] * 3.6 == pytest.approx(
+                b[kind]["delta_v_kmh"]["max_abs"]
+            )
+    # the prediction's inputs say what it does not read, and it is not the re-run
+    assert "impulse ratio" in " ".join(s["prediction"]["not_used"])
+    assert not any("impulse ratio" in x for x in s["prediction"]["from_publication"])
+    assert any("impulse ratio" in x for x in s["rerun"]["from_publication"])
+
+
+def test_the_text_leads_the_summary_with_both_rows(capsys):
+    assert main(["validation", "--friction", "0.3"]) == 0
+    out = capsys.readouterr().out
+    summary = out[out.index("(a) re-run with the analysts' fitted parameters") :]
+    assert "(b) prediction with crashviz's own friction limit (friction 0.3)" in summary
+    assert summary.index("(b)") < summary.index("Summary: mean / max")
+    s = validation_summary(run_validation(friction=0.3))
+    dv = s["prediction"]["barrier"]["delta_v_kmh"]
+    assert f"dv {dv['mean_abs']:.1f} / {dv['max_abs']:.1f} km/h" in summary
+    assert main(["validation", "--friction", "inf"]) == 0
+    assert "(friction no limit)" in capsys.readouterr().out
+    assert main(["validation", "--friction", "-1"]) == 2
+    assert "--friction -1: must be >= 0" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------
 # Contracts: JSON and CLI
 # --------------------------------------------------------------------------------------------
 
@@ -522,19 +663,23 @@ def test_json_contract(rows):
     for r in rows:
         assert set(r) == ROW_KEYS
         if r["kind"] == "barrier":
-            assert set(r["crashviz"]) == {"ks_critical", "brach_critical"}
+            assert set(r["crashviz"]) == {"ks_critical", "brach_critical", "prediction"}
             for c in r["crashviz"].values():
                 assert BARRIER_RESULT <= set(c)
             assert {"delta_v_kmh", "delta_v_hypot_kmh", "yaw_rate_change_deg_s"} <= set(
                 r["published"]
             )
-            assert set(r["deviation"]) == {"ks_critical", "brach_critical"}
+            assert set(r["deviation"]) == {"ks_critical", "brach_critical", "prediction"}
             assert (
                 "mass_properties" in r["inputs"] and "Ford Fusion" in r["inputs"]["mass_properties"]
             )
         else:
-            assert set(r["crashviz"]) == {"full", "critical_ratio", "geometric"}
-            for c in (r["crashviz"]["full"], r["crashviz"]["critical_ratio"]):
+            assert set(r["crashviz"]) == {"full", "critical_ratio", "geometric", "prediction"}
+            for c in (
+                r["crashviz"]["full"],
+                r["crashviz"]["critical_ratio"],
+                r["crashviz"]["prediction"],
+            ):
                 assert all(VEHICLE_VALUES <= set(v) for v in c["vehicles"])
             assert {"poi_distance_m", "plane_angle_difference_deg", "geometric_full"} <= set(
                 r["deviation"]
@@ -544,7 +689,7 @@ def test_json_contract(rows):
 
 def test_summary_aggregates_the_rows(rows):
     s = validation_summary(rows)
-    assert set(s) == {"barrier", "vehicle", "geometric_poi"}
+    assert set(s) == {"barrier", "vehicle", "geometric_poi", "rerun", "prediction"}
     devs = [r["deviation"]["brach_critical"]["delta_v_kmh"] for r in rows if r["kind"] == "barrier"]
     q = s["barrier"]["brach_critical"]["delta_v_kmh"]
     assert q["n"] == 21
@@ -560,6 +705,9 @@ def test_cli_prints_the_table_and_json(capsys):
     assert main(["validation", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert len(rows) == 25 and {r["test"] for r in rows} == IIHS | NHTSA
+    assert main(["validation", "--json-summary"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary == json.loads(json.dumps(validation_summary(rows)))
 
 
 def test_the_docs_tables_are_the_commands_output(rows):
@@ -569,3 +717,18 @@ def test_the_docs_tables_are_the_commands_output(rows):
     begin, end = "<!-- validation-tables:begin -->\n", "\n<!-- validation-tables:end -->"
     block = text[text.index(begin) + len(begin) : text.index(end)]
     assert block == markdown_tables(rows)
+
+
+def test_the_docs_numbers_of_the_two_rows_are_the_commands(rows):
+    # the typed table of docs/validation.md's "two rows" section: every number as printed
+    text = (Path(__file__).resolve().parents[1] / "docs" / "validation.md").read_text()
+    section = text[text.index("## The two rows") : text.index("## The tests and what")]
+    s = validation_summary(rows)
+    for key, label in (("rerun", "(a) re-run"), ("prediction", "(b) prediction")):
+        line = next(x for x in section.splitlines() if x.startswith(f"| {label}"))
+        for kind in ("barrier", "vehicle"):
+            kmh, ms = s[key][kind]["delta_v_kmh"], s[key][kind]["delta_v_m_s"]
+            assert (
+                f"{kmh['mean_abs']:.1f} / {kmh['max_abs']:.1f} km/h = "
+                f"{ms['mean_abs']:.2f} / {ms['max_abs']:.2f} m/s"
+            ) in line

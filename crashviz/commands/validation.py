@@ -3,13 +3,22 @@
 21 IIHS small-overlap barrier tests with measured delta-v and yaw-rate change (Beauchamp et al.,
 SAE 2019-01-0418) and four NHTSA oblique vehicle-to-vehicle tests with the analysts' published
 impact-mechanics results (Rose, Fenton, Beauchamp, SAE 2006-01-0908), both as transcribed in the
-public repository joe-cormier/pycrash. Each test is run with the published parameters; the
-output lists per test the published numbers, crashviz's and the deviations, then the mean and
-max absolute deviations. docs/validation.md explains the set-up and what the differences mean.
+public repository joe-cormier/pycrash. The output lists per test the published numbers,
+crashviz's and the deviations, then the mean and max absolute deviations of two rows:
+
+(a) re-run with the analysts' fitted parameters: restitution and impulse ratio as published
+    (fitted by the analysts to the outcome), a consistency check, not a prediction;
+(b) prediction with crashviz's own friction limit: geometry, speeds, masses and restitution as
+    published, the impulse ratio from crashviz's friction model with the inter-vehicle friction
+    --friction (default 0.5); the published impulse ratio is not read.
+
+docs/validation.md explains the set-up and what the differences mean.
 
 --markdown prints the deviation tables of docs/validation.md. --json prints the list of rows
-instead: {"test", "kind": "barrier" or "vehicle", "title",
-"source", "inputs", "published", "crashviz", "deviation"}, key names carrying their unit.
+instead: {"test", "kind": "barrier" or "vehicle", "title", "source", "inputs", "published",
+"crashviz", "deviation"}, key names carrying their unit; row (b) is the variant "prediction".
+--json-summary prints the summary (mean / max deviations, the two rows under "rerun" and
+"prediction").
 """
 
 from __future__ import annotations
@@ -35,6 +44,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="print the deviation tables of docs/validation.md (Markdown) instead",
     )
+    out.add_argument(
+        "--json-summary",
+        action="store_true",
+        help="print the summary (mean / max deviations, rows 'rerun' and 'prediction') as JSON",
+    )
+    p.add_argument(
+        "--friction",
+        type=float,
+        default=None,
+        metavar="MU",
+        help="inter-vehicle friction of the prediction row (>= 0, inf = no limit; default 0.5)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,19 +64,26 @@ def run(args: argparse.Namespace) -> int:
     from crashviz.cli import UsageError, one_line
     from crashviz.errors import InputError
     from crashviz.validation import (
+        PREDICTION_FRICTION,
         format_table,
         markdown_tables,
         run_validation,
         validation_summary,
     )
 
+    friction = PREDICTION_FRICTION if args.friction is None else args.friction
+    if not friction >= 0.0:
+        raise UsageError(f"--friction {args.friction:g}: must be >= 0 (inf = no limit)")
     try:
-        rows = run_validation()
+        rows = run_validation(friction=friction)
     except InputError as exc:
         raise UsageError(one_line(exc.messages)) from exc
     if args.json:
         print(json.dumps(rows, indent=2, allow_nan=False))
         return 0
     summary = validation_summary(rows)
+    if args.json_summary:
+        print(json.dumps(summary, indent=2, allow_nan=False))
+        return 0
     print(markdown_tables(rows, summary) if args.markdown else format_table(rows, summary))
     return 0

@@ -45,6 +45,18 @@ origin, the published normal, restitution = COR; variants ``"full"`` (no frictio
 geometric rule (:func:`crashviz.contact.geometric_contact`) on the two outline rectangles at that
 configuration, its POI and plane next to the analysts' and the delta-v they give.
 
+The two rows that say how good the model is (:data:`ROWS`, the first lines of the summary):
+
+- ``"rerun"``, the re-run with the analysts' fitted parameters: barrier ``"brach_critical"``,
+  vehicle ``"critical_ratio"``. Restitution and impulse ratio are the published ones, which the
+  analysts fitted to the outcome, so it is a consistency check of the model, not a prediction.
+- ``"prediction"``, crashviz's own friction limit: every test with the published geometry,
+  speeds, masses and restitution, but instead of the published impulse ratio (barrier ``mu %``,
+  vehicle critical impulse ratio) the inter-vehicle friction ``friction`` (default
+  :data:`PREDICTION_FRICTION`) in crashviz's model: the full Kudlich-Slibar impact where it does
+  not need more than that friction, the sliding branch where it does. The published impulse
+  ratio is not read.
+
 Public API: :func:`run_validation` (the rows), :func:`validation_summary` (mean / max absolute
 deviations), :func:`load_crash_tests` (the data, in SI), :func:`format_table` (the text of
 ``crashviz validation``).
@@ -68,6 +80,8 @@ from crashviz.units import FT, INCH, LB, MPH, SLUG_FT2, deg, ms_to_kmh, ms_to_mp
 from crashviz.vehicle import outline_world
 
 __all__ = [
+    "PREDICTION_FRICTION",
+    "ROWS",
     "BarrierTest",
     "CrashTests",
     "Source",
@@ -84,6 +98,48 @@ __all__ = [
 ]
 
 DATA_FILE = "crash_tests.toml"
+
+PREDICTION_FRICTION = 0.5
+"""Inter-vehicle friction of the ``prediction`` row by default: the value crashviz uses where a
+file states none (``crashviz.openscenario.IMPORT_DEFAULTS``, the example case of docs/cases.md).
+``crashviz validation --friction MU`` states another one."""
+
+ROWS: dict[str, dict[str, Any]] = {
+    "rerun": {
+        "label": "re-run with the analysts' fitted parameters",
+        "variants": {"barrier": "brach_critical", "vehicle": "critical_ratio"},
+        "from_publication": [
+            "impact speeds",
+            "impact geometry (barrier: d1, phi, gamma; vehicle: impact centres, headings, normal)",
+            "masses and yaw inertias (barrier: the Ford Fusion's for every test)",
+            "restitution (COR, fitted by the analysts)",
+            "impulse ratio (barrier: mu % of Brach's critical ratio; vehicle: the published "
+            "critical impulse ratio as friction), fitted by the analysts",
+        ],
+        "from_crashviz": ["the impact model (its sliding branch is Brach's model)"],
+        "means": "a consistency check: crashviz reproduces the analysts' fit, not a prediction",
+    },
+    "prediction": {
+        "label": "prediction with crashviz's own friction limit",
+        "variants": {"barrier": "prediction", "vehicle": "prediction"},
+        "from_publication": [
+            "impact speeds",
+            "impact geometry (barrier: d1, phi, gamma; vehicle: impact centres, headings, normal)",
+            "masses and yaw inertias (barrier: the Ford Fusion's for every test)",
+            "restitution (COR, fitted by the analysts)",
+        ],
+        "from_crashviz": [
+            f"the inter-vehicle friction (stated: 'friction', default {PREDICTION_FRICTION:g})",
+            "the friction limit of crashviz's model: the full Kudlich-Slibar impact where its "
+            "|T|/N stays within that friction, the sliding branch (|T| = friction N) where not",
+        ],
+        "not_used": ["the published impulse ratio (barrier mu %, vehicle critical impulse ratio)"],
+        "means": "the published impulse ratio replaced by crashviz's friction model; geometry and "
+        "restitution are still the analysts' fitted ones",
+    },
+}
+"""The two headline rows of the validation: label, the variant that is the row per test kind,
+and which inputs come from the publication and which from crashviz."""
 
 # Published unit of a key, by suffix, and its SI factor (longest suffix first: "_deg_s" before
 # "_deg"). The one table of the conversion.
@@ -540,7 +596,7 @@ def _barrier_result(res: ImpactResult, friction: float, ks: float, brach: float)
     dw = res.delta_omega[0]
     t, n = res.impulse_tn
     return {
-        "friction": friction,
+        "friction": friction if math.isfinite(friction) else None,
         "sliding": res.sliding,
         "impulse_ratio": t / n,
         "critical_ratio_ks": ks,
@@ -555,7 +611,7 @@ def _barrier_result(res: ImpactResult, friction: float, ks: float, brach: float)
     }
 
 
-def _barrier_row(t: BarrierTest, data: CrashTests) -> dict:
+def _barrier_row(t: BarrierTest, data: CrashTests, friction: float) -> dict:
     car, wall, poi, plane = _barrier_states(t, data.barrier_mass, data.barrier_yaw_inertia)
     full = _run(car, wall, poi, plane, t.restitution, math.inf)
     ks = _ks_critical_ratio(full)
@@ -566,6 +622,10 @@ def _barrier_row(t: BarrierTest, data: CrashTests) -> dict:
         variants[name] = _barrier_result(
             _run(car, wall, poi, plane, t.restitution, mu), mu, ks, brach
         )
+    # crashviz's own friction limit: the published mu % is not read
+    variants["prediction"] = _barrier_result(
+        _run(car, wall, poi, plane, t.restitution, friction), friction, ks, brach
+    )
     p = t.published
     hyp = math.hypot(p["delta_v_x_fps"], p["delta_v_y_fps"])
     published = {
@@ -586,6 +646,7 @@ def _barrier_row(t: BarrierTest, data: CrashTests) -> dict:
     for name, c in variants.items():
         deviation[name] = {
             "delta_v_kmh": c["delta_v_kmh"] - published["delta_v_hypot_kmh"],
+            "delta_v_m_s": c["delta_v_m_s"] - _si("_fps", hyp),
             "delta_v_listed_kmh": c["delta_v_kmh"] - published["delta_v_kmh"],
             "delta_v_x_kmh": c["delta_v_x_kmh"] - published["delta_v_x_kmh"],
             "delta_v_y_kmh": c["delta_v_y_kmh"] - published["delta_v_y_kmh"],
@@ -648,6 +709,7 @@ def _vehicle_deviation(c: dict, published: dict) -> dict:
         "vehicles": [
             {
                 "delta_v_kmh": cv["delta_v_kmh"] - pv["delta_v_kmh"],
+                "delta_v_m_s": cv["delta_v_m_s"] - pv["delta_v_m_s"],
                 "delta_v_mph": cv["delta_v_mph"] - pv["delta_v_mph"],
                 "yaw_rate_change_deg_s": cv["yaw_rate_change_deg_s"] - pv["yaw_rate_change_deg_s"],
             }
@@ -703,7 +765,7 @@ def _geometric(t: VehicleTest, v1: VehicleState, v2: VehicleState, poi, plane) -
     return out
 
 
-def _vehicle_row(t: VehicleTest, data: CrashTests) -> dict:
+def _vehicle_row(t: VehicleTest, data: CrashTests, friction: float) -> dict:
     v1, v2, poi, plane = _vehicle_states(t)
     p = t.published
     published = {
@@ -722,10 +784,15 @@ def _vehicle_row(t: VehicleTest, data: CrashTests) -> dict:
     variants: dict[str, Any] = {}
     for name, mu in (("full", math.inf), ("critical_ratio", abs(t.critical_impulse_ratio))):
         variants[name] = _vehicle_result(_run(v1, v2, poi, plane, t.restitution, mu), mu)
+    # crashviz's own friction limit: the published critical impulse ratio is not read
+    variants["prediction"] = _vehicle_result(
+        _run(v1, v2, poi, plane, t.restitution, friction), friction
+    )
     geo = _geometric(t, v1, v2, poi, plane)
     variants["geometric"] = geo
     deviation: dict[str, Any] = {
-        name: _vehicle_deviation(variants[name], published) for name in ("full", "critical_ratio")
+        name: _vehicle_deviation(variants[name], published)
+        for name in ("full", "critical_ratio", "prediction")
     }
     for name in ("full", "critical_ratio"):
         deviation[f"geometric_{name}"] = (
@@ -767,9 +834,14 @@ def _cite(data: CrashTests, key: str) -> str:
     return f"{s.citation}; transcribed in {s.transcription}"
 
 
-def run_validation(data: CrashTests | None = None) -> list[dict]:
+def run_validation(
+    data: CrashTests | None = None, friction: float = PREDICTION_FRICTION
+) -> list[dict]:
     """Every test of the validation set through crashviz's impact model: one JSON-ready dict per
     test (21 barrier tests, then 4 vehicle tests), a few milliseconds in all.
+
+    ``friction`` [-] (>= 0, ``inf`` = no limit) is the inter-vehicle friction of the
+    ``prediction`` variant (:data:`ROWS`); no other variant depends on it.
 
     Row keys: ``test`` (id), ``kind`` (``"barrier"`` | ``"vehicle"``), ``title``, ``source``
     (citation and transcription), ``inputs`` (the set-up, SI plus published units),
@@ -781,8 +853,10 @@ def run_validation(data: CrashTests | None = None) -> list[dict]:
     signed values (x forward, y left, counter-clockwise).
     """
     data = load_crash_tests() if data is None else data
-    rows = [_barrier_row(t, data) for t in data.barrier]
-    rows += [_vehicle_row(t, data) for t in data.vehicle_tests]
+    if not friction >= 0.0:
+        raise InputError([Problem("friction", f"must be >= 0, got {friction!r}")])
+    rows = [_barrier_row(t, data, friction) for t in data.barrier]
+    rows += [_vehicle_row(t, data, friction) for t in data.vehicle_tests]
     return rows
 
 
@@ -798,24 +872,46 @@ def _stats(values: list[float]) -> dict[str, float | int | None]:
     return {"n": int(a.size), "mean_abs": float(a.mean()), "max_abs": float(a.max())}
 
 
+_BARRIER_VARIANTS = ("ks_critical", "brach_critical", "prediction")
+_VEHICLE_VARIANTS = (
+    "full",
+    "critical_ratio",
+    "geometric_full",
+    "geometric_critical_ratio",
+    "prediction",
+)
+_TARGETS = {
+    "barrier": "measured delta-v (IIHS, SAE 2019-01-0418)",
+    "vehicle": "the analysts' impact-mechanics delta-v (NHTSA, SAE 2006-01-0908; not measured)",
+}
+
+
 def validation_summary(rows: list[dict]) -> dict:
-    """Mean and max absolute deviations per kind and variant.
+    """Mean and max absolute deviations per kind and variant, and the two headline rows.
 
     ``{"barrier": {variant: {quantity: {"n", "mean_abs", "max_abs"}}}, "vehicle": {variant:
-    {...}}, "geometric_poi": {"poi_distance_m": {...}, "plane_angle_difference_deg": {...}}}``.
-    Barrier quantities: ``delta_v_kmh`` (against hypot(dvx, dvy)), ``delta_v_listed_kmh``
-    (against the listed dv), ``delta_v_x_kmh``, ``delta_v_y_kmh``, ``yaw_rate_change_deg_s``;
-    vehicle quantities (over both vehicles of every test): ``delta_v_kmh``, ``delta_v_mph``,
+    {...}}, "geometric_poi": {"poi_distance_m": {...}, "plane_angle_difference_deg": {...}},
+    "rerun": {...}, "prediction": {...}}``. Barrier quantities: ``delta_v_kmh`` and
+    ``delta_v_m_s`` (against hypot(dvx, dvy)), ``delta_v_listed_kmh`` (against the listed dv),
+    ``delta_v_x_kmh``, ``delta_v_y_kmh``, ``yaw_rate_change_deg_s``; vehicle quantities (over
+    both vehicles of every test): ``delta_v_kmh``, ``delta_v_m_s``, ``delta_v_mph``,
     ``yaw_rate_change_deg_s``.
+
+    ``rerun`` and ``prediction`` are :data:`ROWS` with, per group (``"barrier"``,
+    ``"vehicle"``), the ``variant``, the ``target`` compared with and the statistics of
+    ``delta_v_kmh``, ``delta_v_m_s`` and ``yaw_rate_change_deg_s`` (the variant's, above);
+    ``prediction`` also has the ``friction`` of its runs (null: no limit, as in the rows). The groups are not pooled: one is
+    compared with measurements, the other with a model's results.
     """
     out: dict[str, Any] = {"barrier": {}, "vehicle": {}, "geometric_poi": {}}
     bars = [r for r in rows if r["kind"] == "barrier"]
-    for variant in ("ks_critical", "brach_critical"):
+    for variant in _BARRIER_VARIANTS:
         devs = [r["deviation"][variant] for r in bars]
         out["barrier"][variant] = {
             q: _stats([d[q] for d in devs])
             for q in (
                 "delta_v_kmh",
+                "delta_v_m_s",
                 "delta_v_listed_kmh",
                 "delta_v_x_kmh",
                 "delta_v_y_kmh",
@@ -823,14 +919,32 @@ def validation_summary(rows: list[dict]) -> dict:
             )
         }
     vehs = [r for r in rows if r["kind"] == "vehicle"]
-    for variant in ("full", "critical_ratio", "geometric_full", "geometric_critical_ratio"):
+    for variant in _VEHICLE_VARIANTS:
         per = [
             v for r in vehs if r["deviation"][variant] for v in r["deviation"][variant]["vehicles"]
         ]
         out["vehicle"][variant] = {
             q: _stats([v[q] for v in per])
-            for q in ("delta_v_kmh", "delta_v_mph", "yaw_rate_change_deg_s")
+            for q in ("delta_v_kmh", "delta_v_m_s", "delta_v_mph", "yaw_rate_change_deg_s")
         }
+    frictions = {r["crashviz"]["prediction"]["friction"] for r in rows}
+    for key, spec in ROWS.items():
+        block: dict[str, Any] = {k: v for k, v in spec.items() if k != "variants"}
+        if key == "prediction":
+            block["friction"] = frictions.pop() if len(frictions) == 1 else None
+        for kind, group in (("barrier", bars), ("vehicle", vehs)):
+            if not group:
+                continue
+            variant = spec["variants"][kind]
+            block[kind] = {
+                "variant": variant,
+                "target": _TARGETS[kind],
+                **{
+                    q: out[kind][variant][q]
+                    for q in ("delta_v_kmh", "delta_v_m_s", "yaw_rate_change_deg_s")
+                },
+            }
+        out[key] = block
     for q in ("poi_distance_m", "plane_angle_difference_deg"):
         out["geometric_poi"][q] = _stats(
             [r["deviation"][q] for r in vehs if r["deviation"][q] is not None]
@@ -884,6 +998,36 @@ def _f(x: float | None, spec: str = "6.1f") -> str:
     return "-" if x is None else format(x, spec)
 
 
+def _mu(friction: float | None) -> str:
+    """A friction of the JSON (null = no limit) as text."""
+    return "no limit" if friction is None else format(friction, "g")
+
+
+def _headline_lines(summary: dict) -> list[str]:
+    """The two rows of :data:`ROWS`: what each uses, then mean / max |deviation| per group."""
+    lines: list[str] = []
+    for n, key in enumerate(("rerun", "prediction")):
+        b = summary[key]
+        mu = f" (friction {_mu(b.get('friction'))})" if key == "prediction" else ""
+        lines.append(f"({'ab'[n]}) {b['label']}{mu}: {b['means']}")
+        lines.append("    from the publication: " + "; ".join(b["from_publication"]))
+        lines.append("    from crashviz: " + "; ".join(b["from_crashviz"]))
+        if b.get("not_used"):
+            lines.append("    not used: " + "; ".join(b["not_used"]))
+        for kind in ("barrier", "vehicle"):
+            g = b.get(kind)
+            if g is None:
+                continue
+            kmh, ms, dw = g["delta_v_kmh"], g["delta_v_m_s"], g["yaw_rate_change_deg_s"]
+            lines.append(
+                f"    {kind:7} ({g['variant']}) vs {g['target']}: dv {_f(kmh['mean_abs'], '.1f')}"
+                f" / {_f(kmh['max_abs'], '.1f')} km/h = {_f(ms['mean_abs'], '.2f')} / "
+                f"{_f(ms['max_abs'], '.2f')} m/s, dw {_f(dw['mean_abs'], '.1f')} / "
+                f"{_f(dw['max_abs'], '.1f')} deg/s (mean / max, n = {kmh['n']})"
+            )
+    return [*lines, ""]
+
+
 def format_table(rows: list[dict], summary: dict | None = None) -> str:
     """The readable text of ``crashviz validation``: one block per test, then the summary."""
     summary = validation_summary(rows) if summary is None else summary
@@ -895,6 +1039,7 @@ def format_table(rows: list[dict], summary: dict | None = None) -> str:
             "A. IIHS small-overlap barrier tests: MEASURED delta-v (Beauchamp et al., SAE 2019-01-0418)",
             "   crashviz: fixed barrier, the Ford Fusion's mass properties for every vehicle;",
             "   ks = mu % of the Kudlich-Slibar critical ratio, brach = mu % of Brach's critical ratio",
+            "   (both the published mu %); pred = friction mu (crashviz's, mu % not read)",
             "   delta-v in km/h (|dvx| rearward, |dvy| lateral, dv), yaw-rate change |dw| in deg/s;",
             "   published dv: listed / hypot(dvx, dvy)",
             "",
@@ -910,7 +1055,11 @@ def format_table(rows: list[dict], summary: dict | None = None) -> str:
                 f"{p['delta_v_kmh']:6.1f}/{p['delta_v_hypot_kmh']:<6.1f} "
                 f"{p['yaw_rate_change_deg_s']:6.1f}"
             )
-            for v, label in (("ks_critical", "ks"), ("brach_critical", "brach")):
+            for v, label in (
+                ("ks_critical", "ks"),
+                ("brach_critical", "brach"),
+                ("prediction", "pred"),
+            ):
                 c = r["crashviz"][v]
                 d = r["deviation"][v]
                 lines.append(
@@ -924,6 +1073,7 @@ def format_table(rows: list[dict], summary: dict | None = None) -> str:
             "B. NHTSA vehicle-to-vehicle tests: the analysts' impact-mechanics results (Rose et al., SAE 2006-01-0908)",
             "   published = planar impact mechanics with the impulse ratio at its critical value (not measured);",
             "   full = crashviz full impact; crit = friction |published critical ratio|;",
+            "   pred = friction mu (crashviz's, the published ratio not read);",
             "   geo = the geometric rule's POI and plane on the undeformed outlines (full / crit)",
             "   delta-v in km/h, |yaw-rate change| in deg/s, per vehicle 1 / vehicle 2",
             "",
@@ -941,6 +1091,7 @@ def format_table(rows: list[dict], summary: dict | None = None) -> str:
             blocks = (
                 ("full", r["crashviz"]["full"], r["deviation"]["full"]),
                 ("crit", r["crashviz"]["critical_ratio"], r["deviation"]["critical_ratio"]),
+                ("pred", r["crashviz"]["prediction"], r["deviation"]["prediction"]),
                 ("geo full", geo["full"], r["deviation"]["geometric_full"]),
                 ("geo crit", geo["critical_ratio"], r["deviation"]["geometric_critical_ratio"]),
             )
@@ -963,6 +1114,7 @@ def format_table(rows: list[dict], summary: dict | None = None) -> str:
                     f"({geo['plane_angle_difference_deg']:+.1f}), overlap {geo['overlap_area_m2']:.2f} m^2"
                 )
         lines.append("")
+    lines += _headline_lines(summary)
     lines.append("Summary: mean / max absolute deviation")
     for variant, qs in summary["barrier"].items():
         lines.append(
@@ -995,25 +1147,46 @@ def markdown_tables(rows: list[dict], summary: dict | None = None) -> str:
     Deviations are crashviz minus published: delta-v in km/h, yaw-rate change in deg/s.
     """
     summary = validation_summary(rows) if summary is None else summary
-    out = [
+    out = ["The two rows (mean / max absolute deviation):", ""]
+    out += [
+        "| row | friction | group | compared with | n | dv km/h | dv m/s | dw deg/s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for key in ("rerun", "prediction"):
+        b = summary[key]
+        mu = "published impulse ratio" if key == "rerun" else _mu(b.get("friction"))
+        for kind in ("barrier", "vehicle"):
+            g = b.get(kind)
+            if g is None:
+                continue
+            kmh, ms, dw = g["delta_v_kmh"], g["delta_v_m_s"], g["yaw_rate_change_deg_s"]
+            out.append(
+                f"| {b['label']} | {mu} | {kind} ({g['variant']}) | {g['target']} | {kmh['n']} "
+                f"| {_f(kmh['mean_abs'], '.1f')} / {_f(kmh['max_abs'], '.1f')} "
+                f"| {_f(ms['mean_abs'], '.2f')} / {_f(ms['max_abs'], '.2f')} "
+                f"| {_f(dw['mean_abs'], '.1f')} / {_f(dw['max_abs'], '.1f')} |"
+            )
+    out += [
+        "",
         "Barrier tests (published = measured; dv against hypot(dvx, dvy), dv listed = against "
         "the listed dv):",
         "",
         "| test | COR | mu % | measured dv km/h | dw deg/s | ks: dv dev | ks: dw dev "
-        "| brach: dv dev | brach: dv listed dev | brach: dw dev |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| brach: dv dev | brach: dv listed dev | brach: dw dev | pred: dv dev | pred: dw dev |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if r["kind"] != "barrier":
             continue
         i, p, d = r["inputs"], r["published"], r["deviation"]
-        ks, br = d["ks_critical"], d["brach_critical"]
+        ks, br, pr = d["ks_critical"], d["brach_critical"], d["prediction"]
         out.append(
             f"| {r['test']} | {i['restitution']:.3f} | {i['impulse_ratio_pct']:.1f} "
             f"| {p['delta_v_hypot_kmh']:.1f} | {p['yaw_rate_change_deg_s']:.1f} "
             f"| {ks['delta_v_kmh']:+.1f} | {ks['yaw_rate_change_deg_s']:+.1f} "
             f"| {br['delta_v_kmh']:+.1f} | {br['delta_v_listed_kmh']:+.1f} "
-            f"| {br['yaw_rate_change_deg_s']:+.1f} |"
+            f"| {br['yaw_rate_change_deg_s']:+.1f} "
+            f"| {pr['delta_v_kmh']:+.1f} | {pr['yaw_rate_change_deg_s']:+.1f} |"
         )
     out += [
         "",
@@ -1021,8 +1194,9 @@ def markdown_tables(rows: list[dict], summary: dict | None = None) -> str:
         "",
         "| test | published dv km/h | published dw deg/s | full: dv dev | full: dw dev "
         "| crit: dv dev | crit: dw dev | geo full: dv dev | geo full: dw dev "
-        "| geo crit: dv dev | geo crit: dw dev | POI distance m | plane diff deg |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| geo crit: dv dev | geo crit: dw dev | pred: dv dev | pred: dw dev "
+        "| POI distance m | plane diff deg |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
 
     def pair(d: dict | None, q: str) -> str:
@@ -1040,7 +1214,13 @@ def markdown_tables(rows: list[dict], summary: dict | None = None) -> str:
             f"| {pv[0]['yaw_rate_change_deg_s']:.0f} / {pv[1]['yaw_rate_change_deg_s']:.0f} "
             + " ".join(
                 f"| {pair(d[v], 'delta_v_kmh')} | {pair(d[v], 'yaw_rate_change_deg_s')}"
-                for v in ("full", "critical_ratio", "geometric_full", "geometric_critical_ratio")
+                for v in (
+                    "full",
+                    "critical_ratio",
+                    "geometric_full",
+                    "geometric_critical_ratio",
+                    "prediction",
+                )
             )
             + f" | {_f(d['poi_distance_m'], '.2f')} | {_f(d['plane_angle_difference_deg'], '+.1f')} |"
         )
