@@ -23,23 +23,30 @@ Vehicle model (documented choices; docs/simulation.md has the sketch):
       ``d`` (so four braked wheels decelerate the vehicle at ``d``, an ABS-like brake that keeps
       lateral grip), again inside the friction circle.
 
-- Integration: linearly implicit (semi-implicit) Euler at a fine step
-  (:attr:`RunOutParams.step`, 2 ms) while a contact is ongoing or could start within a longer
-  step (the outlines' gap is below how far they can move in it), and while a vehicle with
-  sliding wheels is slower than :data:`SLOW` (its last instants before rest), else at a coarse
-  step (:attr:`RunOutParams.coarse_step`, 10 ms). Every tyre force is written as ``-d v_wheel`` with a
-  non-negative damping ``d`` taken from the velocity at the start of the step (``d = mu N / |v|``
-  for Coulomb friction, regularised below :data:`SLIP_SPEED`), and the new velocity solves
-  ``(M + h K) v' = M v`` with ``K = sum J^T D J`` symmetric positive semi-definite. So a force
-  can never reverse a motion within a step (no chattering around standstill), and the kinetic
-  energy of each vehicle never increases between impacts (``v'^T M v' <= v^T M v`` exactly for
-  PSD ``K``). Positions then move with the new velocities. A vehicle is at rest once its CoG
-  speed is below :attr:`RunOutParams.rest_speed` and its yaw rate below
+- Integration: linearly implicit (semi-implicit) Euler as the base step. Every tyre force is
+  written as ``-d v_wheel`` with a non-negative damping ``d`` (``d = mu N / |v|`` for Coulomb
+  friction, regularised below :data:`SLIP_SPEED`, taken at a predicted end-of-step velocity
+  where a wheel slides), and the new velocity solves ``(M + h K) v' = M v`` with
+  ``K = sum J^T D J`` symmetric positive semi-definite; the pose moves with the mean of the start
+  and end velocities. So a force can never reverse a motion within a step (no chattering around
+  standstill). Each step is taken once whole and once as two halves (step doubling): their
+  difference is the error estimate that sets the step (at most
+  :attr:`RunOutParams.tolerance`, 1 mm, per step; velocity errors weighted by
+  :data:`ERROR_TIME`), and the result is their Richardson extrapolation (second order), except
+  where that would raise the kinetic energy above the start of the step or the step ends at rest
+  (then the two halves: the energy of each vehicle never increases between impacts). Steps are
+  at most :attr:`RunOutParams.coarse_step` (10 ms) far from contacts and at most
+  :attr:`RunOutParams.step` (0.4 ms) while a contact is ongoing or could start within a longer
+  step (the outlines' gap is below how far they can move in it). A vehicle is at rest once its
+  CoG speed is below :attr:`RunOutParams.rest_speed` and its yaw rate below
   :attr:`RunOutParams.rest_yaw_rate`; it stays there until something hits it. The run-out ends
   when both rest or at the limit (``SimParams.runout_limit``).
+- Wheel switches: a :class:`WheelSetting` may change its wheels at a time after the impact (the
+  default for a driver who was not braking: rolling, then braked after the post-crash reaction
+  time); no step crosses that instant.
 
 Secondary impacts: after every step the outlines of the two vehicles, and of each vehicle and
-each static obstacle (a case's occluders: buildings, parked vehicles, walls, all convex), are
+each static obstacle (a case's occluders: buildings, parked vehicles, walls; any simple polygon), are
 tested for overlap. A new contact (the bodies were apart one step earlier) is handled like the
 first impact of the simulation: the first touch is found by bisection inside the step, the
 touching bodies move on for the penetration time at constant velocity and yaw rate (the other
@@ -49,15 +56,17 @@ branch, infinite mass, for an obstacle). While two bodies stay overlapping, the 
 again at every step; a contact whose POIs separate exchanges nothing.
 
 Guard against chattering: a contact whose normal approach speed at the POI is below
-:attr:`RunOutParams.min_approach_speed` (0.5 m/s) is a persistent contact, not an impact: it
-is resolved by the same impact model, perfectly plastic (restitution 0, same friction), so the
-bodies cannot move into each other, but it is not listed as an impact. Two vehicles resting,
-pushing or grinding against each other therefore exchange contact impulses step by step
-(counted, and their delta-v summed, in :attr:`RunOut.persistent_delta_v`), never an impact per
-step. Ongoing contacts are resolved on the velocities the tyres have just produced, before the
-poses move, so pushing vehicles do not sink into each other. An impact is a
-listed entry only when the approach speed reaches the threshold, at a new contact or within an
-ongoing one (e.g. the rears swinging in while the fronts still touch).
+:attr:`RunOutParams.min_approach_speed` (0.5 m/s), or that comes within :data:`MERGE_WINDOW`
+(50 ms) of the pair's last listed impact (the first impact of the simulation included), is a
+persistent contact, not an impact: it is resolved by the same impact model, perfectly plastic
+(restitution 0, same friction), so the bodies cannot move into each other, but it is not listed.
+Two vehicles resting, pushing or grinding against each other therefore exchange contact impulses
+step by step (counted, and their delta-v summed, in :attr:`RunOut.persistent_delta_v`, which is
+part of a run's total delta-v), never an impact per step. A new contact is probed first: only
+one fast enough to be an impact gets the penetration phase (tyres off, constant velocity); a
+slower one is an ongoing contact from the touch on, resolved step by step with the tyres working.
+Ongoing contacts are resolved on the velocities the tyres have just produced, at the poses of the
+start of the step, so pushing vehicles do not sink into each other.
 """
 
 from __future__ import annotations
@@ -69,9 +78,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from crashviz.contact import contact_convex, overlap_convex
-from crashviz.contact import contact_convex as contact_polygon  # TEMP until occl merge
-from crashviz.contact import overlap_convex as overlap_polygon  # TEMP
+from crashviz.contact import contact_convex, contact_polygon, overlap_convex, overlap_polygon
 from crashviz.impact import _COL, _solve_one
 from crashviz.params import RunOutParams
 from crashviz.units import G
@@ -1045,7 +1052,7 @@ def run_out(
 ) -> RunOut:
     """Run both vehicles out from ``state`` (2, 6) ``[x, y, heading, vx, vy, yaw_rate]`` at time
     ``t0`` [s] for at most ``limit`` seconds. ``vehicles``: two objects with the
-    :class:`crashviz.vehicle.Vehicle` fields; ``obstacles``: convex polygons (n, 2) [m];
+    :class:`crashviz.vehicle.Vehicle` fields; ``obstacles``: simple polygons (n, 2) [m], convex or not;
     ``in_contact``: the vehicles start in contact (right after their first impact), so their
     overlap is an ongoing contact, not a new one."""
     p = RunOutParams() if params is None else params
