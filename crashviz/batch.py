@@ -274,7 +274,8 @@ def _horizon(sc: Scenario, p: SimParams) -> float:
 
 
 def _runout_key(p: SimParams) -> tuple[Any, ...]:
-    return (p.runout_limit, msgspec.json.encode(p.runout))
+    """What the collision and the run-out read from the settings (the contact mode too)."""
+    return (p.runout_limit, msgspec.json.encode(p.runout), p.contact)
 
 
 def _sensor_key(p: SimParams) -> bytes:
@@ -304,7 +305,7 @@ class _Batch:
 
     def physics(self, run: _Run, spec, p: SimParams) -> _Physics:
         """Stages 5-6 on a run whose frames are final (simulate_scenario's tail)."""
-        col = _collide(self.sc, run)
+        col = _collide(self.sc, run, p.contact)
         wheels = runout = clearance = None
         rest_events: list[Event] = []
         if col is not None:

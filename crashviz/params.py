@@ -207,10 +207,11 @@ class SimParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
     ``dt``: sensor/system frame period and collision-check step. ``horizon``: end of the
     simulation on the case time axis; None means the case's collision time plus ``extra_time``
     (a braked vehicle reaches the conflict zone later, so we look past the original crash).
-    ``runout_limit``: longest post-crash run-out. ``record``: build the replay time series (off
-    for studies, where only the result matters; not a user parameter). ``plugged``: the values of
-    components that system modules register (:func:`register_component`), read with
-    :meth:`part`; only the ones a run sets are stored.
+    ``runout_limit``: longest post-crash run-out. ``contact``: where the first impact's POI and
+    contact plane come from (:func:`crashviz.simulate.choose_contact`). ``record``: build the
+    replay time series (off for studies, where only the result matters; not a user parameter).
+    ``plugged``: the values of components that system modules register
+    (:func:`register_component`), read with :meth:`part`; only the ones a run sets are stored.
     """
 
     component: ClassVar[str] = "simulation"
@@ -225,6 +226,15 @@ class SimParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
     runout_limit: Annotated[float, Meta(ge=0.0, description="longest post-crash run-out [s]")] = (
         10.0
     )
+    contact: Annotated[
+        Literal["auto", "case", "rule"],
+        Meta(
+            description="POI and contact plane of the first impact: auto (the case's recorded "
+            "ones where the collision poses are the case's configuration, the geometric rule "
+            "elsewhere), case (the recorded ones, carried with the vehicles) or rule (the "
+            "geometric rule)"
+        ),
+    ] = "auto"
     sensor: SensorParams = msgspec.field(default_factory=SensorParams)
     cms: CMSParams = msgspec.field(default_factory=CMSParams)
     runout: RunOutParams = msgspec.field(default_factory=RunOutParams)

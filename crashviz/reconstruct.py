@@ -50,15 +50,18 @@ from crashviz.casetools import (
     validate_case,
     validate_file,
 )
-from crashviz.impact import ImpactResult, VehicleState, impact
+from crashviz.impact import ImpactResult, VehicleState
 from crashviz.motion import ArcSegment, LineSegment, PathSpec, Segment, SpeedSpec
 from crashviz.runout import RunOut, WheelSetting
 from crashviz.simulate import (
+    ContactChoice,
     SimParams,
+    choose_contact,
     driver_deceleration,
+    impact_at,
     params_from_mapping,
+    run_out_after,
     scenario,
-    scenario_run_out,
     wheel_settings,
 )
 from crashviz.units import wrap_angle
@@ -67,6 +70,7 @@ from crashviz.vehicle import Vehicle
 __all__ = [
     "VARY_NAMES",
     "FitResult",
+    "applied_contact",
     "PostCrash",
     "Reconstruction",
     "case_data",
@@ -247,46 +251,81 @@ def from_case(case: Case) -> Reconstruction:
 @dataclass(frozen=True, eq=False)
 class PostCrash:
     """The impact at the configuration and the post-crash phase from it: ``impact``
-    (:class:`crashviz.impact.ImpactResult`), ``runout`` (:class:`crashviz.runout.RunOut`; its
-    ``impacts`` are the secondary ones), ``wheels`` the wheel settings it ran with, ``rest``
-    (2, 3) the final poses."""
+    (:class:`crashviz.impact.ImpactResult`, None when the geometric rule applied and the
+    outlines do not overlap), ``runout`` (:class:`crashviz.runout.RunOut`; its ``impacts`` are
+    the secondary ones), ``wheels`` the wheel settings it ran with, ``contact`` the
+    :class:`crashviz.simulate.ContactChoice` that applied (POI, plane and their ``source``),
+    ``rest`` (2, 3) the final poses."""
 
-    impact: ImpactResult
+    impact: ImpactResult | None
     runout: RunOut
     wheels: tuple[WheelSetting, WheelSetting]
+    contact: ContactChoice | None = None
 
     @property
     def rest(self) -> np.ndarray:
         return self.runout.rest
 
+    @property
+    def contact_source(self) -> str | None:
+        """``"case"``, ``"rule"``, ``"case (carried)"`` or ``"edited"``."""
+        return None if self.contact is None else self.contact.source
+
+
+def _override(rec: Reconstruction) -> tuple[tuple[float, float], float] | None:
+    """The reconstruction's own POI and plane where they were edited (by hand or by a fit that
+    varies them): they win over every contact mode."""
+    if rec.edited & {"poi", "plane"}:
+        return (float(rec.poi[0]), float(rec.poi[1])), float(rec.contact_plane_angle)
+    return None
+
+
+def _configuration(rec: Reconstruction) -> list[tuple[float, ...]]:
+    return [
+        (s.position[0], s.position[1], s.heading, s.velocity[0], s.velocity[1], s.yaw_rate)
+        for s in rec.states
+    ]
+
+
+def applied_contact(rec: Reconstruction, contact: str = "auto") -> ContactChoice:
+    """The POI and plane :func:`post_crash` applies to ``rec`` in contact mode ``contact``
+    (:func:`crashviz.simulate.choose_contact`, the forward simulation's decision)."""
+    poses = [(c[0], c[1], c[2]) for c in _configuration(rec)]
+    sc = _scenario(rec.case)
+    return choose_contact(rec.vehicles, poses, sc.case_contact, contact, _override(rec))
+
 
 def post_crash(
-    rec: Reconstruction, params: SimParams | None = None, *, record: bool = True
+    rec: Reconstruction,
+    params: SimParams | None = None,
+    *,
+    record: bool = True,
+    contact: str | None = None,
 ) -> PostCrash:
     """Impact at ``rec``'s configuration, then both vehicles' run-out to rest with every
     secondary impact (the case's occluders, road friction, penetration time and wheel settings;
-    ``params`` the simulation settings, default the case's ``[simulation]`` table)."""
+    ``params`` the simulation settings, default the case's ``[simulation]`` table).
+
+    The POI and plane come from :func:`crashviz.simulate.choose_contact` in mode ``contact``
+    (``auto``, ``case``, ``rule``; default ``params.contact``), with the reconstruction's own
+    where they were edited. The impact is :func:`crashviz.simulate.impact_at` and the run-out
+    :func:`crashviz.simulate.run_out_after` from ``collision.time`` with the wheels of
+    :func:`crashviz.simulate.wheel_settings` at ``collision.first_contact_time``: the calls the
+    forward simulation makes, so the baseline of a case and this at the case's own
+    configuration run the same impact and the same run-out."""
     case = rec.case
     if params is None:  # the case's own settings
         params = msgspec.structs.replace(_case_params(case), record=record)
+    mode = params.contact if contact is None else contact
     c = case.collision
-    res = impact(
-        *rec.vehicle_states(),
-        poi=rec.poi,
-        contact_plane_angle=rec.contact_plane_angle,
-        restitution=rec.restitution,
-        friction=rec.friction,
-    )
     sc = _scenario(case)
-    wheels = wheel_settings(sc, float(c.first_contact_time), params)
-    state = []
-    for i, s in enumerate(rec.states):
-        vx, vy = res.velocity_post[i]
-        state.append([s.position[0], s.position[1], s.heading, vx, vy, res.yaw_rate_post[i]])
     # the case's scenario with the edited vehicles and impact parameters
     edited = replace(sc, vehicles=rec.vehicles, restitution=rec.restitution, friction=rec.friction)
-    ro = scenario_run_out(edited, state, float(c.time), wheels, params, record=record)
-    return PostCrash(res, ro, wheels)
+    cfg = _configuration(rec)
+    choice, res = impact_at(edited, cfg, mode, _override(rec))
+    wheels = wheel_settings(sc, float(c.first_contact_time), params)
+    ro = run_out_after(edited, cfg, res, float(c.time), wheels, params, record=record)
+    return PostCrash(res, ro, wheels, choice)
 
 
 def _case_params(case: Case) -> SimParams:
@@ -355,7 +394,39 @@ _BOUNDS = {
 DIFF_STEP = 0.01
 """Finite-difference step of the fit in scaled units (see ``_SCALE``)."""
 MAX_STEPS = 100
-"""At most this many solver evaluations per fit (the Jacobian's are not counted)."""
+"""At most this many solver evaluations in the final refinement (the Jacobian's are not
+counted)."""
+START_STEPS = 4
+"""Solver evaluations of each short local solve from one of the starts."""
+_SPREAD = {
+    "speed1": 0.3,
+    "speed2": 0.3,
+    "poi": 0.5,
+    "plane": 0.1,
+    "restitution": 0.1,
+    "friction": 0.2,
+}
+"""Half-width of the box of starts around the given start: a fraction (0.3: +-30 %) of a speed
+(at least 3 m/s), metres for the POI, radians for the plane, absolute for e and mu."""
+TOLERANCE_M = 0.1
+"""[m] A fit converged when every recorded vehicle's rest position is within this ..."""
+TOLERANCE_DEG = 1.0
+"""[deg] ... and its rest heading within this."""
+SIGMA_M = 0.2
+"""[m] Default measurement error (standard deviation) of a recorded rest position coordinate."""
+SIGMA_DEG = 2.0
+"""[deg] Default measurement error (standard deviation) of a recorded rest heading."""
+COND_LIMIT = 1e8
+"""Normalised J^T W J above this condition number: the fitted values are not identifiable."""
+_SD_LIMIT = {
+    "speed1": 10.0,
+    "speed2": 10.0,
+    "poi": 5.0,
+    "plane": 1.0,
+    "restitution": 1.0,
+    "friction": 1.0,
+}
+"""A standard deviation above this (SI) says the rest poses do not determine the value."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -365,8 +436,14 @@ class FitResult:
     ``start`` and ``fitted`` map each varied name to its value before and after the fit;
     ``reconstruction`` is the fitted :class:`Reconstruction` (its ``edited`` names the varied
     quantities), ``post`` its :class:`PostCrash`; ``rest_error_m`` / ``rest_error_deg`` per
-    vehicle (NaN where nothing is recorded); ``converged`` whether the solver stopped on a
-    tolerance (not on the evaluation limit); ``evaluations`` the post-crash runs it took."""
+    vehicle (NaN where nothing is recorded); ``converged`` whether every recorded vehicle's
+    rest error is within the tolerance (:data:`TOLERANCE_M`, :data:`TOLERANCE_DEG`), whatever
+    the optimizer says (``optimizer_status``, ``message``: scipy's); ``evaluations`` the
+    post-crash runs it took (every start, the refinement, the Jacobians); ``starts`` how many
+    starts were solved; ``sd`` the standard deviation of each fitted value from the stated
+    measurement errors ``sigma`` ((m, deg); None where not identifiable), ``identifiable`` per
+    name, ``condition`` the condition number of the normalised J^T W J, ``note`` what is not
+    identifiable and why ("" when all are); ``contact`` the contact mode."""
 
     vary: tuple[str, ...]
     start: dict[str, Any]
@@ -379,6 +456,14 @@ class FitResult:
     converged: bool
     evaluations: int
     message: str = ""
+    optimizer_status: int = 0
+    starts: int = 1
+    sd: dict[str, Any] = field(default_factory=dict)
+    identifiable: dict[str, bool] = field(default_factory=dict)
+    condition: float = math.nan
+    note: str = ""
+    sigma: tuple[float, float] = (SIGMA_M, SIGMA_DEG)
+    contact: str = "auto"
 
     @property
     def rest(self) -> np.ndarray:
@@ -387,11 +472,15 @@ class FitResult:
 
     def to_dict(self) -> dict[str, Any]:
         """``{"case", "vary", "start", "fitted", "rest", "rest_error_m", "rest_error_deg",
-        "converged", "evaluations"}`` (JSON-ready; NaN as None)."""
+        "converged", "evaluations", "tolerance", "optimizer_status", "optimizer_message",
+        "starts", "uncertainty", "measurement_error", "identifiable", "condition_number",
+        "identifiability_note", "contact", "impact"}`` (JSON-ready; NaN as None)."""
 
         def num(x: float) -> float | None:
             return float(x) if math.isfinite(x) else None
 
+        imp = self.post.impact
+        choice = self.post.contact
         return {
             "case": self.reconstruction.case.id,
             "vary": list(self.vary),
@@ -402,6 +491,32 @@ class FitResult:
             "rest_error_deg": [num(x) for x in self.rest_error_deg],
             "converged": bool(self.converged),
             "evaluations": int(self.evaluations),
+            "tolerance": {"position_m": TOLERANCE_M, "heading_deg": TOLERANCE_DEG},
+            "optimizer_status": int(self.optimizer_status),
+            "optimizer_message": self.message,
+            "starts": int(self.starts),
+            "uncertainty": {
+                n: None
+                if v is None
+                else ([float(a) for a in v] if isinstance(v, list) else float(v))
+                for n, v in self.sd.items()
+            },  # fmt: skip
+            "measurement_error": {"position_m": self.sigma[0], "heading_deg": self.sigma[1]},
+            "identifiable": dict(self.identifiable),
+            "condition_number": num(self.condition),
+            "identifiability_note": self.note,
+            "contact": self.contact,
+            "impact": {
+                "contact_source": None if choice is None else choice.source,
+                "poi": None
+                if choice is None or choice.poi is None
+                else [float(choice.poi[0]), float(choice.poi[1])],
+                "contact_plane_angle": None
+                if choice is None or choice.contact_plane_angle is None
+                else float(choice.contact_plane_angle),
+                "delta_v": None if imp is None else [float(v) for v in imp.delta_v_abs],
+                "sliding": None if imp is None else bool(imp.sliding),
+            },
         }
 
 
@@ -462,15 +577,39 @@ def _recorded_array(rec: Reconstruction, recorded) -> np.ndarray:
     return arr
 
 
+def _start_points(z_box: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Starts in the solver's variables: the given start (0) first, then for up to 2 scalars
+    the 3 x 3 (or 3) grid on the box ``+-z_box`` around it, for more the 2 m points of the
+    box's faces on each axis; every start clipped to the bounds."""
+    m = len(z_box)
+    if m <= 2:
+        grids = np.meshgrid(*[np.array([0.0, -1.0, 1.0])] * m, indexing="ij")
+        pts = np.stack([g.ravel() for g in grids], axis=1) * z_box
+    else:
+        pts = np.zeros((2 * m + 1, m))
+        for j in range(m):
+            pts[1 + 2 * j, j] = -z_box[j]
+            pts[2 + 2 * j, j] = z_box[j]
+    out: list[np.ndarray] = []
+    for p in np.clip(pts, lo, hi):  # a start clipped onto another is solved once
+        if not any(np.array_equal(p, q) for q in out):
+            out.append(p)
+    return np.array(out)
+
+
 def fit(
     rec: Reconstruction,
     recorded=None,
     vary: Iterable[str] = ("speed1", "speed2"),
     start: Mapping[str, Any] | None = None,
     params: SimParams | None = None,
+    *,
+    contact: str | None = None,
+    sigma: tuple[float, float] = (SIGMA_M, SIGMA_DEG),
 ) -> FitResult:
     """The values of the ``vary`` quantities (:data:`VARY_NAMES`) whose post-crash rest poses
-    (:func:`post_crash`) best match ``recorded``, by ``scipy.optimize.least_squares``.
+    (:func:`post_crash`) best match ``recorded``, by ``scipy.optimize.least_squares`` from
+    several starts.
 
     ``recorded``: (2, 3) ``[x, y, heading]`` per vehicle [m, m, rad]; a row of NaN is a
     vehicle without a recorded rest (its residuals are left out; a NaN heading leaves out only
@@ -482,20 +621,36 @@ def fit(
     (1 deg on a 4.5 m car = 3.9 cm). The solver minimises their sum of squares.
 
     ``start``: initial values by name (SI; ``poi`` as ``[x, y]``), default ``rec``'s own.
-    Bounds: speeds >= 0, restitution in [0, 1], friction >= 0. Trust-region reflective with a
-    two-point finite-difference Jacobian; each quantity is scaled (1 m/s, 0.5 m, 0.1 rad, 0.1)
-    and differenced with a step of 1 % of its scale. ``params``: the simulation settings
-    (default the case's; the fit itself runs without recording the trajectories).
+    Bounds: speeds >= 0, restitution in [0, 1], friction >= 0. Starts: the given one and the
+    points of a box around it (:data:`_SPREAD`; 9 starts for two quantities), each a short
+    local solve of :data:`START_STEPS` evaluations; the best is refined (at most
+    :data:`MAX_STEPS`). Trust-region reflective with a two-point finite-difference Jacobian;
+    each quantity is scaled (1 m/s, 0.5 m, 0.1 rad, 0.1) and differenced with a step of 1 % of
+    its scale. ``params``: the simulation settings (default the case's; the fit itself runs
+    without recording the trajectories); ``contact``: the contact mode of :func:`post_crash`
+    (default ``params.contact``).
 
-    Raises ValueError (one line) for an unknown name, a start outside the bounds, or nothing
-    recorded.
+    ``converged``: every recorded vehicle within :data:`TOLERANCE_M` and
+    :data:`TOLERANCE_DEG`. Uncertainty: with J the central-difference Jacobian of the rest
+    poses (x, y [m], heading [rad]) at the fit and W the inverse squared measurement errors
+    ``sigma`` = (m per coordinate, deg), covariance (J^T W J)^-1 and a standard deviation per
+    fitted value; a value is not identifiable when its column of J is zero, when the normalised
+    J^T W J has a condition number above :data:`COND_LIMIT` (the values in its weakest
+    direction), or when its standard deviation exceeds :data:`_SD_LIMIT`.
+
+    Raises ValueError (one line) for an unknown name, a start outside the bounds, nothing
+    recorded, or a measurement error that is not a positive number.
     """
     from scipy.optimize import least_squares
 
     names = _check_vary(vary)
     target = _recorded_array(rec, recorded)
     x0 = _start_values(rec, names, start)
+    sig_m, sig_deg = (float(a) for a in sigma)
+    if not (math.isfinite(sig_m) and sig_m > 0.0 and math.isfinite(sig_deg) and sig_deg > 0.0):
+        raise ValueError(f"sigma: measurement errors must be finite numbers > 0, got {sigma}")
     base = _case_params(rec.case) if params is None else params
+    mode = base.contact if contact is None else contact
     quick = msgspec.structs.replace(base, record=False)
     half = np.array([0.5 * v.length for v in rec.vehicles])
     mask = np.isfinite(target).ravel()
@@ -505,6 +660,10 @@ def fit(
     scale = np.concatenate([np.full(k, _SCALE[n]) for n, k in layout])
     lo = np.concatenate([np.full(k, _BOUNDS[n][0]) for n, k in layout])
     hi = np.concatenate([np.full(k, _BOUNDS[n][1]) for n, k in layout])
+    spread = np.concatenate([np.full(k, _SPREAD[n]) for n, k in layout])
+    is_speed = np.concatenate([np.full(k, n.startswith("speed")) for n, k in layout])
+    box = np.where(is_speed, np.maximum(spread * np.abs(z_start), 3.0), spread)
+    z_lo, z_hi = (lo - z_start) / scale, (hi - z_start) / scale
 
     def values(z: np.ndarray) -> dict[str, Any]:
         x = np.clip(z_start + scale * z, lo, hi)
@@ -523,31 +682,48 @@ def fit(
 
     count = [0]
 
-    def residuals(z: np.ndarray) -> np.ndarray:
+    def rest_at(z: np.ndarray) -> np.ndarray:
         count[0] += 1
-        rest = post_crash(apply(values(z)), quick, record=False).rest
-        d = rest - target
+        return post_crash(apply(values(z)), quick, record=False, contact=mode).rest
+
+    def residuals(z: np.ndarray) -> np.ndarray:
+        d = rest_at(z) - target
         d[:, 2] = np.asarray(wrap_angle(d[:, 2]), dtype=float) * half
         return d.ravel()[mask]
 
-    sol = least_squares(
-        residuals,
-        np.zeros(len(z_start)),
-        bounds=((lo - z_start) / scale, (hi - z_start) / scale),
-        method="trf",
-        jac="2-point",
-        diff_step=DIFF_STEP,
-        x_scale=1.0,
-        xtol=1e-8,
-        ftol=1e-10,
-        gtol=1e-10,
-        max_nfev=MAX_STEPS,
-    )
+    solve = {
+        "method": "trf",
+        "jac": "2-point",
+        "diff_step": DIFF_STEP,
+        "x_scale": 1.0,
+        "xtol": 1e-8,
+        "ftol": 1e-10,
+        "gtol": 1e-10,
+    }
+    bounds = (z_lo, z_hi)
+    starts = _start_points(box / scale, z_lo, z_hi)
+    best_z, best_cost = starts[0], math.inf
+    for z0 in starts:
+        short = least_squares(residuals, z0, bounds=bounds, max_nfev=START_STEPS, **solve)
+        if short.cost < best_cost:
+            best_z, best_cost = short.x, float(short.cost)
+    sol = least_squares(residuals, best_z, bounds=bounds, max_nfev=MAX_STEPS, **solve)
     fitted = values(sol.x)
     best = apply(fitted)
-    post = post_crash(best, params) if params is not None else post_crash(best)
+    post = (
+        post_crash(best, params, contact=mode)
+        if params is not None
+        else (post_crash(best, contact=mode))
+    )
     dist, dh = rest_error(post.rest, target)
     dist = np.where(np.isnan(target[:, :2]).any(axis=1), np.nan, dist)
+    pos_ok = [not math.isfinite(d) or d <= TOLERANCE_M for d in dist]
+    head_ok = [not math.isfinite(h) or h <= TOLERANCE_DEG for h in dh]
+    converged = all(pos_ok) and all(head_ok)
+
+    sd, ident, cond, note = _uncertainty(
+        rest_at, sol.x, layout, scale, z_lo, z_hi, mask, (sig_m, math.radians(sig_deg))
+    )
     return FitResult(
         vary=names,
         start=x0,
@@ -557,10 +733,80 @@ def fit(
         post=post,
         rest_error_m=(float(dist[0]), float(dist[1])),
         rest_error_deg=(float(dh[0]), float(dh[1])),
-        converged=bool(sol.status > 0),
+        converged=bool(converged),
         evaluations=count[0],
         message=str(sol.message),
+        optimizer_status=int(sol.status),
+        starts=len(starts),
+        sd=sd,
+        identifiable=ident,
+        condition=cond,
+        note=note,
+        sigma=(sig_m, sig_deg),
+        contact=mode,
     )
+
+
+def _uncertainty(rest_at, z, layout, scale, z_lo, z_hi, mask, sigma):
+    """Standard deviations, identifiability per name, condition number and a note, from the
+    central-difference Jacobian of the rest poses at the solution ``z`` (fit's docstring)."""
+    m = len(z)
+    rows = []
+    h = DIFF_STEP
+    for j in range(m):
+        zp, zm = z.copy(), z.copy()
+        zp[j] = min(z[j] + h, z_hi[j])
+        zm[j] = max(z[j] - h, z_lo[j])
+        a, b = rest_at(zp), rest_at(zm)
+        d = a - b
+        d[:, 2] = np.asarray(wrap_angle(d[:, 2]), dtype=float)
+        rows.append(d.ravel()[mask] / ((zp[j] - zm[j]) * scale[j]))  # per SI unit
+    jac = np.array(rows).T  # (residuals, m)
+    w = np.tile(np.array([1.0 / sigma[0] ** 2] * 2 + [1.0 / sigma[1] ** 2]), 2)[mask]
+    a = jac.T @ (w[:, None] * jac)
+    diag = np.diag(a).copy()
+    zero = diag <= 1e-12 * max(float(diag.max()), 1e-300)
+    ok = ~zero
+    cov = np.full((m, m), np.nan)
+    cond = math.inf
+    weak = np.zeros(m, dtype=bool)
+    if ok.any():
+        sub = a[np.ix_(ok, ok)]
+        dn = np.sqrt(np.diag(sub))
+        norm = sub / np.outer(dn, dn)
+        ev, vec = np.linalg.eigh(norm)
+        cond = float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
+        if cond <= COND_LIMIT:
+            cov[np.ix_(ok, ok)] = np.linalg.inv(norm) / np.outer(dn, dn)
+        else:
+            idx = np.flatnonzero(ok)
+            weak[idx[np.abs(vec[:, 0]) > 0.1]] = True
+    sd_flat = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    sd: dict[str, Any] = {}
+    ident: dict[str, bool] = {}
+    why: list[str] = []
+    j = 0
+    for n, k in layout:
+        part = sd_flat[j : j + k]
+        good = bool(np.all(np.isfinite(part)) and not zero[j : j + k].any()
+                    and not weak[j : j + k].any() and np.all(part <= _SD_LIMIT[n]))  # fmt: skip
+        ident[n] = good
+        if not np.all(np.isfinite(part)):
+            sd[n] = None
+        else:
+            sd[n] = [float(a) for a in part] if k == 2 else float(part[0])
+        if zero[j : j + k].any():
+            why.append(f"{n} does not move the rest poses (zero column of J)")
+        elif weak[j : j + k].any():
+            why.append(f"{n} is in the weakest direction of J^T W J (condition number "
+                       f"{cond:.3g} > {COND_LIMIT:g})")  # fmt: skip
+        elif not good:
+            why.append(f"{n}: standard deviation above {_SD_LIMIT[n]:g} (SI)")
+        j += k
+    note = ""
+    if why:
+        note = "not identifiable from the recorded rest poses: " + "; ".join(why)
+    return sd, ident, cond, note
 
 
 # --------------------------------------------------------------------------------------------

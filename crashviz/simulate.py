@@ -33,6 +33,7 @@ replays); :meth:`SimResult.to_dict` is the JSON contract of ``crashviz simulate 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -126,6 +127,7 @@ class Scenario:
     penetration_time: float
     collision_time: float  # the case's own collision time [s], for the default horizon
     runout: tuple[Any, Any] | None = None  # the case's [[collision.runout]] (RunOutSetting)
+    case_contact: CaseContact | None = None  # the case's configuration and recorded contact
 
 
 def scenario(case) -> Scenario:
@@ -142,7 +144,181 @@ def scenario(case) -> Scenario:
         penetration_time=float(c.penetration_time),
         collision_time=float(c.time),
         runout=None if c.runout is None else (c.runout[0], c.runout[1]),
+        case_contact=case_contact(case),
     )
+
+
+# --------------------------------------------------------------------------------------------
+# The first impact's POI and contact plane: one decision for the simulation and the
+# reconstruction (crashviz.reconstruct.post_crash)
+# --------------------------------------------------------------------------------------------
+
+CONTACT_MODES = ("auto", "case", "rule")
+"""Where the first impact's POI and contact plane come from (:func:`choose_contact`)."""
+POSE_TOL = 1e-3
+"""[m] A collision pose within this of the case's configuration is the case's pose."""
+HEADING_TOL = 1e-4
+"""[rad] A collision heading within this of the case's configuration is the case's heading."""
+
+
+@dataclass(frozen=True)
+class CaseContact:
+    """A case's collision configuration (``poses`` (x, y, heading) of both vehicles) and its
+    recorded contact: ``poi`` [m] and ``contact_plane_angle`` [rad] of a manual contact, None
+    for a case that used the geometric rule (its recorded contact is the rule)."""
+
+    poses: tuple[tuple[float, float, float], tuple[float, float, float]]
+    poi: tuple[float, float] | None
+    contact_plane_angle: float | None
+
+
+def case_contact(case) -> CaseContact:
+    """The :class:`CaseContact` of a :class:`crashviz.case.Case`."""
+    c = case.collision
+    a, b = ((float(v.position[0]), float(v.position[1]), float(v.heading)) for v in c.vehicles)
+    ct = c.contact
+    if ct.rule == "manual" and ct.poi is not None and ct.contact_plane_angle is not None:
+        return CaseContact((a, b), (float(ct.poi[0]), float(ct.poi[1])),
+                           float(ct.contact_plane_angle))  # fmt: skip
+    return CaseContact((a, b), None, None)
+
+
+def at_case_configuration(poses, case: CaseContact) -> bool:
+    """Whether both poses (x, y, heading) are the case's configuration: positions within
+    :data:`POSE_TOL`, headings within :data:`HEADING_TOL` (wrapped)."""
+    for p, q in zip(poses, case.poses, strict=True):
+        if math.hypot(p[0] - q[0], p[1] - q[1]) > POSE_TOL:
+            return False
+        if abs(_wrap(p[2] - q[2])) > HEADING_TOL:
+            return False
+    return True
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def carried_contact(poses, case: CaseContact) -> tuple[tuple[float, float], float]:
+    """The case's recorded POI and plane carried rigidly with the vehicles to ``poses``: the POI
+    in each vehicle's frame at the case configuration, mapped to its new pose, the midpoint of
+    the two; the plane turned by the mean of the two heading changes."""
+    assert case.poi is not None and case.contact_plane_angle is not None
+    pts = []
+    turns = []
+    for p, q in zip(poses, case.poses, strict=True):
+        dx, dy = case.poi[0] - q[0], case.poi[1] - q[1]
+        c0, s0 = math.cos(q[2]), math.sin(q[2])
+        lx, ly = c0 * dx + s0 * dy, -s0 * dx + c0 * dy  # the POI in the vehicle's frame
+        c1, s1 = math.cos(p[2]), math.sin(p[2])
+        pts.append((p[0] + c1 * lx - s1 * ly, p[1] + s1 * lx + c1 * ly))
+        turns.append(_wrap(p[2] - q[2]))
+    poi = (0.5 * (pts[0][0] + pts[1][0]), 0.5 * (pts[0][1] + pts[1][1]))
+    return poi, _wrap(case.contact_plane_angle + 0.5 * (turns[0] + turns[1]))
+
+
+@dataclass(frozen=True)
+class ContactChoice:
+    """The first impact's contact: ``poi`` [m], ``contact_plane_angle`` [rad] (None without
+    overlap), ``source`` (``"case"``, ``"rule"``, ``"case (carried)"`` or ``"edited"``) and
+    ``rule``, the geometric rule's :class:`crashviz.contact.ContactResult` at the poses (its
+    overlap decides whether there is an impact at all)."""
+
+    poi: tuple[float, float] | None
+    contact_plane_angle: float | None
+    source: str
+    rule: Any
+
+    @property
+    def result(self) -> Any:
+        """The rule's :class:`~crashviz.contact.ContactResult` with the applied POI and plane."""
+        if self.poi is None:
+            return self.rule
+        return dataclasses.replace(
+            self.rule, poi=self.poi, contact_plane_angle=self.contact_plane_angle
+        )
+
+
+def choose_contact(
+    vehicles, poses, case: CaseContact | None, mode: str = "auto", override=None
+) -> ContactChoice:
+    """The POI and contact plane of an impact of ``vehicles`` at ``poses`` ((x, y, heading) of
+    both), the one decision the forward simulation and :func:`crashviz.reconstruct.post_crash`
+    share (docs/simulation.md, "Collision", step 4).
+
+    ``mode`` ``"rule"``: the geometric rule at the poses. ``"auto"``: the case's recorded
+    (manual) POI and plane where the poses are the case's configuration
+    (:func:`at_case_configuration`), the rule elsewhere. ``"case"``: the recorded ones, at the
+    case's configuration as they are and elsewhere carried with the vehicles
+    (:func:`carried_contact`, source ``"case (carried)"``). A case without a recorded contact
+    (geometric rule) has the rule in every mode. ``override`` ``(poi, angle)``: an edited
+    contact that wins over every mode (source ``"edited"``). The rule needs an overlap of the
+    outlines: without one it gives no POI (no impact); a recorded or edited contact applies as
+    given."""
+    if mode not in CONTACT_MODES:
+        raise ValueError(f"contact: must be one of {', '.join(CONTACT_MODES)}, got {mode!r}")
+    rule = geometric_contact(vehicles[0].outline(*poses[0]), vehicles[1].outline(*poses[1]))
+    if override is not None:
+        (x, y), a = override
+        return ContactChoice((float(x), float(y)), float(a), "edited", rule)
+    if mode != "rule" and case is not None and case.poi is not None:
+        assert case.contact_plane_angle is not None
+        if at_case_configuration(poses, case):
+            return ContactChoice(case.poi, case.contact_plane_angle, "case", rule)
+        if mode == "case":
+            poi, angle = carried_contact(poses, case)
+            return ContactChoice(poi, angle, "case (carried)", rule)
+    if not rule.contact or rule.poi is None or rule.contact_plane_angle is None:
+        return ContactChoice(None, None, "rule", rule)
+    return ContactChoice(rule.poi, rule.contact_plane_angle, "rule", rule)
+
+
+def impact_at(sc: Scenario, cfg, mode: str = "auto", override=None) -> tuple[ContactChoice, Any]:
+    """The first impact at the configuration ``cfg`` (x, y, heading, vx, vy, yaw rate per
+    vehicle) of ``sc``'s vehicles: the contact (:func:`choose_contact`) and the impact model
+    with the scenario's restitution and friction (None without overlap)."""
+    poses = [(c[0], c[1], c[2]) for c in cfg]
+    choice = choose_contact(sc.vehicles, poses, sc.case_contact, mode, override)
+    res = None
+    if choice.poi is not None and choice.contact_plane_angle is not None:
+        v1, v2 = (
+            VehicleState(
+                mass=v.mass,
+                yaw_inertia=v.yaw_inertia,
+                position=(c[0], c[1]),
+                heading=c[2],
+                velocity=(c[3], c[4]),
+                yaw_rate=c[5],
+            )  # fmt: skip
+            for v, c in zip(sc.vehicles, cfg, strict=True)
+        )
+        res = impact(
+            v1, v2, poi=choice.poi, contact_plane_angle=choice.contact_plane_angle,
+            restitution=sc.restitution, friction=sc.friction,
+        )  # fmt: skip
+    return choice, res
+
+
+def run_out_after(
+    sc: Scenario,
+    cfg,
+    res,
+    t_imp: float,
+    wheels: tuple[WheelSetting, WheelSetting],
+    params: SimParams,
+    *,
+    record: bool | None = None,
+) -> RunOut:
+    """The post-crash phase after the first impact ``res`` at ``cfg`` (the configuration, as
+    :func:`impact_at`) at ``t_imp`` [s]: the poses of ``cfg`` with the post-impact velocities
+    and yaw rates (the pre-impact ones when ``res`` is None: no impulse exchanged), then
+    :func:`scenario_run_out`. The one call the simulation and the reconstruction share."""
+    if res is not None:
+        vpost, wpost = res.velocity_post, res.yaw_rate_post
+    else:
+        vpost = ((cfg[0][3], cfg[0][4]), (cfg[1][3], cfg[1][4]))
+        wpost = (cfg[0][5], cfg[1][5])
+    state = [[*cfg[i][:3], vpost[i][0], vpost[i][1], wpost[i]] for i in range(2)]
+    return scenario_run_out(sc, state, t_imp, wheels, params, record=record)
 
 
 class _Motion:
@@ -214,7 +390,9 @@ class SimResult:
 
     ``time``: the impact instant (first contact + penetration), None when avoided.
     ``impact``: :class:`crashviz.impact.ImpactResult` of the first impact or None; ``contact``:
-    the geometric rule's :class:`crashviz.contact.ContactResult` at the collision configuration.
+    the geometric rule's :class:`crashviz.contact.ContactResult` at the collision configuration
+    with the POI and plane that applied (:func:`choose_contact`); ``contact_source`` where they
+    came from (``"case"``, ``"rule"``, ``"case (carried)"``; None when avoided).
     ``runout``: the post-crash phase (:class:`crashviz.runout.RunOut`: its secondary impacts,
     persistent contacts and rest times) or None when avoided; ``wheels`` the wheel settings it ran
     with. ``rest`` (2, 3): rest poses after the run-out (or the poses at the run-out limit for a
@@ -239,6 +417,7 @@ class SimResult:
     runout: RunOut | None = None
     wheels: tuple[WheelSetting, WheelSetting] | None = None
     clearance: tuple[float, float] | None = None
+    contact_source: str | None = None
 
     @property
     def secondary(self) -> tuple[Impact, ...]:
@@ -264,6 +443,7 @@ class SimResult:
                     "delta_v_vector": [[float(a) for a in r.delta_v[i]] for i in range(2)],
                     "approach_speed": float(-r.rel_velocity_pre_tn[1]),
                     "overlap_area": float(self.contact.overlap_area),
+                    "contact_source": self.contact_source,
                 }
             )
         for imp in self.secondary:
@@ -308,6 +488,7 @@ class SimResult:
             imp["contact_plane_angle"] = float(self.contact.contact_plane_angle)
             imp["overlap_area"] = float(self.contact.overlap_area)
             imp["contact_rule_case"] = self.contact.case
+            imp["contact_source"] = self.contact_source
         ro = self.runout
         return {
             "case": self.case,
@@ -589,7 +770,8 @@ def _intervene(
 @dataclass(frozen=True, eq=False)
 class _Collision:
     """Stage 5 (collision): exact first contact, the configuration after the penetration time
-    (x, y, heading, vx, vy, yaw rate per vehicle), the geometric rule and the impact."""
+    (x, y, heading, vx, vy, yaw rate per vehicle), the contact that applied (its ``result``
+    the rule's ContactResult with the applied POI and plane) and the impact."""
 
     t_fc: float
     t_imp: float
@@ -597,9 +779,10 @@ class _Collision:
     contact: Any
     result: Any
     speeds: tuple[float, float]
+    contact_source: str = "rule"
 
 
-def _collide(sc: Scenario, run: _Run) -> _Collision | None:
+def _collide(sc: Scenario, run: _Run, mode: str = "auto") -> _Collision | None:
     if run.bracket is None:
         return None
     t_lo, t_hi = run.bracket
@@ -609,28 +792,11 @@ def _collide(sc: Scenario, run: _Run) -> _Collision | None:
     for i in range(2):
         x, y, h, vx, vy, w = (float(a) for a in s_fc[i])
         cfg.append((*advance_pose(x, y, h, vx, vy, w, sc.penetration_time), vx, vy, w))
-    contact = geometric_contact(
-        sc.vehicles[0].outline(*cfg[0][:3]), sc.vehicles[1].outline(*cfg[1][:3])
-    )
-    res = None
-    if contact.contact and contact.poi is not None and contact.contact_plane_angle is not None:
-        v1, v2 = (
-            VehicleState(
-                mass=v.mass,
-                yaw_inertia=v.yaw_inertia,
-                position=(c[0], c[1]),
-                heading=c[2],
-                velocity=(c[3], c[4]),
-                yaw_rate=c[5],
-            )  # fmt: skip
-            for v, c in zip(sc.vehicles, cfg, strict=True)
-        )
-        res = impact(
-            v1, v2, poi=contact.poi, contact_plane_angle=contact.contact_plane_angle,
-            restitution=sc.restitution, friction=sc.friction,
-        )  # fmt: skip
+    choice, res = impact_at(sc, cfg, mode)
     speeds = (math.hypot(cfg[0][3], cfg[0][4]), math.hypot(cfg[1][3], cfg[1][4]))
-    return _Collision(t_fc, t_fc + sc.penetration_time, cfg, contact, res, speeds)
+    return _Collision(
+        t_fc, t_fc + sc.penetration_time, cfg, choice.result, res, speeds, choice.source
+    )
 
 
 def _system_events(spec: SystemSpec, run: _Run, t_end_pre: float) -> list[Event]:
@@ -764,15 +930,9 @@ def _run_out(
     sc: Scenario, col: _Collision, params: SimParams, wheels: tuple[WheelSetting, WheelSetting]
 ) -> tuple[RunOut, list[Event]]:
     """Stage 6 (post-crash): both vehicles from the impact to rest on their tyres, with every
-    further contact resolved (:mod:`crashviz.runout`); their ``rest`` events."""
-    res, cfg = col.result, col.cfg
-    if res is not None:
-        vpost, wpost = res.velocity_post, res.yaw_rate_post
-    else:  # touching without overlap after the penetration time: no impulse exchanged
-        vpost = ((cfg[0][3], cfg[0][4]), (cfg[1][3], cfg[1][4]))
-        wpost = (cfg[0][5], cfg[1][5])
-    state = [[*cfg[i][:3], vpost[i][0], vpost[i][1], wpost[i]] for i in range(2)]
-    runout = scenario_run_out(sc, state, col.t_imp, wheels, params)
+    further contact resolved (:mod:`crashviz.runout`, through :func:`run_out_after`); their
+    ``rest`` events."""
+    runout = run_out_after(sc, col.cfg, col.result, col.t_imp, wheels, params)
     events = [
         Event(float(runout.rest_time[i]), "rest", i + 1)
         for i in range(2)
@@ -836,7 +996,7 @@ def simulate_scenario(sc: Scenario, system: str, params: SimParams | None = None
         if k_t >= 0:
             _intervene(sc, spec, run, k_t, params)
 
-    col = _collide(sc, run)
+    col = _collide(sc, run, params.contact)
     runout = None
     wheels = None
     clearance = None
@@ -892,6 +1052,7 @@ def assemble_result(
         runout=runout,
         wheels=wheels,
         clearance=clearance,
+        contact_source=None if col is None else col.contact_source,
     )
 
 
