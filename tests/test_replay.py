@@ -122,41 +122,45 @@ def test_replay_events_list_detected_and_lost(state):
 
 # ---------------------------------------------------------------------------------- delta-v
 def test_delta_v_note_quotes_what_each_path_computes(state, case):
+    names = [v.name for v in state.scenario.vehicles]
+    c = case.collision
+    # the explorer's path: the case's reconstructed configuration with its recorded POI/plane
+    poi, cpa = resolve_contact(case)
+    exp = impact(*impact_states(case), poi=poi, contact_plane_angle=cpa,
+                 restitution=c.restitution, friction=c.friction)  # fmt: skip
+    exp_txt = [speed_text(v) for v in exp.delta_v_abs]
+    assert state.readouts["delta_v_1"] == exp_txt[0]  # the explorer's own readout
+
+    # baseline: its collision poses are the case's configuration, so (contact mode auto) the
+    # simulation applies the case's recorded POI and plane: the explorer's impact
     state.select_replay_system("baseline")
     run = state.replay_runs["baseline"]
     state.set_time(run.time)
     note = state.replay_readouts["dv_note"]
-    names = [v.name for v in state.scenario.vehicles]
-    # the simulation's path, recomputed here: the case's motions at first contact, moved on for
-    # the penetration time, the geometric rule, the impact model
-    t_fc, pen = run.first_contact_time, case.collision.penetration_time
-    cfg = []
-    for i in range(2):
-        x, y, h, vx, vy, w = (float(a[0]) for a in case.motion(i).state_at(np.array([t_fc])))
-        cfg.append((*advance_pose(x, y, h, vx, vy, w, pen), vx, vy, w))
-    con = geometric_contact(*(case.vehicles[i].outline(*cfg[i][:3]) for i in range(2)))
-    states = [
-        VehicleState(mass=v.mass, yaw_inertia=v.yaw_inertia, position=c[:2], heading=c[2],
-                     velocity=(c[3], c[4]), yaw_rate=c[5])
-        for v, c in zip(case.vehicles, cfg, strict=True)
-    ]  # fmt: skip
-    c = case.collision
-    sim = impact(*states, poi=con.poi, contact_plane_angle=con.contact_plane_angle,
-                 restitution=c.restitution, friction=c.friction)  # fmt: skip
-    # the explorer's path: the case's reconstructed configuration
-    poi, cpa = resolve_contact(case)
-    exp = impact(*impact_states(case), poi=poi, contact_plane_angle=cpa,
-                 restitution=c.restitution, friction=c.friction)  # fmt: skip
-    sim_txt = [speed_text(v) for v in sim.delta_v_abs]
-    exp_txt = [speed_text(v) for v in exp.delta_v_abs]
-    assert sim_txt != exp_txt  # the difference the note explains (27.3 vs 29.7 km/h)
     sim_part, exp_part = note.split("Explorer (case configuration")
+    for i in range(2):
+        assert f"{names[i]} {exp_txt[i]}" in sim_part
+        assert f"{names[i]} {exp_txt[i]}" in exp_part
+    assert "recorded POI and plane" in sim_part and "geometric rule" not in sim_part
+
+    # CMS in vehicle 2 changes the crash: the geometric rule at the simulation's own collision
+    # configuration (the run's configuration frame), evaluated here independently
+    state.select_replay_system("cms-2")
+    run = state.replay_runs["cms-2"]
+    state.set_time(run.time)
+    note = state.replay_readouts["dv_note"]
+    tr = run.trajectory
+    pose = tr.pose[int(np.flatnonzero(tr.phase == 1)[0])]
+    con = geometric_contact(*(case.vehicles[i].outline(*pose[i]) for i in range(2)))
+    sim_part, exp_part = note.split("Explorer (case configuration")
+    assert "geometric rule" in sim_part and "first-contact configuration" in sim_part
+    assert np.allclose(run.contact.poi, con.poi, atol=1e-12)
+    assert run.contact_source == "rule"
+    sim_txt = [speed_text(v) for v in run.impact.delta_v_abs]
+    assert sim_txt != exp_txt
     for i in range(2):
         assert f"{names[i]} {sim_txt[i]}" in sim_part
         assert f"{names[i]} {exp_txt[i]}" in exp_part
-    assert "geometric rule" in sim_part and "first-contact configuration" in sim_part
-    # the explorer's own readout says the same number
-    assert state.readouts["delta_v_1"] == exp_txt[0]
 
 
 # ------------------------------------------------------------------------------------ table

@@ -785,6 +785,20 @@ class AppState:
         self.friction = float(rec.friction)
         if moved:
             self.contact = self._geometric_contact()
+            if not rec.edited & {"poi", "plane"}:
+                # the POI and plane the post-crash phase (and the simulation) apply at these
+                # poses: the case's recorded ones at its configuration, else the rule's
+                try:
+                    choice = reconstruct.applied_contact(rec)
+                except Exception:  # noqa: BLE001 - keep the reconstruction's own contact
+                    choice = None
+                if choice is not None and choice.poi is not None:
+                    assert choice.contact_plane_angle is not None
+                    rec = replace(rec, poi=choice.poi,
+                                  contact_plane_angle=float(choice.contact_plane_angle))  # fmt: skip
+                    self.rec = rec
+                    self.poi = (float(rec.poi[0]), float(rec.poi[1]))
+                    self.contact_plane_angle = float(rec.contact_plane_angle)
         self._recompute()
 
     def _sync_rec(self) -> None:
@@ -1283,9 +1297,12 @@ class AppState:
         return out
 
     def _delta_v_note(self, run: Any) -> str:
-        """Why the replay's delta-v is not the explorer's: the simulation applies the geometric
-        rule at its own first-contact configuration (first contact + the penetration time), the
-        explorer evaluates the case's reconstructed configuration; both numbers, in the unit."""
+        """Where the replay's delta-v comes from and how it compares with the explorer's: the
+        simulation takes the POI and plane of :func:`crashviz.simulate.choose_contact` at its
+        own first-contact configuration (first contact + the penetration time): the case's
+        recorded ones where that is the case's configuration (then it is the explorer's
+        impact), the geometric rule elsewhere; the explorer evaluates the case's reconstructed
+        configuration; both numbers, in the unit."""
         ref = self.reference
         if self.scenario is None or ref is None or run.contact is None:
             return ""
@@ -1303,9 +1320,25 @@ class AppState:
             f"{names[i]} {speed_text(run.impact.delta_v_abs[i], unit)}" for i in range(2)
         )
         exp = ", ".join(f"{names[i]} {speed_text(ref.delta_v_abs[i], unit)}" for i in range(2))
+        source = getattr(run, "contact_source", None)
+        if source == "case":
+            why = (
+                f"from the case's recorded POI and plane{where}: the simulation's collision "
+                "poses are the case's configuration, so it is the explorer's impact"
+            )
+        elif source == "case (carried)":
+            why = (
+                f"from the case's recorded POI and plane carried with the vehicles to the "
+                f"simulation's own first-contact configuration (first contact + penetration "
+                f"time){where}"
+            )
+        else:
+            why = (
+                f"from the geometric rule at the simulation's own first-contact configuration "
+                f"(first contact + penetration time){where}"
+            )
         return (
-            f"Delta-v of the simulation: {sim}, from the geometric rule at the simulation's own "
-            f"first-contact configuration (first contact + penetration time){where}. "
+            f"Delta-v of the simulation: {sim}, {why}. "
             f"Explorer (case configuration, POI ({rp[0]:.2f}, {rp[1]:.2f}) m, plane "
             f"{float(deg(rc)):.1f} deg): {exp}."
         )
@@ -1388,10 +1421,21 @@ def _fit_text(result: reconstruct.FitResult, unit: str = "km/h") -> str:
         for k, (m, d) in enumerate(zip(result.rest_error_m, result.rest_error_deg, strict=True), 1)
         if math.isfinite(m)
     )
-    conv = "converged" if result.converged else "not converged: " + (result.message or "limit")
+    if result.converged:
+        conv = "converged"
+    else:
+        dm = max((m for m in result.rest_error_m if math.isfinite(m)), default=0.0)
+        dd = max((d for d in result.rest_error_deg if math.isfinite(d)), default=0.0)
+        conv = (
+            f"NOT converged: residual {dm:.2f} m / {dd:.1f} deg exceeds tolerance "
+            f"{reconstruct.TOLERANCE_M:g} m / {reconstruct.TOLERANCE_DEG:g} deg"
+        )
+    weak = [n for n, ok in result.identifiable.items() if not ok]
+    if weak:
+        conv += f"; not identifiable: {', '.join(weak)}"
     return (
         f"Fitted {', '.join(parts)}; rest error {errs or '-'} "
-        f"({conv}, {result.evaluations} evaluations)"
+        f"({conv}, {result.starts} starts, {result.evaluations} evaluations)"
     )
 
 

@@ -14,12 +14,22 @@ friction. --start sets initial values in SI units (m/s, m, rad), e.g.
 
 The fit minimises the squared rest-position errors in metres (dx, dy per vehicle, and the
 heading error times half the vehicle length) by least squares over the whole post-crash phase
-(impact, run-out on four tyres, secondary impacts); docs/simulation.md, "Fit to rest positions".
+(impact, run-out on four tyres, secondary impacts), from the start and the points of a box
+around it, then refines the best; docs/simulation.md, "Fit to rest positions". --contact
+chooses the first impact's POI and plane as crashviz simulate does (auto: the case's recorded
+ones at the case's configuration, else the geometric rule; case; rule).
 
-Output: a table of start and fitted values, the rest error per vehicle and whether the fit
-converged, or with --json the object {"case", "vary", "start", "fitted", "rest",
-"rest_error_m", "rest_error_deg", "converged", "evaluations"}. Bad input exits 2 with one line
-naming the file and field.
+The fit has converged when every recorded vehicle's rest is within 0.1 m and 1 deg. Each fitted
+value gets a standard deviation from the measurement error of the rest poses (--sigma-position,
+--sigma-heading; default 0.2 m per coordinate and 2 deg), and values the rest poses cannot
+determine are flagged as not identifiable.
+
+Output: a table of start and fitted values with their standard deviations, the rest error per
+vehicle and whether the fit converged, or with --json the object {"case", "vary", "start",
+"fitted", "rest", "rest_error_m", "rest_error_deg", "converged", "evaluations", "tolerance",
+"optimizer_status", "optimizer_message", "starts", "uncertainty", "measurement_error",
+"identifiable", "condition_number", "identifiability_note", "contact", "impact"}. Bad input
+exits 2 with one line naming the file and field.
 """
 
 from __future__ import annotations
@@ -61,6 +71,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="",
         metavar="NAME=VALUE,...",
         help="initial values in SI units, poi as x:y (default: the case's own)",
+    )
+    p.add_argument(
+        "--contact",
+        choices=("auto", "case", "rule"),
+        default=None,
+        help="POI and contact plane of the first impact: auto (the case's recorded ones at the "
+        "case's configuration, the geometric rule elsewhere), case or rule (default: the "
+        "case's [simulation] contact, else auto)",
+    )
+    p.add_argument(
+        "--sigma-position",
+        type=float,
+        default=0.2,
+        metavar="M",
+        help="measurement error of a recorded rest coordinate [m] (default 0.2)",
+    )
+    p.add_argument(
+        "--sigma-heading",
+        type=float,
+        default=2.0,
+        metavar="DEG",
+        help="measurement error of a recorded rest heading [deg] (default 2)",
     )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
@@ -160,6 +192,10 @@ def run(args: argparse.Namespace) -> int:
 
     vary = parse_vary(args.vary)
     start = parse_start(args.start, vary)
+    for flag, v in (("--sigma-position", args.sigma_position),
+                    ("--sigma-heading", args.sigma_heading)):  # fmt: skip
+        if not (math.isfinite(v) and v > 0.0):
+            raise UsageError(f"{flag}: must be a finite number > 0 (got {v})")
     p = case_argument(args.case)
     case = load_case_file(p)
     if args.rest:
@@ -172,7 +208,14 @@ def run(args: argparse.Namespace) -> int:
                 "case or give --rest FILE)"
             )
     try:
-        result = fit(from_case(case), recorded, vary=vary, start=start)
+        result = fit(
+            from_case(case),
+            recorded,
+            vary=vary,
+            start=start,
+            contact=args.contact,
+            sigma=(args.sigma_position, args.sigma_heading),
+        )
     except ValueError as exc:  # a start outside the bounds, or the case's settings
         msg = str(exc)
         raise UsageError(f"--{msg}" if msg.startswith("start: ") else f"{p}: {msg}") from None
@@ -193,12 +236,28 @@ def _value_text(name: str, v: Any) -> str:
     return f"{v:8.4f}"
 
 
+def _sd_text(name: str, sd: Any) -> str:
+    if sd is None:
+        return "sd n/a"
+    if name.startswith("speed"):
+        return f"sd {sd:.3f} m/s"
+    if name == "poi":
+        return f"sd [{sd[0]:.3f}, {sd[1]:.3f}] m"
+    if name == "plane":
+        return f"sd {math.degrees(sd):.2f} deg"
+    return f"sd {sd:.4f}"
+
+
 def _print(r) -> None:
+    from crashviz.reconstruct import TOLERANCE_DEG, TOLERANCE_M
+
     out = sys.stdout
     out.write(f"{r.reconstruction.case.id}  fit to the recorded rest positions\n")
     for n in r.vary:
+        flag = "" if r.identifiable.get(n, True) else "  NOT identifiable"
         out.write(
-            f"  {n:<12} {_value_text(n, r.start[n]):>24}  ->  {_value_text(n, r.fitted[n])}\n"
+            f"  {n:<12} {_value_text(n, r.start[n]):>24}  ->  {_value_text(n, r.fitted[n])}"
+            f"  ({_sd_text(n, r.sd.get(n))}){flag}\n"
         )
     for i, (dm, dd) in enumerate(zip(r.rest_error_m, r.rest_error_deg, strict=True)):
         x, y, h = r.rest[i]
@@ -207,5 +266,22 @@ def _print(r) -> None:
             f"  rest, vehicle {i + 1}: x {x:.2f} m, y {y:.2f} m, heading "
             f"{math.degrees(h):.1f} deg ({err})\n"
         )
-    state = "converged" if r.converged else "not converged (evaluation limit)"
-    out.write(f"  {state}, {r.evaluations} post-crash runs\n")
+    source = r.post.contact_source or "none"
+    out.write(
+        f"  contact {r.contact}: first impact POI and plane from the {source}; sd from "
+        f"measurement errors {r.sigma[0]:g} m, {r.sigma[1]:g} deg\n"
+    )
+    if r.note:
+        out.write(f"  {r.note}\n")
+    if r.converged:
+        state = "converged"
+    else:
+        dm = max((d for d in r.rest_error_m if math.isfinite(d)), default=0.0)
+        dd = max((d for d in r.rest_error_deg if math.isfinite(d)), default=0.0)
+        state = (
+            f"NOT converged: residual {dm:.3f} m / {dd:.2f} deg exceeds tolerance "
+            f"{TOLERANCE_M:g} m / {TOLERANCE_DEG:g} deg"
+        )
+    out.write(
+        f"  {state} ({r.starts} starts, {r.evaluations} post-crash runs; optimizer: {r.message})\n"
+    )

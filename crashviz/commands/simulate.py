@@ -8,7 +8,11 @@ the registry's (crashviz/systems/).
 
 Settings, later ones winning: the defaults, the case's [simulation] table, --settings FILE (a
 TOML or JSON file holding a [simulation] table, or the table's keys at top level), then the
-flags. Keys and units are in docs/simulation.md.
+flags. Keys and units are in docs/simulation.md. --contact auto (default) takes the first
+impact's POI and contact plane from the case's recorded (manual) contact where the simulated
+collision poses are the case's configuration and from the geometric rule elsewhere; rule
+always the geometric rule; case the recorded contact, carried with the vehicles to a changed
+configuration. impact.contact_source in the JSON says which applied.
 
 Output: a short text summary, or with --json the result object
 {"case", "system", "collision", "time", "impact", "impact_speeds", "impacts", "delta_v_total",
@@ -161,6 +165,13 @@ def _write_openscenario(path: str, case, result) -> None:
     print(f"wrote {', '.join(str(f) for f in files)}", file=sys.stderr)
 
 
+_SOURCE_TEXT = {
+    "case": "case's recorded contact (the collision poses are the case's configuration)",
+    "rule": "geometric rule at the collision configuration",
+    "case (carried)": "case's recorded contact carried with the vehicles to the new configuration",
+}
+
+
 def _print_summary(r) -> None:
     from crashviz.units import ms_to_kmh
 
@@ -182,6 +193,8 @@ def _print_summary(r) -> None:
         f"  collision at t = {r.time:.3f} s ({kind} impact)\n"
         f"  impact speeds {ms_to_kmh(v1):.1f} / {ms_to_kmh(v2):.1f} km/h, "
         f"delta-v {ms_to_kmh(dv1):.1f} / {ms_to_kmh(dv2):.1f} km/h\n"
+        f"  POI and contact plane from the {_SOURCE_TEXT.get(r.contact_source, r.contact_source)}"
+        "\n"
     )
     for imp in r.secondary:
         who = "vehicles 1 and 2" if imp.kind == "vehicle" else f"vehicle {imp.vehicles[0] + 1}"

@@ -16,7 +16,7 @@ DESCRIPTION = """\
 Run the paper's two studies on a set of cases and write the results to --out:
 
   effectivity: every case as baseline, with the CMS in vehicle 1 and with the CMS in vehicle 2
-               (forward simulation, geometric POI rule); avoided k of n, mean delta-v baseline vs
+               (forward simulation; --contact picks the first impact's POI rule); avoided k of n, mean delta-v baseline vs
                system (incl./excl. avoided), reduction, sliding collisions, delta-v CDFs and
                expected MAIS3+ casualties under several injury-risk curves
   sensitivity: every case with a manual POI/CP, manual vs geometric rule (the layout of the
@@ -71,6 +71,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         help="local worker processes (default: all cores; 1 = in-process)",
+    )
+    p.add_argument(
+        "--contact",
+        choices=("auto", "case", "rule"),
+        default="auto",
+        help="POI and contact plane of each run's first impact: auto (the case's recorded ones "
+        "where the run's collision poses are the case's configuration, the geometric rule "
+        "elsewhere), case (recorded, carried with the vehicles) or rule (default auto; a "
+        "case's own [simulation] contact wins over auto)",
     )
     p.add_argument(
         "--clearance-margin",
@@ -175,6 +184,7 @@ def run(args: argparse.Namespace) -> int:
             poi_samples=args.poi_samples,
             bootstrap=args.bootstrap,
             seed=args.seed,
+            contact=args.contact,
         )
     except StudyError as exc:
         raise UsageError(str(exc)) from None

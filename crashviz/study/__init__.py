@@ -376,8 +376,13 @@ def run_study(
     store: str = "parquet",
     tables: Sequence[str] = (),
     store_options: Mapping[str, Any] | None = None,
+    contact: str = "auto",
 ) -> dict[str, Any]:
     """Run the study and write its outputs to ``out_dir``; returns the summary.
+
+    ``contact``: the contact mode of every simulated run (:func:`crashviz.simulate.
+    choose_contact`; ``auto``, ``case`` or ``rule``). Other than ``auto`` it becomes a
+    parameter of each run (column ``p_contact``, and part of the run's key).
 
     ``store``: where runs stream, ``"parquet"`` (``runs.parquet/``, the default) or ``"jsonl"``
     (``runs.jsonl``). ``tables``: extra copies of the run table written at the end, in spec
@@ -395,7 +400,9 @@ def run_study(
     out = Path(out_dir)
     cases = load_study_cases(case_paths)
     variants = [NOMINAL, *(load_sweep(sweep) if sweep else [])]
-    specs = make_specs(cases, variants, study_systems)
+    if contact not in ("auto", "case", "rule"):
+        raise StudyError(f"contact: must be auto, case or rule, got {contact!r}")
+    specs = make_specs(cases, variants, study_systems, contact=contact)
     runs_path = out / STORES[store]
     execute(
         specs,

@@ -10,7 +10,8 @@ Row columns (speeds m/s, times s on the case time axis, angles deg only where na
 * all rows: ``key, variant, case_id, family, system, error`` (``error`` is None or a message)
 * simulation rows: ``collision`` (bool), ``sliding``, ``separating``, ``delta_v_1/2``,
   ``impact_speed_1/2``, ``pdof_deg_1/2``, ``energy_loss`` [J], ``poi_x/poi_y`` [m],
-  ``contact_plane_angle_deg``, ``collision_time``, ``trigger_time``, ``brake_time``,
+  ``contact_plane_angle_deg``, ``contact_source`` (``case``, ``rule``, ``case (carried)``: where
+  the first impact's POI/CP came from), ``collision_time``, ``trigger_time``, ``brake_time``,
   ``min_clearance_m`` / ``min_clearance_time`` (runs without collision: the smallest gap between
   the outlines [m] and when [s]; None after a collision), plus the variant's parameters as
   ``p_<name>`` columns
@@ -52,19 +53,25 @@ def make_specs(
     cases: Sequence[Any],
     variants: Sequence[Variant] = (NOMINAL,),
     systems_: Sequence[str] = SIMULATED,
+    *,
+    contact: str = "auto",
 ) -> list[RunSpec]:
     """Every run of a study: per variant, per case, each of ``systems_`` (default the paper's
     baseline + cms-1 + cms-2); plus one sensitivity
     run per manual-contact case (the sensitivity is a property of the reconstruction, not of a
-    system variant). ``NOMINAL`` is always included so the summary's headline numbers exist."""
+    system variant). ``NOMINAL`` is always included so the summary's headline numbers exist.
+    ``contact`` other than ``auto`` is added to every simulated run's parameters."""
     if NOMINAL not in variants:
         variants = [NOMINAL, *variants]
     digests = {c.id: case_digest(c) for c in cases}
     specs = []
     for v in variants:
         for c in cases:
+            params = v.params
+            if contact != "auto":
+                params = tuple(sorted((*params, ("contact", contact))))
             for system in systems_:
-                specs.append(RunSpec(c.id, digests[c.id], system, v.name, v.params))
+                specs.append(RunSpec(c.id, digests[c.id], system, v.name, params))
     for c in cases:
         if has_manual_contact(c):
             specs.append(RunSpec(c.id, digests[c.id], "sensitivity", NOMINAL.name))

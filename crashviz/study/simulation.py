@@ -91,9 +91,14 @@ def nominal_parameters() -> dict[str, Any]:
 
 def sim_params(case: Any, params: Mapping[str, Any]) -> Any:
     """Simulation settings of a run: the case's own ``[simulation]`` table overlaid with the
-    variant's system parameters; no replay recording (studies need only the result)."""
+    variant's system parameters and the study's ``contact`` mode (if the run has one); no
+    replay recording (studies need only the result)."""
     base = params_schema.from_mapping(case.simulation, where=f"{case.id}: simulation")
-    return msgspec.structs.replace(params_schema.with_axes(base, params), record=False)
+    out = msgspec.structs.replace(params_schema.with_axes(base, params), record=False)
+    contact = params.get("contact")
+    if contact is not None:  # the study's contact mode (crashviz study --contact)
+        out = msgspec.structs.replace(out, contact=contact)
+    return out
 
 
 def _f(x: Any) -> float | None:
@@ -132,6 +137,7 @@ def result_row(res: Any) -> dict[str, Any]:
             poi_x=_f(res.contact.poi[0]),
             poi_y=_f(res.contact.poi[1]),
             contact_plane_angle_deg=_f(deg(res.contact.contact_plane_angle)),
+            contact_source=res.contact_source,
         )
     elif res.collision:
         # First contact, but the outlines no longer overlap after the penetration time (a graze

@@ -144,7 +144,8 @@ def test_both_vehicles_and_the_occluder_are_in_view_two_seconds_before_impact(
 
 def test_replay_readouts_ttc_events_brake_and_delta_v_note(open_tab, img_dir, dismiss, case, runs):
     page = open_replay(open_tab, dismiss)
-    # baseline at the impact: the simulation's delta-v with the explorer's, and why they differ
+    # baseline at the impact: the simulation's delta-v with the explorer's, and where it comes
+    # from (its collision poses are the case's configuration: the case's recorded POI/plane)
     base = runs["baseline"]
     page.get_by_role("button", name="Jump to impact").click()
     wait_text(page, "Explorer (case configuration")
@@ -159,7 +160,9 @@ def test_replay_readouts_ttc_events_brake_and_delta_v_note(open_tab, img_dir, di
     for i, v in enumerate(case.vehicles):
         assert f"{v.name} {kmh(base.impact.delta_v_abs[i])}" in sim_part
         assert f"{v.name} {kmh(exp.delta_v_abs[i])}" in exp_part
-    assert "geometric rule" in sim_part
+    assert "recorded POI and plane" in sim_part
+    for i, v in enumerate(case.vehicles):
+        assert f"{v.name} {kmh(exp.delta_v_abs[i])}" in sim_part
     # the table of the three systems
     assert "Baseline vs system" in body and "avoided" in body
 
