@@ -31,8 +31,8 @@ from crashviz.app.speedunit import speed_text
 from crashviz.app.state import AppState
 from crashviz.casetools import impact_states, load_case, resolve_contact
 from crashviz.cms import time_to_collision
-from crashviz.contact import advance_pose, geometric_contact
-from crashviz.impact import VehicleState, impact
+from crashviz.contact import geometric_contact
+from crashviz.impact import impact
 
 PAPER_SYSTEMS = ("baseline", "cms-1", "cms-2")
 
