@@ -92,6 +92,17 @@ CORNER_RADIUS = (
 )
 PENETRATION = PENETRATION_TIME  # s, paper: penetration depth 30 ms (declared in crashviz.params)
 MIN_DELTA_V = float(kmh_to_ms(10.0))  # m/s: in-depth databases hold injury crashes, not scrapes
+
+REST_CASES = (
+    "04_tap_slide_geometric",
+    "21_scp_nearside_full_manual",
+    "24_scp_nearside_obstructed_full_manual",
+    "31_scp_farside_obstructed_full_geometric",
+)
+"""Cases that record rest poses (two geometric, two manual-contact; 24 and 31 with occluders), so
+``crashviz fit <id>`` works out of the box: SYNTHETIC, simulated by crashviz (:func:`with_rest`)."""
+REST_NOISE_M = 0.05  # m: standard deviation of the noise on each recorded rest coordinate
+REST_NOISE_DEG = 0.5  # deg: standard deviation of the noise on each recorded rest heading
 RUN_OUT = 120.0  # m of path after the manoeuvre (>= 60 m beyond the collision)
 
 # Euro NCAP CCFtap ego turn (rating code 2026): arc radius R2 per ego speed, clothoid from
@@ -978,6 +989,50 @@ def _inside_convex(point, poly) -> bool:
     return bool(np.all(cross >= -1e-9) or np.all(cross <= 1e-9))
 
 
+def with_rest(case: Case, slot_index: int) -> Case:
+    """``case`` with SYNTHETIC rest poses: the baseline forward simulation
+    (:func:`crashviz.simulate.simulate`, the case's own settings, default contact mode) at the
+    case's stated speeds, each vehicle's rest pose plus Gaussian noise (:data:`REST_NOISE_M`
+    per coordinate, :data:`REST_NOISE_DEG` on the heading) from a generator seeded with the
+    library seed and the slot. A vehicle still moving at the run-out limit records none."""
+    from crashviz.case import RestPose
+    from crashviz.simulate import simulate
+
+    res = simulate(case, "baseline")
+    if res.runout is None:
+        raise RuntimeError(f"{case.id}: the baseline does not collide, so it has no rest poses")
+    rng = np.random.default_rng([SEED, slot_index, 1])
+    noise = rng.normal(0.0, 1.0, size=(2, 3)) * [REST_NOISE_M, REST_NOISE_M, rad(REST_NOISE_DEG)]
+    vehicles = []
+    recorded = []
+    for i, cv in enumerate(case.collision.vehicles):
+        if not res.runout.at_rest[i]:
+            vehicles.append(cv)
+            continue
+        x, y, h = (float(a) for a in res.rest[i] + noise[i])
+        rest = RestPose(position=(x, y), heading=float(wrap_angle(h)))
+        vehicles.append(msgspec.structs.replace(cv, rest=rest))
+        recorded.append(i + 1)
+    if not recorded:
+        raise RuntimeError(f"{case.id}: no vehicle comes to rest within the run-out limit")
+    missing = [i + 1 for i in range(2) if i + 1 not in recorded]
+    provenance = dict(case.provenance)
+    provenance["rest"] = (
+        "SYNTHETIC rest poses, not measured at a scene: the rest poses of crashviz's own baseline "
+        "simulation (crashviz.simulate, the case's settings, contact mode auto) at the stated "
+        f"speeds, plus Gaussian noise of {REST_NOISE_M:g} m per coordinate and "
+        f"{REST_NOISE_DEG:g} deg on the heading (seed {SEED}, slot {slot_index}); written by "
+        "crashviz.casegen"
+        + (
+            f"; vehicle {missing[0]} was still moving at the run-out limit and records none"
+            if missing
+            else ""
+        )
+    )
+    col = msgspec.structs.replace(case.collision, vehicles=vehicles)
+    return msgspec.structs.replace(case, collision=col, provenance=provenance)
+
+
 def _header(case: Case, draws: int) -> str:
     c = case.collision
     v = [math.hypot(*cv.velocity) for cv in c.vehicles]
@@ -993,6 +1048,10 @@ def _header(case: Case, draws: int) -> str:
         lines.append(
             "# Contact: a SYNTHETIC 'manual' POI/plane (the geometric rule's, randomly perturbed), not a hand reconstruction."
         )
+    if any(cv.rest is not None for cv in c.vehicles):
+        lines.append(
+            f"# Rest poses: SYNTHETIC, simulated by crashviz (baseline at the stated speeds) plus Gaussian noise {REST_NOISE_M:g} m / {REST_NOISE_DEG:g} deg; not measured."
+        )
     lines.append("")
     return "\n".join(lines)
 
@@ -1004,9 +1063,13 @@ def generate(out_dir: FsPath | None = None) -> dict[str, str]:
     rows = []
     for slot in library_slots():
         case, draws = build_case(slot, cat)
+        if case.id in REST_CASES:
+            case = with_rest(case, slot.index)
         files[f"{case.id}.toml"] = _header(case, draws) + dumps_case(case, "toml")
         rows.append((case, draws))
     ids = [c.id for c, _ in rows]
+    if not set(REST_CASES) <= set(ids):
+        raise RuntimeError(f"REST_CASES {sorted(set(REST_CASES) - set(ids))} not in the library")
     if DEFAULT_CASE_ID not in ids:
         raise RuntimeError(f"DEFAULT_CASE_ID {DEFAULT_CASE_ID!r} is not in the generated library")
     cases = [c for c, _ in rows]
@@ -1019,7 +1082,27 @@ def library_readme(cases: list[Case], rows: list[dict], cat: dict[str, VehicleEn
     table = format_mix(mix_table(rows))
     by_id = {r["id"]: r for r in rows}
     manual = [r["poi_distance_m"] for r in rows if r["poi_distance_m"] is not None]
-    lines = [README_HEAD.format(seed=SEED, n=len(cases), table=table, default=DEFAULT_CASE_ID)]
+    rest_list = ", ".join(
+        "`{}` ({})".format(
+            c.id,
+            "vehicles 1 and 2"
+            if all(cv.rest is not None for cv in c.collision.vehicles)
+            else f"vehicle {next(i + 1 for i, cv in enumerate(c.collision.vehicles) if cv.rest)}",
+        )
+        for c in cases
+        if any(cv.rest is not None for cv in c.collision.vehicles)
+    )
+    lines = [
+        README_HEAD.format(
+            seed=SEED,
+            n=len(cases),
+            table=table,
+            default=DEFAULT_CASE_ID,
+            rest_list=rest_list,
+            noise_m=REST_NOISE_M,
+            noise_deg=REST_NOISE_DEG,
+        )
+    ]
     outside, flipped = [], []
     for c in cases:
         if c.collision.contact.rule != "manual":
@@ -1126,6 +1209,20 @@ recorded in each case's provenance (`generator`).
 Every path continues at least 60 m beyond the collision (and straight beyond its end), and every
 speed profile holds its last speed after its last phase, so a forward simulation in which a
 vehicle passes through the junction still has a path.
+
+## Rest poses (synthetic)
+
+Four cases record rest poses (`[[collision.vehicles]] rest = {{position, heading}}`) so that
+`crashviz fit <id>` works out of the box: {rest_list}. **These rest poses were not measured at a
+scene.** The generator simulates each case's baseline with crashviz itself
+(`crashviz.simulate.simulate`, the case's own settings, contact mode `auto`) at the case's
+stated speeds, takes each vehicle's rest pose and adds Gaussian noise of {noise_m:g} m per
+coordinate and {noise_deg:g} deg on the heading (seeded with the library seed and the slot, so
+the noise is fixed). A vehicle still moving at the run-out limit records no rest pose. The
+case's `[provenance]` `rest` entry and a comment at the top of its file say so. A fit to them
+checks that crashviz's fit recovers crashviz's own speeds; it says nothing about real
+rest positions. Whenever the run-out model changes, regenerate the library
+(`python -m crashviz.casegen`) so that the rest poses follow it.
 
 ## Families
 
