@@ -615,6 +615,10 @@ def test_direction_mass_inertia_and_pose_edits_reach_the_impact_and_the_run_out(
     # the outlines moved with the pose: the geometric rule sees the new overlap
     c = geometric_contact(*(v.outline() for v in s.scenario.vehicles))
     assert s.contact.poi == pytest.approx(tuple(c.poi))
+    # away from the case's configuration the explorer (like the simulation, contact mode auto)
+    # applies the geometric rule, not the case's recorded POI
+    assert s.poi == pytest.approx(tuple(c.poi)) and s.post.contact_source == "rule"
+    assert s.contact_plane_angle == pytest.approx(c.contact_plane_angle)
 
 
 def test_post_crash_paths_rest_and_secondary_impacts_are_the_run_outs():

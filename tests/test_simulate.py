@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import msgspec
 import numpy as np
 import pytest
 import shapely
@@ -347,13 +348,23 @@ def test_braked_profile_matches_numerical_integration(v0, phases, t_start, lag, 
 @pytest.mark.parametrize("path", LIBRARY, ids=[p.stem for p in LIBRARY])
 def test_baseline_reproduces_library_case(path):
     case = load_case(path)
-    r = simulate(case, "baseline", FAST)
+    manual = case.collision.contact.rule == "manual"
+    # contact mode rule: the geometric rule at the configuration the simulation finds
+    r = simulate(case, "baseline", msgspec.structs.replace(FAST, contact="rule"))
     ref = case_impact(case, rule="geometric")
-    assert r.collision
+    assert r.collision and r.contact_source == "rule"
     assert r.first_contact_time == pytest.approx(case.collision.first_contact_time, abs=1e-9)
     assert r.time == pytest.approx(case.collision.time, abs=1e-9)
     np.testing.assert_allclose(r.impact.delta_v_abs, ref.delta_v_abs, rtol=0, atol=1e-6)
     np.testing.assert_allclose(np.array(r.impact.delta_v), np.array(ref.delta_v), atol=1e-6)
+    # auto (the default) and case: the baseline's poses are the case's configuration, so a
+    # manual case's recorded POI and plane apply (a geometric case has only the rule)
+    own = case_impact(case, rule="case")
+    for mode in ("auto", "case"):
+        r = simulate(case, "baseline", msgspec.structs.replace(FAST, contact=mode))
+        assert r.contact_source == ("case" if manual else "rule")
+        np.testing.assert_allclose(r.impact.delta_v_abs, own.delta_v_abs, rtol=0, atol=1e-6)
+        assert tuple(r.contact.poi) == pytest.approx(tuple(own.poi), abs=1e-9)
 
 
 def test_library_is_present():
@@ -477,8 +488,14 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
 def _swap(sc: Scenario) -> Scenario:
     from dataclasses import replace
 
+    cc = sc.case_contact
+    if cc is not None:  # the recorded configuration is swapped with the vehicles
+        cc = replace(cc, poses=(cc.poses[1], cc.poses[0]))
     return replace(
-        sc, vehicles=(sc.vehicles[1], sc.vehicles[0]), motions=(sc.motions[1], sc.motions[0])
+        sc,
+        vehicles=(sc.vehicles[1], sc.vehicles[0]),
+        motions=(sc.motions[1], sc.motions[0]),
+        case_contact=cc,
     )
 
 
