@@ -30,6 +30,25 @@ CONTRACT = {
     "converged",
     "evaluations",
 }
+ADDED = {
+    "tolerance",
+    "optimizer_status",
+    "optimizer_message",
+    "starts",
+    "uncertainty",
+    "measurement_error",
+    "identifiable",
+    "condition_number",
+    "identifiability_note",
+    "contact",
+    "impact",
+}
+SHIPPED = (
+    "04_tap_slide_geometric",
+    "21_scp_nearside_full_manual",
+    "24_scp_nearside_obstructed_full_manual",
+    "31_scp_farside_obstructed_full_geometric",
+)
 
 
 def locked_case_with_rest(case_id: str = DEFAULT):
@@ -76,9 +95,9 @@ def test_fit_recovers_the_speeds_from_a_wrong_start(scene):
         assert r.reconstruction.speed(i) == pytest.approx(r.fitted[name])
     assert max(r.rest_error_m) < 0.05
     assert np.allclose(r.rest[:, :2], rest[:, :2], atol=0.05)
-    assert r.evaluations < 80  # a few dozen post-crash runs
+    assert r.evaluations < 200  # 9 short starts, the refinement and the Jacobian of the sd
     assert r.reconstruction.edited == {"speed1", "speed2"}
-    assert set(r.to_dict()) == CONTRACT
+    assert set(r.to_dict()) == CONTRACT | ADDED
 
 
 def test_fit_defaults_to_the_case_rest_and_leaves_out_an_unrecorded_vehicle(scene):
@@ -143,7 +162,11 @@ def test_cli_json_is_the_contract(capsys, scene, scene_file):
     code, out, err = run_cli(capsys, str(scene_file), "--start", start, "--json")
     assert code == 0, err
     d = json.loads(out)
-    assert set(d) == CONTRACT
+    assert set(d) == CONTRACT | ADDED  # every old key kept
+    assert d["tolerance"] == {"position_m": 0.1, "heading_deg": 1.0}
+    assert set(d["uncertainty"]) == set(d["identifiable"]) == {"speed1", "speed2"}
+    assert d["impact"]["contact_source"] == "case" and d["contact"] == "auto"
+    assert d["starts"] == 9 and isinstance(d["optimizer_status"], int)
     assert d["case"] == case.id and d["vary"] == ["speed1", "speed2"]
     assert d["fitted"]["speed1"] == pytest.approx(rec.speed(0), rel=0.01)
     assert d["fitted"]["speed2"] == pytest.approx(rec.speed(1), rel=0.01)
@@ -194,3 +217,108 @@ def test_cli_bad_input_exits_2_with_one_line(capsys, tmp_path, scene_file, argv,
     code, out, err = run_cli(capsys, *argv)
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and expect in err, err
+
+
+# ------------------------------------------------------------------ issue 23: a truthful fit
+def _library(case_id):
+    return load_case(library_dir() / f"{case_id}.toml")
+
+
+def _simulated_rest(case, mode):
+    """The rest poses of the forward simulation's baseline at the case's speeds."""
+    from crashviz.simulate import SimParams, simulate
+
+    r = simulate(case, "baseline", SimParams(record=False, contact=mode))
+    rest = r.rest.copy()
+    rest[~np.asarray(r.runout.at_rest)] = np.nan  # a vehicle still moving has no rest pose
+    return rest, r
+
+
+@pytest.mark.parametrize(
+    ("case_id", "mode"),
+    [
+        ("21_scp_nearside_full_manual", "auto"),
+        ("21_scp_nearside_full_manual", "rule"),
+        ("04_tap_slide_geometric", "case"),
+        ("04_tap_slide_geometric", "rule"),
+    ],
+)
+def test_simulate_then_fit_recovers_the_speeds(case_id, mode):
+    case = _library(case_id)
+    rest, sim = _simulated_rest(case, mode)
+    rec = from_case(case)
+    true = (rec.speed(0), rec.speed(1))
+    start = {"speed1": 1.2 * true[0], "speed2": 0.8 * true[1]}
+    r = fit(rec, rest, start=start, contact=mode)
+    assert r.converged and r.contact == mode
+    assert r.post.contact_source == sim.contact_source
+    for i, name in enumerate(("speed1", "speed2")):
+        assert r.fitted[name] == pytest.approx(true[i], rel=0.01), (name, r.fitted, true)
+    assert r.starts == 9 and r.evaluations > r.starts
+
+
+def test_a_far_start_recovers_or_says_not_converged():
+    case = _library("04_tap_slide_geometric")
+    rec = from_case(case)
+    rest, _ = _simulated_rest(case, "auto")
+    true = (rec.speed(0), rec.speed(1))
+    r = fit(rec, rest, start={"speed1": 1.3 * true[0], "speed2": 0.75 * true[1]})
+    recovered = all(
+        abs(r.fitted[n] / true[i] - 1.0) < 0.01 for i, n in enumerate(("speed1", "speed2"))
+    )
+    assert r.converged == (max(r.rest_error_m) <= 0.1 and max(r.rest_error_deg) <= 1.0)
+    assert recovered or not r.converged
+
+
+def test_an_impossible_target_is_not_converged(capsys, tmp_path):
+    case = _library("04_tap_slide_geometric")
+    rest, _ = _simulated_rest(case, "auto")
+    far = rest.copy()
+    far[:, :2] += 200.0  # 200 m from anywhere the run-out can end at these headings
+    r = fit(from_case(case), far)
+    assert not r.converged and r.to_dict()["converged"] is False
+    assert min(r.rest_error_m) > 0.1
+    f = tmp_path / "far.json"
+    f.write_text(json.dumps([{"position": list(p[:2]), "heading": p[2]} for p in far]))
+    code, out, err = run_cli(capsys, "04_tap_slide_geometric", "--rest", str(f))
+    assert code == 0, err
+    assert "NOT converged: residual" in out and "exceeds tolerance 0.1 m / 1 deg" in out
+
+
+@pytest.mark.parametrize("case_id", SHIPPED)
+def test_crashviz_fit_works_on_each_shipped_case(capsys, case_id):
+    case = _library(case_id)
+    assert recorded_rest(case) is not None
+    assert "SYNTHETIC" in case.provenance["rest"]
+    code, out, err = run_cli(capsys, case_id, "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["case"] == case_id and d["converged"] is True
+    assert all(d["identifiable"].values()) and d["identifiability_note"] == ""
+
+
+def test_uncertainty_scales_with_the_measurement_error():
+    case = _library("21_scp_nearside_full_manual")
+    rec = from_case(case)
+    a = fit(rec, sigma=(0.2, 2.0))
+    b = fit(rec, sigma=(0.1, 1.0))
+    c = fit(rec, sigma=(0.02, 2.0))  # a more precise position alone shrinks it too
+    assert a.fitted == b.fitted == c.fitted  # the errors weigh the covariance, not the fit
+    for n in ("speed1", "speed2"):
+        assert b.sd[n] == pytest.approx(0.5 * a.sd[n], rel=1e-9)  # sd is linear in the error
+        assert 0.0 < c.sd[n] < a.sd[n]
+    assert b.to_dict()["measurement_error"] == {"position_m": 0.1, "heading_deg": 1.0}
+
+
+def test_more_unknowns_than_rest_numbers_are_not_identifiable():
+    # one recorded vehicle gives three numbers; four unknowns cannot all be determined
+    case = _library("24_scp_nearside_obstructed_full_manual")
+    rest = recorded_rest(case)
+    assert np.isnan(rest[1]).all() and np.isfinite(rest[0]).all()
+    r = fit(from_case(case), vary=("speed1", "speed2", "restitution", "friction"))
+    assert not all(r.identifiable.values())
+    assert r.note.startswith("not identifiable from the recorded rest poses")
+    assert r.condition > 1e8
+    for n, ok in r.identifiable.items():
+        if not ok:
+            assert n in r.note
