@@ -53,6 +53,7 @@ from crashviz.case import (
     Contact,
     Occluder,
     Precrash,
+    RestPose,
     Road,
     RoadLine,
     Vehicle,
@@ -80,6 +81,7 @@ from crashviz.motion import (
 )
 from crashviz.params import PENETRATION_TIME
 from crashviz.resources import require_source_tree
+from crashviz.simulate import simulate
 from crashviz.units import G, deg, kmh_to_ms, ms_to_kmh, rad, wrap_angle
 from crashviz.vehicle import outline_world
 
@@ -995,9 +997,6 @@ def with_rest(case: Case, slot_index: int) -> Case:
     case's stated speeds, each vehicle's rest pose plus Gaussian noise (:data:`REST_NOISE_M`
     per coordinate, :data:`REST_NOISE_DEG` on the heading) from a generator seeded with the
     library seed and the slot. A vehicle still moving at the run-out limit records none."""
-    from crashviz.case import RestPose
-    from crashviz.simulate import simulate
-
     res = simulate(case, "baseline")
     if res.runout is None:
         raise RuntimeError(f"{case.id}: the baseline does not collide, so it has no rest poses")
