@@ -747,7 +747,16 @@ def fit(
     )
 
 
-def _uncertainty(rest_at, z, layout, scale, z_lo, z_hi, mask, sigma):
+def _uncertainty(
+    rest_at: Any,
+    z: np.ndarray,
+    layout: list[tuple[str, int]],
+    scale: np.ndarray,
+    z_lo: np.ndarray,
+    z_hi: np.ndarray,
+    mask: np.ndarray,
+    sigma: tuple[float, float],
+) -> tuple[dict[str, Any], dict[str, bool], float, str]:
     """Standard deviations, identifiability per name, condition number and a note, from the
     central-difference Jacobian of the rest poses at the solution ``z`` (fit's docstring)."""
     m = len(z)
