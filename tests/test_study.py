@@ -365,11 +365,23 @@ def test_library_style_study_writes_the_contract(case_dir, tmp_path):
             "mean_abs_delta_v_dev_kmh",
             "max_abs_delta_v_dev_kmh",
         }
-    # the baseline reproduces each case's collision with the geometric rule (independent path:
-    # the case's own collision configuration through crashviz.casetools.case_impact)
+    # the baseline reproduces each case's collision with the case's own contact (contact mode
+    # auto: the baseline's poses are the case's configuration; independent path: the case's
+    # own collision configuration through crashviz.casetools.case_impact)
     cases = load_study_cases([case_dir])
-    expect = np.mean([np.mean(case_impact(c, rule="geometric").delta_v_abs) for c in cases])
+    expect = np.mean([np.mean(case_impact(c).delta_v_abs) for c in cases])
     assert e["mean_delta_v_kmh"]["baseline"] == pytest.approx(expect / KMH, rel=1e-6)
+    # ... and with --contact rule, with the geometric rule in every run
+    out_rule = tmp_path / "out_rule"
+    assert main(["study", str(case_dir), "--out", str(out_rule), "--workers", "1",
+                 "--no-progress", "--contact", "rule", "--jsonl"]) == 0  # fmt: skip
+    s_rule = json.loads((out_rule / "summary.json").read_text())
+    expect = np.mean([np.mean(case_impact(c, rule="geometric").delta_v_abs) for c in cases])
+    got = s_rule["effectivity"]["mean_delta_v_kmh"]["baseline"]
+    assert got == pytest.approx(expect / KMH, rel=1e-6)
+    rows = [json.loads(line) for line in (out_rule / "runs.jsonl").read_text().splitlines()]
+    sims = [r for r in rows if r["system"] != "sensitivity" and r["collision"]]
+    assert sims and all(r["contact_source"] == "rule" and r["p_contact"] == "rule" for r in sims)
     # sensitivity cases split by the manual reconstruction's type
     manual = [c for c in cases if c.collision.contact.rule == "manual"]
     n_slide = sum(case_impact(c).sliding for c in manual)
