@@ -21,8 +21,10 @@ form and its frames are evaluated in one batch again.
 Collision: the first frame whose outlines overlap (or, guarded by the swept TTC, a contact shorter
 than a frame) is refined to the exact first contact by bisection
 (:func:`crashviz.contact.first_contact_time`); both vehicles then move on for the penetration time
-at constant CoG velocity and yaw rate (:func:`crashviz.contact.advance_pose`), the geometric rule
-places POI and contact plane, and the impact model uses the case's restitution and friction. This
+at constant CoG velocity and yaw rate (:func:`crashviz.contact.advance_pose`), POI and contact
+plane come from :func:`choose_contact` (contact mode ``auto``: the case's recorded ones where the
+collision poses are the case's configuration, the geometric rule elsewhere; ``case``, ``rule``),
+and the impact model uses the case's restitution and friction. This
 is the same procedure the case library's collision configurations were built with, so the
 baseline reproduces each case's collision. Post-crash both vehicles run out to rest
 (:mod:`crashviz.runout`). No contact before the horizon means the collision was avoided.
