@@ -167,7 +167,7 @@ class RunOutParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=T
             le=0.05,
             description="longest run-out step while a contact is ongoing or could start [s]",
         ),
-    ] = 0.0004
+    ] = 0.002
     coarse_step: Annotated[
         float,
         Meta(gt=0.0, le=0.1, description="longest run-out step far from contacts [s]"),
@@ -204,8 +204,7 @@ class RunOutParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=T
         float,
         Meta(
             gt=0.0,
-            description="default post-crash wheels: the deceleration that driver brakes at "
-            "[m/s^2]",
+            description="default post-crash wheels: the deceleration that driver brakes at [m/s^2]",
         ),
     ] = 6.5
     wheels1: Annotated[

@@ -134,6 +134,13 @@ of the order of a second after a junction crash)."""
 MIN_STEP = 1e-5
 """Smallest step [s] the error control takes (a guard: never reached on the library)."""
 
+CONTACT_TOLERANCE_FACTOR = 10.0
+"""A contact step (an ongoing contact exchanging impulses) is accepted when the difference of the
+whole step and its two halves is below this factor times :attr:`RunOutParams.tolerance`: the
+plastic contact impulses are not smooth in the step, and the factor keeps the contact phases at
+a cost close to the fixed-step scheme while the library's rest poses still converge to
+millimetres (docs/simulation.md)."""
+
 # Output layout of one listed impact (rows of the kernel's impact buffer)
 _I_FIELDS = (
     "t", "kind", "i", "j", "poi_x", "poi_y", "angle", "sliding",
@@ -368,13 +375,16 @@ def _place(local, st, out):
 
 
 @njit(cache=True)
-def _advance(st, step_of, i, h, m, inertia, wp, load, mode, dec, mu, crr, kc, tmp):
-    """Move vehicle i's state ``st[i]`` on by ``step_of`` seconds of run-out (steps <= h)."""
+def _advance(st, step_of, i, h, m, inertia, wp, load, mode, dec, mu, crr, kc, radius, tmp, full,
+             half, two):  # fmt: skip
+    """Move vehicle i's state ``st[i]`` on by ``step_of`` seconds of run-out (extrapolated steps
+    of at most h, :func:`_rich_step`)."""
     left = step_of
     while left > 1e-15:
         hh = min(h, left)
         tmp[:] = st[i]
-        _step(tmp, st[i], hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu, crr, kc)
+        _rich_step(tmp, st[i], hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu, crr, kc,
+                   radius[i], 0.0, 0.0, full, half, two)  # fmt: skip
         left -= hh
 
 
@@ -597,7 +607,7 @@ def _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r, 
 
 @njit(cache=True)
 def _first_touch(fresh, moved, prev, tmp, hh, m, inertia, wp, load, mode, dec, mu, crr, kc,
-                 local, obs, obs_n, A, B):  # fmt: skip
+                 radius, local, obs, obs_n, A, B, full, half, two):  # fmt: skip
     """(pair, time into the step) of the earliest new contact among the ``fresh`` pairs."""
     n_obs = obs.shape[0]
     n_pairs = fresh.shape[0]
@@ -619,8 +629,9 @@ def _first_touch(fresh, moved, prev, tmp, hh, m, inertia, wp, load, mode, dec, m
                 if not moved[q]:
                     tmp[:] = prev[q]
                 else:
-                    _step(prev[q], tmp, mid, m[q], inertia[q], wp[q], load[q], mode[q],
-                          dec[q], mu, crr, kc)  # fmt: skip
+                    _rich_step(prev[q], tmp, mid, m[q], inertia[q], wp[q], load[q], mode[q],
+                               dec[q], mu, crr, kc, radius[q], 0.0, 0.0, full, half,
+                               two)  # fmt: skip
                 if vv:
                     _place(local[q], tmp, A if q == 0 else B)
                 elif q == i:
@@ -642,37 +653,160 @@ def _at_rest(x, v_rest, w_rest):
 
 
 @njit(cache=True)
+def _rich_step(src, dst, hh, m, inertia, wp, load, mode, dec, mu, crr, kc, radius, v_rest,
+               w_rest, full, half, two):  # fmt: skip
+    """One vehicle by ``hh`` from ``src`` to ``dst`` (x, y, psi, vx, vy, w), with an error
+    estimate (step doubling).
+
+    The step is taken once whole (``full``) and once as two halves (``two``); their difference
+    estimates the local error of the halves (the scheme is first order). ``dst`` is the
+    Richardson extrapolation ``2 two - full`` (second order), unless that would raise the
+    vehicle's kinetic energy above its start value or the halves already end at rest (the stop
+    is not smooth): then the halves themselves. Returns the error estimate [m]: the larger of the
+    pose difference (CoG distance plus the heading difference times the outline radius) and
+    :data:`ERROR_TIME` times the velocity difference (CoG plus yaw rate times the radius)."""
+    _step(src, full, hh, m, inertia, wp, load, mode, dec, mu, crr, kc)
+    _step(src, half, 0.5 * hh, m, inertia, wp, load, mode, dec, mu, crr, kc)
+    _step(half, two, 0.5 * hh, m, inertia, wp, load, mode, dec, mu, crr, kc)
+    e_pos = math.hypot(two[0] - full[0], two[1] - full[1]) + radius * abs(two[2] - full[2])
+    e_vel = math.hypot(two[3] - full[3], two[4] - full[4]) + radius * abs(two[5] - full[5])
+    e0 = m * (src[3] ** 2 + src[4] ** 2) + inertia * src[5] ** 2
+    for k in range(6):
+        dst[k] = 2.0 * two[k] - full[k]
+    e1 = m * (dst[3] ** 2 + dst[4] ** 2) + inertia * dst[5] ** 2
+    if e1 > e0 or _at_rest(two, v_rest, w_rest):
+        dst[:] = two
+    return max(e_pos, ERROR_TIME * e_vel)
+
+
+@njit(cache=True)
 def _free_step(prev, st, moved, hh, m, inertia, wp, load, mode, dec, mu, crr, kc, radius,
                v_rest, w_rest, full, half, two):  # fmt: skip
-    """A step of ``hh`` with no contact possible, with an error estimate (step doubling).
-
-    Each moving vehicle takes the step once whole (``full``) and once as two halves (``two``);
-    their difference estimates the local error of the halves (the scheme is first order). The
-    result written to ``st`` is the Richardson extrapolation ``2 two - full`` (second order),
-    unless that would raise the vehicle's kinetic energy above its start value or the halves
-    already end at rest (the stop is not smooth): then the halves themselves. Returns the error
-    estimate [m]: the largest over the vehicles of the pose difference (CoG distance plus the
-    heading difference times the outline radius) and :data:`ERROR_TIME` times the velocity
-    difference (CoG plus yaw rate times the radius)."""
+    """Both vehicles by ``hh`` (:func:`_rich_step` for each moving one; ``st`` keeps the others
+    as they are). Returns the larger error estimate."""
     err = 0.0
     for i in range(2):
-        if not moved[i]:
-            continue
-        _step(prev[i], full, hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu, crr, kc)
-        _step(prev[i], half, 0.5 * hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu,
-              crr, kc)  # fmt: skip
-        _step(half, two, 0.5 * hh, m[i], inertia[i], wp[i], load[i], mode[i], dec[i], mu, crr, kc)
-        r = radius[i]
-        e_pos = math.hypot(two[0] - full[0], two[1] - full[1]) + r * abs(two[2] - full[2])
-        e_vel = math.hypot(two[3] - full[3], two[4] - full[4]) + r * abs(two[5] - full[5])
-        err = max(err, e_pos, ERROR_TIME * e_vel)
-        e0 = m[i] * (prev[i, 3] ** 2 + prev[i, 4] ** 2) + inertia[i] * prev[i, 5] ** 2
-        for k in range(6):
-            st[i, k] = 2.0 * two[k] - full[k]
-        e1 = m[i] * (st[i, 3] ** 2 + st[i, 4] ** 2) + inertia[i] * st[i, 5] ** 2
-        if e1 > e0 or _at_rest(two, v_rest, w_rest):
-            st[i, :] = two
+        if moved[i]:
+            err = max(err, _rich_step(prev[i], st[i], hh, m[i], inertia[i], wp[i], load[i],
+                                      mode[i], dec[i], mu, crr, kc, radius[i], v_rest, w_rest,
+                                      full, half, two))  # fmt: skip
     return err
+
+
+@njit(cache=True)
+def _ongoing(p0, st, hh, t, ep, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A, B,
+             fout, iout, resting, rest_t, imp, n_imp, persistent_dv, last_t, tyre):  # fmt: skip
+    """The ongoing contacts of one contact step: ``st`` holds the tyre step from the poses of
+    ``p0`` (poses and velocities at the end of the step); every ongoing pair is resolved at the
+    start poses on those velocities, then the poses move on by half the step times the velocity
+    change. Returns ``(n_imp, persistent impulses, status)`` (status 1: impact buffer full)."""
+    n_pers = 0
+    status = 0
+    for i in range(2):
+        tyre[i, :] = st[i]
+        st[i, 0] = p0[i, 0]
+        st[i, 1] = p0[i, 1]
+        st[i, 2] = p0[i, 2]
+    for p in range(ep.shape[0]):
+        if ep[p]:
+            code, n_imp = _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic,
+                                   v_min, A, B, fout, iout, resting, rest_t, imp, n_imp,
+                                   persistent_dv, last_t)  # fmt: skip
+            if code == 1:
+                n_pers += 1
+            elif code == 3:
+                status = 1
+    for i in range(2):
+        for k in range(3):
+            st[i, k] = tyre[i, k] + 0.5 * hh * (st[i, 3 + k] - tyre[i, 3 + k])
+    return n_imp, n_pers, status
+
+
+@njit(cache=True)
+def _contact_trial(prev, st, moved, hh, t, ep, resting, rest_t, last_t, m, inertia, wp, load,
+                   mode, dec, mu, crr, kc, radius, v_rest, w_rest, local, obs, obs_n, obs_c, e,
+                   mu_ic, v_min, A, B, fout, iout, full, half, two, tyre, imp_s, sA, sH, sC,
+                   pA, pC, rA, rC, rtA, rtC, lA, moved2):  # fmt: skip
+    """A contact step of ``hh`` taken whole (``sA``, ``pA``: its persistent-contact delta-v) and
+    as two halves (``sC``, ``pC``, ``rC``/``rtC`` the rest flags after it) on scratch copies;
+    ``st`` holds the tyre step of ``hh`` from ``prev``. Returns ``(event, err, n_persistent)``:
+    ``event`` when a listed impact (or a full impact buffer) happens in either, ``err`` the
+    difference of the two (the measure of :func:`_free_step`), ``n_persistent`` the halves'
+    persistent-contact impulses, ``idle`` when the whole step exchanged nothing (then ``sA`` is
+    the step and no halves are taken)."""
+    sA[:, :] = st
+    rA[:] = resting
+    rtA[:] = rest_t
+    lA[:] = last_t
+    pA[:, :] = 0.0
+    nA, _pa, statA = _ongoing(prev, sA, hh, t, ep, m, inertia, local, obs, obs_n, obs_c, e,
+                              mu_ic, v_min, A, B, fout, iout, rA, rtA, imp_s, 0, pA, lA,
+                              tyre)  # fmt: skip
+    if nA != 0 or statA != 0:
+        return True, 0.0, 0, False
+    if _pa == 0:  # nothing exchanged: the step is the tyre step (already second order)
+        return False, 0.0, 0, True
+    sH[:, :] = prev
+    _free_step(prev, sH, moved, 0.5 * hh, m, inertia, wp, load, mode, dec, mu, crr, kc, radius,
+               v_rest, w_rest, full, half, two)  # fmt: skip
+    rC[:] = resting
+    rtC[:] = rest_t
+    lA[:] = last_t
+    pC[:, :] = 0.0
+    nC, pc1, statC = _ongoing(prev, sH, 0.5 * hh, t, ep, m, inertia, local, obs, obs_n, obs_c, e,
+                              mu_ic, v_min, A, B, fout, iout, rC, rtC, imp_s, 0, pC, lA,
+                              tyre)  # fmt: skip
+    if nC != 0 or statC != 0:
+        return True, 0.0, 0, False
+    for i in range(2):
+        moved2[i] = moved[i] or sH[i, 3] != 0.0 or sH[i, 4] != 0.0 or sH[i, 5] != 0.0
+    sC[:, :] = sH
+    _free_step(sH, sC, moved2, 0.5 * hh, m, inertia, wp, load, mode, dec, mu, crr, kc, radius,
+               v_rest, w_rest, full, half, two)  # fmt: skip
+    nC, pc2, statC = _ongoing(sH, sC, 0.5 * hh, t + 0.5 * hh, ep, m, inertia, local, obs, obs_n,
+                              obs_c, e, mu_ic, v_min, A, B, fout, iout, rC, rtC, imp_s, 0, pC,
+                              lA, tyre)  # fmt: skip
+    if nC != 0 or statC != 0:
+        return True, 0.0, 0, False
+    err = 0.0
+    for i in range(2):
+        r = radius[i]
+        e_pos = math.hypot(sC[i, 0] - sA[i, 0], sC[i, 1] - sA[i, 1]) + r * abs(sC[i, 2] - sA[i, 2])
+        e_vel = math.hypot(sC[i, 3] - sA[i, 3], sC[i, 4] - sA[i, 4]) + r * abs(sC[i, 5] - sA[i, 5])
+        err = max(err, e_pos, ERROR_TIME * e_vel)
+    return False, err, pc1 + pc2, False
+
+
+@njit(cache=True)
+def _onset(s, prev, pp, moved, pp_moved, h_last, t_prev, ep, last_t, sb, m, inertia, wp, load,
+           mode, dec, mu, crr, kc, radius, local, obs, obs_n, obs_c, e, mu_ic, v_min, A, B, fout,
+           iout, full, half, two):  # fmt: skip
+    """Whether a listed impact of an ongoing pair has begun ``s`` seconds after the start of this
+    step (``s < 0``: into the last step, a pure tyre step from ``pp``); writes the state there
+    (tyre steps only) to ``sb``."""
+    for q in range(2):
+        if s < 0.0:
+            mv = pp_moved[q]
+            dt = h_last + s
+            if mv and dt > 0.0:
+                _rich_step(pp[q], sb[q], dt, m[q], inertia[q], wp[q], load[q], mode[q], dec[q],
+                           mu, crr, kc, radius[q], 0.0, 0.0, full, half, two)  # fmt: skip
+            else:
+                sb[q, :] = pp[q]
+        else:
+            if moved[q] and s > 0.0:
+                _rich_step(prev[q], sb[q], s, m[q], inertia[q], wp[q], load[q], mode[q], dec[q],
+                           mu, crr, kc, radius[q], 0.0, 0.0, full, half, two)  # fmt: skip
+            else:
+                sb[q, :] = prev[q]
+    t = t_prev + s
+    for p in range(ep.shape[0]):
+        if ep[p] and t - last_t[p] >= MERGE_WINDOW:
+            approach, _r = _pair_contact(p, sb, m, inertia, local, obs, obs_n, obs_c, e, mu_ic,
+                                         A, B, fout, iout)  # fmt: skip
+            if approach >= v_min:
+                return True
+    return False
 
 
 @njit(cache=True)
@@ -717,6 +851,29 @@ def _kernel(
     prev = np.empty((2, 6))
     probe = np.empty((2, 6))
     tyre = np.empty((2, 6))
+    sA = np.empty((2, 6))
+    sH = np.empty((2, 6))
+    sC = np.empty((2, 6))
+    pA = np.zeros((2, 2))
+    pC = np.zeros((2, 2))
+    rA = np.zeros(2, dtype=np.bool_)
+    rC = np.zeros(2, dtype=np.bool_)
+    rtA = np.zeros(2)
+    rtC = np.zeros(2)
+    lA = np.zeros(n_pairs)
+    moved2 = np.zeros(2, dtype=np.bool_)
+    imp_s = np.zeros_like(imp)
+    pp = np.empty((2, 6))  # start of the last step, when it was a pure tyre step
+    pp_rest = np.zeros(2, dtype=np.bool_)
+    pp_rest_t = np.zeros(2)
+    pp_moved = np.zeros(2, dtype=np.bool_)
+    sb = np.empty((2, 6))
+    last_pure = False
+    h_last = 0.0
+    n_onset = 0
+    start_rest = np.zeros(2, dtype=np.bool_)
+    start_rest_t = np.zeros(2)
+    start_moved = np.zeros(2, dtype=np.bool_)
     tmp = np.empty(6)
     full = np.empty(6)
     half = np.empty(6)
@@ -771,6 +928,9 @@ def _kernel(
         for i in range(2):
             prev[i, :] = st[i]
             moved[i] = not resting[i]
+            start_rest[i] = resting[i]
+            start_rest_t[i] = rest_t[i]
+            start_moved[i] = moved[i]
         h_try = min(h_free, h_coarse, limit)
         free = _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r,
                            h_try, A, B)  # fmt: skip
@@ -781,16 +941,38 @@ def _kernel(
         # tyre forces: step doubling with extrapolation and error control (poses and
         # velocities of the moving vehicles, no contact impulses yet)
         if not free:
-            h_try = min(h, limit)
+            h_try = min(h_free, h, limit)
         rejected = False
+        contact = not free and ep.any()
+        event = False
+        idle = False
+        n_trial = 0
         while True:
             err = _free_step(prev, st, moved, h_try, m, inertia, wp, load, mode, dec, mu, crr,
                              kc, radius, v_rest, w_rest, full, half, two)  # fmt: skip
-            if err <= tol or h_try <= MIN_STEP:
+            if err > tol and h_try > MIN_STEP:
+                n_rej += 1
+                rejected = True
+                h_try = max(MIN_STEP, h_try * max(0.2, 0.9 * math.sqrt(tol / err)))
+                continue
+            if not contact:
+                break
+            # ongoing contacts: the same step taken whole and as two halves, their difference
+            # the error of the contact step
+            event, err_c, n_trial, idle = _contact_trial(
+                prev, st, moved, h_try, t, ep, resting, rest_t, last_t, m, inertia, wp, load,
+                mode, dec, mu, crr, kc, radius, v_rest, w_rest, local, obs, obs_n, obs_c, e,
+                mu_ic, v_min, A, B, fout, iout, full, half, two, tyre, imp_s, sA, sH, sC, pA, pC,
+                rA, rC, rtA, rtC, lA, moved2,
+            )  # fmt: skip
+            if event or err_c <= CONTACT_TOLERANCE_FACTOR * tol or h_try <= MIN_STEP:
+                err = max(err, err_c / CONTACT_TOLERANCE_FACTOR)
                 break
             n_rej += 1
             rejected = True
-            h_try = max(MIN_STEP, h_try * max(0.2, 0.9 * math.sqrt(tol / err)))
+            h_try = max(
+                MIN_STEP, h_try * max(0.2, 0.9 * math.sqrt(CONTACT_TOLERANCE_FACTOR * tol / err_c))
+            )
         grow = 2.0 if err <= 0.0 else min(2.0, max(0.2, 0.9 * math.sqrt(tol / err)))
         if rejected:
             grow = min(grow, 1.0)
@@ -809,31 +991,96 @@ def _kernel(
                     rest_t[i] = t
             if record:
                 n_rec = _record(rec, n_rec, t, st)
+            last_pure = True
+            h_last = hh
+            pp[:, :] = prev
+            pp_rest[:] = start_rest
+            pp_rest_t[:] = start_rest_t
+            pp_moved[:] = start_moved
             continue
         n_contact += 1
         # ongoing contacts: resolved at the start-of-step poses on the velocities the tyres
-        # have just produced; the poses then move on by the mean of the velocity change
-        if ep.any():
+        # have just produced; the poses then move on by the mean of the velocity change. The
+        # result is the extrapolation of the whole step and the two halves (second order, as
+        # the free steps), unless a listed impact happens in either (an event, not a smooth
+        # force: then the step is taken once, as it is) or the extrapolation would raise the
+        # kinetic energy (then the halves)
+        if contact and idle:
             for i in range(2):
-                tyre[i, :] = st[i]
-                st[i, 0] = prev[i, 0]
-                st[i, 1] = prev[i, 1]
-                st[i, 2] = prev[i, 2]
-            for p in range(n_pairs):
-                if ep[p]:
-                    code, n_imp = _resolve(p, t_prev, st, m, inertia, local, obs, obs_n, obs_c,
-                                           e, mu_ic, v_min, A, B, fout, iout, resting, rest_t,
-                                           imp, n_imp, persistent_dv, last_t)  # fmt: skip
-                    if code == 1:
-                        n_pers += 1
-                    elif code == 3:
-                        status = 1
+                st[i, :] = sA[i]
+                resting[i] = rA[i]
+                rest_t[i] = rtA[i]
+        elif contact and not event:
+            e0 = 0.0
+            e1 = 0.0
             for i in range(2):
-                for k in range(3):
-                    st[i, k] = tyre[i, k] + 0.5 * hh * (st[i, 3 + k] - tyre[i, 3 + k])
+                e0 += m[i] * (prev[i, 3] ** 2 + prev[i, 4] ** 2) + inertia[i] * prev[i, 5] ** 2
+                for k in range(6):
+                    tmp[k] = 2.0 * sC[i, k] - sA[i, k]
+                e1 += m[i] * (tmp[3] ** 2 + tmp[4] ** 2) + inertia[i] * tmp[5] ** 2
+            extrapolate = e1 <= e0
+            for i in range(2):
+                for k in range(6):
+                    st[i, k] = 2.0 * sC[i, k] - sA[i, k] if extrapolate else sC[i, k]
+                for k in range(2):
+                    if extrapolate:
+                        persistent_dv[i, k] += 2.0 * pC[i, k] - pA[i, k]
+                    else:
+                        persistent_dv[i, k] += pC[i, k]
+                resting[i] = rC[i]
+                rest_t[i] = rtC[i]
+                moved[i] = moved2[i] or not rC[i]
+            n_pers += n_trial
+        elif contact and status == 0:
+            # a listed impact within an ongoing contact: find when it starts (bisection over
+            # this step and, when that was a pure tyre step, the last one) and take it there
+            lo = -h_last if last_pure else 0.0
+            hi = hh
+            if _onset(hi, prev, pp, moved, pp_moved, h_last, t_prev, ep, last_t, sb, m, inertia,
+                      wp, load, mode, dec, mu, crr, kc, radius, local, obs, obs_n, obs_c, e,
+                      mu_ic, v_min, A, B, fout, iout, full, half, two):  # fmt: skip
+                for _ in range(60):
+                    if hi - lo <= 1e-9:
+                        break
+                    mid = 0.5 * (lo + hi)
+                    if _onset(mid, prev, pp, moved, pp_moved, h_last, t_prev, ep, last_t, sb, m,
+                              inertia, wp, load, mode, dec, mu, crr, kc, radius, local, obs,
+                              obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout, full, half,
+                              two):  # fmt: skip
+                        hi = mid
+                    else:
+                        lo = mid
+                _onset(hi, prev, pp, moved, pp_moved, h_last, t_prev, ep, last_t, sb, m, inertia,
+                       wp, load, mode, dec, mu, crr, kc, radius, local, obs, obs_n, obs_c, e,
+                       mu_ic, v_min, A, B, fout, iout, full, half, two)  # fmt: skip
+                st[:, :] = sb
+                t = t_prev + hi
+                if hi < 0.0:  # back into the last step
+                    resting[:] = pp_rest
+                    rest_t[:] = pp_rest_t
+                    moved[:] = pp_moved
+                for p in range(n_pairs):
+                    if ep[p]:
+                        code, n_imp = _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e,
+                                               mu_ic, v_min, A, B, fout, iout, resting, rest_t,
+                                               imp, n_imp, persistent_dv, last_t)  # fmt: skip
+                        if code == 1:
+                            n_pers += 1
+                        elif code == 3:
+                            status = 1
+                last_pure = False
+                n_onset += 1
+                if record:
+                    n_rec = _record(rec, n_rec, t, st)
+                continue
+            n_imp, pers, status = _ongoing(prev, st, hh, t_prev, ep, m, inertia, local, obs,
+                                           obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout,
+                                           resting, rest_t, imp, n_imp, persistent_dv, last_t,
+                                           tyre)  # fmt: skip
+            n_pers += pers
+            for i in range(2):
                 if not moved[i] and (st[i, 3] != 0.0 or st[i, 4] != 0.0 or st[i, 5] != 0.0):
-                    # set moving by the contact at the start of this step
-                    moved[i] = True
+                    moved[i] = True  # set moving by the contact at the start of this step
         for i in range(2):
             if moved[i] and _at_rest(st[i], v_rest, w_rest):
                 resting[i] = True
@@ -861,12 +1108,14 @@ def _kernel(
                 any_fresh = True
         if any_fresh:
             best, best_s = _first_touch(fresh, moved, prev, tmp, hh, m, inertia, wp, load, mode,
-                                        dec, mu, crr, kc, local, obs, obs_n, A, B)  # fmt: skip
+                                        dec, mu, crr, kc, radius, local, obs, obs_n, A, B, full,
+                                        half, two)  # fmt: skip
             # everything back to the first touch
             for q in range(2):
                 if moved[q]:
-                    _step(prev[q], st[q], best_s, m[q], inertia[q], wp[q], load[q], mode[q],
-                          dec[q], mu, crr, kc)  # fmt: skip
+                    _rich_step(prev[q], st[q], best_s, m[q], inertia[q], wp[q], load[q], mode[q],
+                               dec[q], mu, crr, kc, radius[q], 0.0, 0.0, full, half,
+                               two)  # fmt: skip
                     resting[q] = False  # had it come to rest in this step, not any more
                     rest_t[q] = np.nan
             t = t_prev + best_s
@@ -893,7 +1142,7 @@ def _kernel(
                         st[q, 2] = probe[q, 2]
                     elif not resting[q]:
                         _advance(st, pen, q, h, m, inertia, wp, load, mode, dec, mu, crr, kc,
-                                 tmp)  # fmt: skip
+                                 radius, tmp, full, half, two)  # fmt: skip
                 t += pen
                 code, n_imp = _resolve(best, t, st, m, inertia, local, obs, obs_n, obs_c, e,
                                        mu_ic, v_min, A, B, fout, iout, resting, rest_t, imp,
@@ -904,6 +1153,14 @@ def _kernel(
                     status = 1
         if record:
             n_rec = _record(rec, n_rec, t, st)
+        # a pure tyre step (nothing exchanged, no new contact) can be looked back into
+        last_pure = (not contact or idle) and not any_fresh
+        if last_pure:
+            h_last = hh
+            pp[:, :] = prev
+            pp_rest[:] = start_rest
+            pp_rest_t[:] = start_rest_t
+            pp_moved[:] = start_moved
     counts[0] = n_rec
     counts[1] = n_imp
     counts[2] = n_pers

@@ -164,8 +164,18 @@ def test_a_slow_contact_keeps_the_tyres_working():
     s0 = [0.0, 0.0, 0.0, v0, 0.2, 0.0]
     far = [1e4, 1e4, 0.0, 0.0, 0.0, 0.0]
     ro = run_out(
-        (_car(), Vehicle(name="far", mass=1500.0, yaw_inertia=2500.0, length=4.5, width=1.8,
-                         wheelbase=2.7, cog_to_front=2.2)),  # fmt: skip
+        (
+            _car(),
+            Vehicle(
+                name="far",
+                mass=1500.0,
+                yaw_inertia=2500.0,
+                length=4.5,
+                width=1.8,
+                wheelbase=2.7,
+                cog_to_front=2.2,
+            ),
+        ),  # fmt: skip
         np.array([s0, far]),
         0.0,
         wheels=(WheelSetting.uniform("locked"), WheelSetting.uniform("locked")),
