@@ -626,7 +626,7 @@ def test_post_crash_paths_rest_and_secondary_impacts_are_the_run_outs():
     from crashviz import reconstruct
 
     # the library case whose run-out has the most secondary impacts
-    path = library_dir() / "27_scp_farside_full_manual.toml"
+    path = library_dir() / "09_tap_full_geometric.toml"
     s = AppState.from_path(path)
     ro = reconstruct.post_crash(reconstruct.from_case(load_case(path))).runout
     assert ro.impacts

@@ -314,8 +314,9 @@ def test_more_unknowns_than_rest_numbers_are_not_identifiable():
     # one recorded vehicle gives three numbers; four unknowns cannot all be determined
     case = _library("24_scp_nearside_obstructed_full_manual")
     rest = recorded_rest(case)
-    assert np.isnan(rest[1]).all() and np.isfinite(rest[0]).all()
-    r = fit(from_case(case), vary=("speed1", "speed2", "restitution", "friction"))
+    rest[1] = np.nan  # only vehicle 1's rest pose is known
+    assert np.isfinite(rest[0]).all()
+    r = fit(from_case(case), rest, vary=("speed1", "speed2", "restitution", "friction"))
     assert not all(r.identifiable.values())
     assert r.note.startswith("not identifiable from the recorded rest poses")
     assert r.condition > 1e8

@@ -228,7 +228,7 @@ def _summary(
             "collisions": "situations whose baseline collides (the accidents the system must handle)",
             "delta_v_of_situation": "mean of the two vehicles' delta-v magnitudes (both vehicles counted equally)",
             "delta_v": "of the first impact (the effectivity numbers; the injury curves are fitted to it)",
-            "delta_v_total": "magnitude of the vector sum of a vehicle's delta-v over all its impacts, secondary ones of the post-crash phase included (reported alongside)",
+            "delta_v_total": "magnitude of the vector sum of a vehicle's delta-v over every impulse it exchanged: its impacts, the secondary ones of the post-crash phase, and the persistent-contact impulses (reported alongside)",
             "system_incl_avoided": "avoided situations count as 0 km/h",
             "reduction_pct": "100 * (1 - system_incl_avoided / baseline)",
             "sensitivity": "the library's manual POIs are SYNTHETIC: the geometric rule's POI moved 0.1-0.6 m in a random direction and its plane turned by up to 8 deg (crashviz.casegen); manual-vs-rule deviations therefore measure that perturbation, not a reconstruction error (poi_uncertainty is the measure of the rule's sensitivity)",
