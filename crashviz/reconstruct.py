@@ -470,6 +470,18 @@ class FitResult:
         """(2, 3) rest poses ``[x, y, heading]`` at the fit."""
         return self.post.rest
 
+    def verdict(self, digits_m: int = 2, digits_deg: int = 1) -> str:
+        """ "converged", or "NOT converged: residual X m / Y deg exceeds tolerance ..." (the
+        largest rest error of a recorded vehicle), as the CLI and the app print it."""
+        if self.converged:
+            return "converged"
+        dm = max((m for m in self.rest_error_m if math.isfinite(m)), default=0.0)
+        dd = max((d for d in self.rest_error_deg if math.isfinite(d)), default=0.0)
+        return (
+            f"NOT converged: residual {dm:.{digits_m}f} m / {dd:.{digits_deg}f} deg exceeds "
+            f"tolerance {TOLERANCE_M:g} m / {TOLERANCE_DEG:g} deg"
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """``{"case", "vary", "start", "fitted", "rest", "rest_error_m", "rest_error_deg",
         "converged", "evaluations", "tolerance", "optimizer_status", "optimizer_message",

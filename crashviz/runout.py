@@ -652,6 +652,18 @@ def _at_rest(x, v_rest, w_rest):
     return math.hypot(x[3], x[4]) < v_rest and abs(x[5]) < w_rest
 
 
+@njit(cache=True, inline="always")
+def _stop(st, moved, resting, rest_t, t, v_rest, w_rest):
+    """Every vehicle that moved and is now below the rest thresholds stops at ``t``."""
+    for i in range(2):
+        if moved[i] and _at_rest(st[i], v_rest, w_rest):
+            resting[i] = True
+            st[i, 3] = 0.0
+            st[i, 4] = 0.0
+            st[i, 5] = 0.0
+            rest_t[i] = t
+
+
 @njit(cache=True)
 def _rich_step(src, dst, hh, m, inertia, wp, load, mode, dec, mu, crr, kc, radius, v_rest,
                w_rest, full, half, two):  # fmt: skip
@@ -982,13 +994,7 @@ def _kernel(
         t += hh
         if free:  # no contact to resolve or look for (every pair is safe)
             n_free += 1
-            for i in range(2):
-                if moved[i] and _at_rest(st[i], v_rest, w_rest):
-                    resting[i] = True
-                    st[i, 3] = 0.0
-                    st[i, 4] = 0.0
-                    st[i, 5] = 0.0
-                    rest_t[i] = t
+            _stop(st, moved, resting, rest_t, t, v_rest, w_rest)
             if record:
                 n_rec = _record(rec, n_rec, t, st)
             last_pure = True
@@ -1081,13 +1087,7 @@ def _kernel(
             for i in range(2):
                 if not moved[i] and (st[i, 3] != 0.0 or st[i, 4] != 0.0 or st[i, 5] != 0.0):
                     moved[i] = True  # set moving by the contact at the start of this step
-        for i in range(2):
-            if moved[i] and _at_rest(st[i], v_rest, w_rest):
-                resting[i] = True
-                st[i, 3] = 0.0
-                st[i, 4] = 0.0
-                st[i, 5] = 0.0
-                rest_t[i] = t
+        _stop(st, moved, resting, rest_t, t, v_rest, w_rest)
         # 5. overlap tests: ongoing contacts that ended, new ones
         any_fresh = False
         for p in range(n_pairs):

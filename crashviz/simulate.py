@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import dataclasses
 import math
 import time
 from collections.abc import Iterable, Mapping

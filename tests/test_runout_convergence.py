@@ -5,8 +5,6 @@ come to rest, and a slow contact that keeps the tyres working."""
 
 from __future__ import annotations
 
-import math
-
 import msgspec
 import numpy as np
 import pytest
@@ -58,7 +56,6 @@ def _wrap_deg(a):
 
 
 def test_rest_poses_and_total_delta_v_converge_under_step_refinement(library_runs):
-    worst = (0.0, 0.0, 0.0)
     for case, system, a, b in library_runs:
         ra, rb = np.asarray(a.rest), np.asarray(b.rest)
         dpos = np.hypot(*(ra[:, :2] - rb[:, :2]).T)
@@ -68,7 +65,6 @@ def test_rest_poses_and_total_delta_v_converge_under_step_refinement(library_run
         assert dpos.max() <= 0.05, f"{where}: rest pose moves {dpos.max():.3f} m"
         assert dh.max() <= 0.5, f"{where}: rest heading turns {dh.max():.2f} deg"
         assert ddv.max() <= 0.1, f"{where}: delta_v_total changes {ddv.max():.3f} m/s"
-        worst = tuple(max(w, x) for w, x in zip(worst, (dpos.max(), dh.max(), ddv.max())))
     # the median run converges far inside the bound (not only just inside it)
     med = np.median([np.hypot(*(np.asarray(a.rest)[:, :2] - np.asarray(b.rest)[:, :2]).T).max()
                      for _, _, a, b in library_runs])  # fmt: skip
@@ -120,7 +116,7 @@ def test_no_pair_lists_two_impacts_within_the_merge_window(library_runs):
 
 
 def test_delta_v_total_counts_every_impulse(library_runs):
-    for case, system, a, _ in library_runs:
+    for _case, _system, a, _ in library_runs:
         parts = np.asarray(a.impact.delta_v, dtype=float) if a.impact is not None else 0.0
         total = np.zeros((2, 2)) + parts
         for imp in a.secondary:

@@ -1421,15 +1421,7 @@ def _fit_text(result: reconstruct.FitResult, unit: str = "km/h") -> str:
         for k, (m, d) in enumerate(zip(result.rest_error_m, result.rest_error_deg, strict=True), 1)
         if math.isfinite(m)
     )
-    if result.converged:
-        conv = "converged"
-    else:
-        dm = max((m for m in result.rest_error_m if math.isfinite(m)), default=0.0)
-        dd = max((d for d in result.rest_error_deg if math.isfinite(d)), default=0.0)
-        conv = (
-            f"NOT converged: residual {dm:.2f} m / {dd:.1f} deg exceeds tolerance "
-            f"{reconstruct.TOLERANCE_M:g} m / {reconstruct.TOLERANCE_DEG:g} deg"
-        )
+    conv = result.verdict()
     weak = [n for n, ok in result.identifiable.items() if not ok]
     if weak:
         conv += f"; not identifiable: {', '.join(weak)}"

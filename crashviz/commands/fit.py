@@ -249,7 +249,6 @@ def _sd_text(name: str, sd: Any) -> str:
 
 
 def _print(r) -> None:
-    from crashviz.reconstruct import TOLERANCE_DEG, TOLERANCE_M
 
     out = sys.stdout
     out.write(f"{r.reconstruction.case.id}  fit to the recorded rest positions\n")
@@ -273,15 +272,7 @@ def _print(r) -> None:
     )
     if r.note:
         out.write(f"  {r.note}\n")
-    if r.converged:
-        state = "converged"
-    else:
-        dm = max((d for d in r.rest_error_m if math.isfinite(d)), default=0.0)
-        dd = max((d for d in r.rest_error_deg if math.isfinite(d)), default=0.0)
-        state = (
-            f"NOT converged: residual {dm:.3f} m / {dd:.2f} deg exceeds tolerance "
-            f"{TOLERANCE_M:g} m / {TOLERANCE_DEG:g} deg"
-        )
+    state = r.verdict(3, 2)
     out.write(
         f"  {state} ({r.starts} starts, {r.evaluations} post-crash runs; optimizer: {r.message})\n"
     )

@@ -204,9 +204,7 @@ def _print_summary(r) -> None:
     ro = r.runout
     if ro is not None and ro.persistent_contacts:
         dv = " / ".join(f"{ms_to_kmh(math.hypot(*d)):.1f}" for d in ro.persistent_delta_v)
-        out.write(
-            f"  persistent contact: {ro.persistent_contacts} impulses, delta-v {dv} km/h\n"
-        )
+        out.write(f"  persistent contact: {ro.persistent_contacts} impulses, delta-v {dv} km/h\n")
     if r.secondary or (ro is not None and ro.persistent_contacts):
         t1, t2 = r.delta_v_total()
         out.write(f"  total delta-v {ms_to_kmh(t1):.1f} / {ms_to_kmh(t2):.1f} km/h\n")
