@@ -848,6 +848,36 @@ def _contact_rows(o1, o2, poly, cross, fout, iout, general):
 
 
 @njit(cache=True)
+def contact_workspace(na, nb):
+    """Work arrays for :func:`contact_convex_into` on convex polygons of ``na`` and ``nb``
+    vertices (allocate once, reuse for every call: the hot loops of the run-out)."""
+    rows = _buf_size(na, nb)
+    m = max_vertices(na, nb)
+    return (
+        np.empty((na, 2)),
+        np.empty((nb, 2)),
+        np.empty((rows, 2)),
+        np.empty((rows, 2)),
+        np.empty((rows, 2)),
+        np.empty((rows, 2)),
+        np.empty((rows, 3)),
+        np.zeros((rows, 2), dtype=np.bool_),
+        np.zeros(2),
+        np.empty((m, 2)),
+        np.empty((m, 2)),
+    )
+
+
+@njit(cache=True)
+def contact_convex_into(A, B, fout, iout, work):
+    """:func:`contact_convex` with the work arrays of :func:`contact_workspace` (same polygon
+    sizes) instead of allocating them: the same compiled rule, bit-identical results."""
+    Aw, Bw, buf1, buf2, clean, pts, runs, flags, d, poly, cross = work
+    _contact_pair(A, B, Aw, Bw, buf1, buf2, clean, pts, runs, flags, d, poly, cross, fout, iout,
+                  False)  # fmt: skip
+
+
+@njit(cache=True)
 def contact_convex(A, B, fout, iout):
     """The geometric rule for one pair of convex polygons, callable from other ``@njit`` code.
 

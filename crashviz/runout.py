@@ -78,7 +78,13 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from crashviz.contact import contact_convex, contact_polygon, overlap_convex, overlap_polygon
+from crashviz.contact import (
+    contact_convex_into,
+    contact_polygon,
+    contact_workspace,
+    overlap_convex,
+    overlap_polygon,
+)
 from crashviz.impact import _COL, _solve_one
 from crashviz.params import RunOutParams
 from crashviz.units import G
@@ -444,7 +450,7 @@ def _pair_bodies(p, n_obs):
 
 
 @njit(cache=True, inline="always")
-def _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, A, B, fout, iout):
+def _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, A, B, fout, iout, cw):
     """The geometric rule and the impact model for pair p at the current configuration, without
     applying anything: ``(approach, r)`` with ``approach`` the normal approach speed at the POI
     [m/s] (-1 without contact or when the POI already separates) and ``r`` the impact model's
@@ -453,7 +459,7 @@ def _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, A, B, f
     _place(local[i], st[i], A)
     if vv:
         _place(local[1], st[1], B)
-        contact_convex(A, B, fout, iout)
+        contact_convex_into(A, B, fout, iout, cw)
     else:
         contact_polygon(A, obs[j, : obs_n[j]], fout, iout)
     if vv:
@@ -470,7 +476,7 @@ def _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, A, B, f
 
 
 @njit(cache=True)
-def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout,
+def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout, cw,
              resting, rest_t, imp, n_imp, persistent_dv, last_t):  # fmt: skip
     """The geometric rule and the impact model for pair p at the current configuration.
 
@@ -482,7 +488,7 @@ def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A,
     contact impulse, 2 a listed impact, 3 the impact buffer is full."""
     i, j, vv = _pair_bodies(p, obs.shape[0])
     approach, r = _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, A, B,
-                                fout, iout)  # fmt: skip
+                                fout, iout, cw)  # fmt: skip
     if approach < 0.0:
         return 0, n_imp
     listed = approach >= v_min and t - last_t[p] >= MERGE_WINDOW
@@ -490,7 +496,7 @@ def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A,
         return 3, n_imp
     if not listed and e != 0.0:
         approach, r = _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, 0.0, mu_ic, A,
-                                    B, fout, iout)  # fmt: skip
+                                    B, fout, iout, cw)  # fmt: skip
         if approach < 0.0:
             return 0, n_imp
     st[i, 3] += r[_DVX1]
@@ -707,7 +713,7 @@ def _free_step(prev, st, moved, hh, m, inertia, wp, load, mode, dec, mu, crr, kc
 
 @njit(cache=True)
 def _ongoing(p0, st, hh, t, ep, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A, B,
-             fout, iout, resting, rest_t, imp, n_imp, persistent_dv, last_t, tyre):  # fmt: skip
+             fout, iout, cw, resting, rest_t, imp, n_imp, persistent_dv, last_t, tyre):  # fmt: skip
     """The ongoing contacts of one contact step: ``st`` holds the tyre step from the poses of
     ``p0`` (poses and velocities at the end of the step); every ongoing pair is resolved at the
     start poses on those velocities, then the poses move on by half the step times the velocity
@@ -722,7 +728,7 @@ def _ongoing(p0, st, hh, t, ep, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, 
     for p in range(ep.shape[0]):
         if ep[p]:
             code, n_imp = _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic,
-                                   v_min, A, B, fout, iout, resting, rest_t, imp, n_imp,
+                                   v_min, A, B, fout, iout, cw, resting, rest_t, imp, n_imp,
                                    persistent_dv, last_t)  # fmt: skip
             if code == 1:
                 n_pers += 1
@@ -737,7 +743,7 @@ def _ongoing(p0, st, hh, t, ep, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, 
 @njit(cache=True)
 def _contact_trial(prev, st, moved, hh, t, ep, resting, rest_t, last_t, m, inertia, wp, load,
                    mode, dec, mu, crr, kc, radius, v_rest, w_rest, local, obs, obs_n, obs_c, e,
-                   mu_ic, v_min, A, B, fout, iout, full, half, two, tyre, imp_s, sA, sH, sC,
+                   mu_ic, v_min, A, B, fout, iout, cw, full, half, two, tyre, imp_s, sA, sH, sC,
                    pA, pC, rA, rC, rtA, rtC, lA, moved2):  # fmt: skip
     """A contact step of ``hh`` taken whole (``sA``, ``pA``: its persistent-contact delta-v) and
     as two halves (``sC``, ``pC``, ``rC``/``rtC`` the rest flags after it) on scratch copies;
@@ -752,7 +758,7 @@ def _contact_trial(prev, st, moved, hh, t, ep, resting, rest_t, last_t, m, inert
     lA[:] = last_t
     pA[:, :] = 0.0
     nA, _pa, statA = _ongoing(prev, sA, hh, t, ep, m, inertia, local, obs, obs_n, obs_c, e,
-                              mu_ic, v_min, A, B, fout, iout, rA, rtA, imp_s, 0, pA, lA,
+                              mu_ic, v_min, A, B, fout, iout, cw, rA, rtA, imp_s, 0, pA, lA,
                               tyre)  # fmt: skip
     if nA != 0 or statA != 0:
         return True, 0.0, 0, False
@@ -766,7 +772,7 @@ def _contact_trial(prev, st, moved, hh, t, ep, resting, rest_t, last_t, m, inert
     lA[:] = last_t
     pC[:, :] = 0.0
     nC, pc1, statC = _ongoing(prev, sH, 0.5 * hh, t, ep, m, inertia, local, obs, obs_n, obs_c, e,
-                              mu_ic, v_min, A, B, fout, iout, rC, rtC, imp_s, 0, pC, lA,
+                              mu_ic, v_min, A, B, fout, iout, cw, rC, rtC, imp_s, 0, pC, lA,
                               tyre)  # fmt: skip
     if nC != 0 or statC != 0:
         return True, 0.0, 0, False
@@ -776,7 +782,7 @@ def _contact_trial(prev, st, moved, hh, t, ep, resting, rest_t, last_t, m, inert
     _free_step(sH, sC, moved2, 0.5 * hh, m, inertia, wp, load, mode, dec, mu, crr, kc, radius,
                v_rest, w_rest, full, half, two)  # fmt: skip
     nC, pc2, statC = _ongoing(sH, sC, 0.5 * hh, t + 0.5 * hh, ep, m, inertia, local, obs, obs_n,
-                              obs_c, e, mu_ic, v_min, A, B, fout, iout, rC, rtC, imp_s, 0, pC,
+                              obs_c, e, mu_ic, v_min, A, B, fout, iout, cw, rC, rtC, imp_s, 0, pC,
                               lA, tyre)  # fmt: skip
     if nC != 0 or statC != 0:
         return True, 0.0, 0, False
@@ -792,7 +798,7 @@ def _contact_trial(prev, st, moved, hh, t, ep, resting, rest_t, last_t, m, inert
 @njit(cache=True)
 def _onset(s, prev, pp, moved, pp_moved, h_last, t_prev, ep, last_t, sb, m, inertia, wp, load,
            mode, dec, mu, crr, kc, radius, local, obs, obs_n, obs_c, e, mu_ic, v_min, A, B, fout,
-           iout, full, half, two):  # fmt: skip
+           iout, cw, full, half, two):  # fmt: skip
     """Whether a listed impact of an ongoing pair has begun ``s`` seconds after the start of this
     step (``s < 0``: into the last step, a pure tyre step from ``pp``); writes the state there
     (tyre steps only) to ``sb``."""
@@ -815,7 +821,7 @@ def _onset(s, prev, pp, moved, pp_moved, h_last, t_prev, ep, last_t, sb, m, iner
     for p in range(ep.shape[0]):
         if ep[p] and t - last_t[p] >= MERGE_WINDOW:
             approach, _r = _pair_contact(p, sb, m, inertia, local, obs, obs_n, obs_c, e, mu_ic,
-                                         A, B, fout, iout)  # fmt: skip
+                                         A, B, fout, iout, cw)  # fmt: skip
             if approach >= v_min:
                 return True
     return False
@@ -894,6 +900,7 @@ def _kernel(
     B = np.empty((4, 2))
     fout = np.zeros(4)
     iout = np.zeros(4, dtype=np.int64)
+    cw = contact_workspace(4, 4)
     counts[:] = 0
     n_rec = counts[0]  # read from the array: not typed as literals (one compilation each)
     n_imp = counts[1]
@@ -974,7 +981,7 @@ def _kernel(
             event, err_c, n_trial, idle = _contact_trial(
                 prev, st, moved, h_try, t, ep, resting, rest_t, last_t, m, inertia, wp, load,
                 mode, dec, mu, crr, kc, radius, v_rest, w_rest, local, obs, obs_n, obs_c, e,
-                mu_ic, v_min, A, B, fout, iout, full, half, two, tyre, imp_s, sA, sH, sC, pA, pC,
+                mu_ic, v_min, A, B, fout, iout, cw, full, half, two, tyre, imp_s, sA, sH, sC, pA, pC,
                 rA, rC, rtA, rtC, lA, moved2,
             )  # fmt: skip
             if event or err_c <= CONTACT_TOLERANCE_FACTOR * tol or h_try <= MIN_STEP:
@@ -1044,21 +1051,21 @@ def _kernel(
             hi = hh
             if _onset(hi, prev, pp, moved, pp_moved, h_last, t_prev, ep, last_t, sb, m, inertia,
                       wp, load, mode, dec, mu, crr, kc, radius, local, obs, obs_n, obs_c, e,
-                      mu_ic, v_min, A, B, fout, iout, full, half, two):  # fmt: skip
+                      mu_ic, v_min, A, B, fout, iout, cw, full, half, two):  # fmt: skip
                 for _ in range(60):
                     if hi - lo <= 1e-9:
                         break
                     mid = 0.5 * (lo + hi)
                     if _onset(mid, prev, pp, moved, pp_moved, h_last, t_prev, ep, last_t, sb, m,
                               inertia, wp, load, mode, dec, mu, crr, kc, radius, local, obs,
-                              obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout, full, half,
+                              obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout, cw, full, half,
                               two):  # fmt: skip
                         hi = mid
                     else:
                         lo = mid
                 _onset(hi, prev, pp, moved, pp_moved, h_last, t_prev, ep, last_t, sb, m, inertia,
                        wp, load, mode, dec, mu, crr, kc, radius, local, obs, obs_n, obs_c, e,
-                       mu_ic, v_min, A, B, fout, iout, full, half, two)  # fmt: skip
+                       mu_ic, v_min, A, B, fout, iout, cw, full, half, two)  # fmt: skip
                 st[:, :] = sb
                 t = t_prev + hi
                 if hi < 0.0:  # back into the last step
@@ -1068,7 +1075,7 @@ def _kernel(
                 for p in range(n_pairs):
                     if ep[p]:
                         code, n_imp = _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e,
-                                               mu_ic, v_min, A, B, fout, iout, resting, rest_t,
+                                               mu_ic, v_min, A, B, fout, iout, cw, resting, rest_t,
                                                imp, n_imp, persistent_dv, last_t)  # fmt: skip
                         if code == 1:
                             n_pers += 1
@@ -1080,7 +1087,7 @@ def _kernel(
                     n_rec = _record(rec, n_rec, t, st)
                 continue
             n_imp, pers, status = _ongoing(prev, st, hh, t_prev, ep, m, inertia, local, obs,
-                                           obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout,
+                                           obs_n, obs_c, e, mu_ic, v_min, A, B, fout, iout, cw,
                                            resting, rest_t, imp, n_imp, persistent_dv, last_t,
                                            tyre)  # fmt: skip
             n_pers += pers
@@ -1132,7 +1139,7 @@ def _kernel(
                     probe[q, 1] += st[q, 4] * pen
                     probe[q, 2] += st[q, 5] * pen
             approach, _r = _pair_contact(best, probe, m, inertia, local, obs, obs_n, obs_c, e,
-                                         mu_ic, A, B, fout, iout)  # fmt: skip
+                                         mu_ic, A, B, fout, iout, cw)  # fmt: skip
             if approach >= v_min and t + pen - last_t[best] >= MERGE_WINDOW:
                 # penetration: the touching bodies at constant velocity, the other one runs out
                 for q in range(2):
@@ -1145,7 +1152,7 @@ def _kernel(
                                  radius, tmp, full, half, two)  # fmt: skip
                 t += pen
                 code, n_imp = _resolve(best, t, st, m, inertia, local, obs, obs_n, obs_c, e,
-                                       mu_ic, v_min, A, B, fout, iout, resting, rest_t, imp,
+                                       mu_ic, v_min, A, B, fout, iout, cw, resting, rest_t, imp,
                                        n_imp, persistent_dv, last_t)  # fmt: skip
                 if code == 1:
                     n_pers += 1
