@@ -272,3 +272,22 @@ def test_overlap_polygon_equals_overlap_convex_for_convex(x, y, heading, n, r, p
     a = outline_world(4.5, 1.8, 3.4, x, y, heading)
     assert bool(overlap_polygon(a, p)) == bool(overlap_convex(a, p))
     assert bool(overlap_polygon(a, p[::-1].copy())) == bool(overlap_convex(a, p[::-1].copy()))
+
+
+def test_contact_into_a_reused_workspace_equals_the_allocating_rule():
+    """The run-out's preallocated path gives bit-identical results, call after call."""
+    from crashviz.contact import contact_convex, contact_convex_into, contact_workspace
+
+    rng = np.random.default_rng(7)
+    work = contact_workspace(4, 4)
+    base = np.array([[2.2, 0.9], [-2.3, 0.9], [-2.3, -0.9], [2.2, -0.9]])
+    for _ in range(200):
+        a, b = rng.uniform(-np.pi, np.pi, 2)
+        ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
+        A = base @ np.array([[ca, sa], [-sa, ca]])
+        B = base @ np.array([[cb, sb], [-sb, cb]]) + rng.uniform(-4.0, 4.0, 2)
+        f1, i1 = np.zeros(4), np.zeros(4, dtype=np.int64)
+        f2, i2 = np.zeros(4), np.zeros(4, dtype=np.int64)
+        contact_convex(A, B, f1, i1)
+        contact_convex_into(A, B, f2, i2, work)
+        assert np.array_equal(f1, f2) and np.array_equal(i1, i2)

@@ -10,8 +10,9 @@
   :func:`crashviz.simulate.simulate_many` (scenarios built once, as a study does).
 * ``simulate_library_ms_per_run``: the same per simulation.
 * ``runout_ms``: the post-crash phase of one collision (four-tyre run-out to rest or the 10 s
-  limit, secondary impacts included): the median over the library's baseline collisions of each
-  collision's median time. Target: <= 1 ms. ``runout_max_ms``: the slowest collision's.
+  limit, secondary impacts included, with the error-controlled integration): the median over
+  the library's baseline collisions of each collision's median time. ``runout_max_ms``: the
+  slowest collision's.
 """
 
 from __future__ import annotations
