@@ -951,12 +951,20 @@ def _kernel(
             start_rest_t[i] = rest_t[i]
             start_moved[i] = moved[i]
         h_try = min(h_free, h_coarse, limit)
-        free = _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r,
-                           h_try, A, B)  # fmt: skip
-        if not free and h_try > h:
-            h_try = min(h, limit)
+        if ep.any():
+            # an ongoing contact: never a free step; the pairs' flags for the contact step
+            free = False
+            if h_try > h:
+                h_try = min(h, limit)
+            _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r, h_try,
+                        A, B)  # fmt: skip
+        else:
             free = _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c, obs_r,
                                h_try, A, B)  # fmt: skip
+            if not free and h_try > h:
+                h_try = min(h, limit)
+                free = _safe_pairs(st, ep, safe, resting, local, radius, obs, obs_n, obs_c,
+                                   obs_r, h_try, A, B)  # fmt: skip
         # tyre forces: step doubling with extrapolation and error control (poses and
         # velocities of the moving vehicles, no contact impulses yet)
         if not free:

@@ -64,6 +64,7 @@ from crashviz.params import CMSParams, RunOutParams, SensorParams, SimParams
 from crashviz.runout import Impact, RunOut, WheelSetting, run_out
 from crashviz.sensor import Scan
 from crashviz.systems import SenseInput, SystemSpec
+from crashviz.units import wrap_angle
 from crashviz.vehicle import Vehicle
 
 __all__ = [
@@ -191,13 +192,9 @@ def at_case_configuration(poses, case: CaseContact) -> bool:
     for p, q in zip(poses, case.poses, strict=True):
         if math.hypot(p[0] - q[0], p[1] - q[1]) > POSE_TOL:
             return False
-        if abs(_wrap(p[2] - q[2])) > HEADING_TOL:
+        if abs(math.remainder(p[2] - q[2], math.tau)) > HEADING_TOL:
             return False
     return True
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def carried_contact(poses, case: CaseContact) -> tuple[tuple[float, float], float]:
@@ -213,9 +210,9 @@ def carried_contact(poses, case: CaseContact) -> tuple[tuple[float, float], floa
         lx, ly = c0 * dx + s0 * dy, -s0 * dx + c0 * dy  # the POI in the vehicle's frame
         c1, s1 = math.cos(p[2]), math.sin(p[2])
         pts.append((p[0] + c1 * lx - s1 * ly, p[1] + s1 * lx + c1 * ly))
-        turns.append(_wrap(p[2] - q[2]))
+        turns.append(math.remainder(p[2] - q[2], math.tau))
     poi = (0.5 * (pts[0][0] + pts[1][0]), 0.5 * (pts[0][1] + pts[1][1]))
-    return poi, _wrap(case.contact_plane_angle + 0.5 * (turns[0] + turns[1]))
+    return poi, float(wrap_angle(case.contact_plane_angle + 0.5 * (turns[0] + turns[1])))
 
 
 @dataclass(frozen=True)
