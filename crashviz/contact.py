@@ -890,22 +890,29 @@ def contact_convex(A, B, fout, iout):
     is bit-identical to the batch kernel's (it runs the batch kernel on a batch of one).
     Allocates its workspace on every call.
     """
+    _contact_one(A, B, fout, iout, False)
+
+
+@njit(cache=True)
+def _contact_one(A, B, fout, iout, general):
+    """One pair through :func:`_contact_rows` as a batch of one: the same compiled code as the
+    simulation's (compiling the rule once more for single pairs would cost seconds on a fresh
+    install); ``general`` as :func:`_contact_pair`'s (then the buffers get the work rows)."""
     na = A.shape[0]
     nb = B.shape[0]
-    m = max_vertices(na, nb)
-    poly = np.empty((1, m, 2))
-    cross = np.empty((1, m, 2))
+    rows = _buf_size(na, nb) if general else max_vertices(na, nb)
+    poly = np.empty((1, rows, 2))
+    cross = np.empty((1, rows, 2))
     fo = np.empty((1, 4))
     io = np.empty((1, 4), dtype=np.int64)
-    # through the batch kernel as a batch of one: the same compiled code as the simulation's
-    # (compiling the rule once more for single pairs would cost seconds on a fresh install)
-    _contact_kernel(
+    _contact_rows(
         np.ascontiguousarray(A).reshape((1, na, 2)),
         np.ascontiguousarray(B).reshape((1, nb, 2)),
         poly,
         cross,
         fo,
         io,
+        general,
     )
     for k in range(4):
         fout[k] = fo[0, k]
@@ -1057,25 +1064,7 @@ def overlap_polygon(A, P):
 @njit(cache=True)
 def _contact_general(A, P, fout, iout):
     """:func:`contact_polygon`'s rule for any simple P (no convexity dispatch)."""
-    na = A.shape[0]
-    nb = P.shape[0]
-    rows = _buf_size(na, nb)
-    poly = np.empty((1, rows, 2))
-    cross = np.empty((1, rows, 2))
-    fo = np.empty((1, 4))
-    io = np.empty((1, 4), dtype=np.int64)
-    _contact_rows(
-        np.ascontiguousarray(A).reshape((1, na, 2)),
-        np.ascontiguousarray(P).reshape((1, nb, 2)),
-        poly,
-        cross,
-        fo,
-        io,
-        True,
-    )
-    for k in range(4):
-        fout[k] = fo[0, k]
-        iout[k] = io[0, k]
+    _contact_one(A, P, fout, iout, True)
 
 
 @njit(cache=True)

@@ -205,15 +205,20 @@ def random_convex(rng: np.random.Generator) -> np.ndarray:
     return p if rng.uniform() < 0.5 else p[::-1].copy()
 
 
-def test_convex_polygons_give_the_convex_functions_results_bit_for_bit():
-    rng = np.random.default_rng(7)
-    contacts = 0
-    for _ in range(1500):
+def car_and_convex_polygons(seed: int, n: int = 1500):
+    """``(car outline, convex polygon)`` pairs: random hulls near a car turned at random."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
         p = random_convex(rng)
         if len(p) < 3:
             continue
         p = p + rng.uniform(-3.0, 3.0, 2)
-        a = outline_world(4.5, 1.8, 3.4, 0.0, 0.0, rng.uniform(-math.pi, math.pi))
+        yield outline_world(4.5, 1.8, 3.4, 0.0, 0.0, rng.uniform(-math.pi, math.pi)), p
+
+
+def test_convex_polygons_give_the_convex_functions_results_bit_for_bit():
+    contacts = 0
+    for a, p in car_and_convex_polygons(7):
         assert is_convex(p)
         f1, i1, o1 = polygon_rule(a, p)
         f2, i2, o2 = convex_rule(a, p)
@@ -226,14 +231,8 @@ def test_convex_polygons_give_the_convex_functions_results_bit_for_bit():
 def test_general_path_on_convex_polygons_gives_the_convex_rule():
     """The non-convex path, forced on convex input: same overlap answer away from touching, area
     and POI to 1e-9, the same plane where both use the crossings."""
-    rng = np.random.default_rng(8)
     same_plane = 0
-    for _ in range(1500):
-        p = random_convex(rng)
-        if len(p) < 3:
-            continue
-        p = p + rng.uniform(-3.0, 3.0, 2)
-        a = outline_world(4.5, 1.8, 3.4, 0.0, 0.0, rng.uniform(-math.pi, math.pi))
+    for a, p in car_and_convex_polygons(8):
         fg, ig, og = general_rule(a, p)
         fc, ic, oc = convex_rule(a, p)
         sa, sp = shapely.Polygon(a), shapely.Polygon(p)

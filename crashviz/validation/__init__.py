@@ -1003,6 +1003,16 @@ def _mu(friction: float | None) -> str:
     return "no limit" if friction is None else format(friction, "g")
 
 
+def _deviation_cells(g: dict) -> tuple[str, str, str]:
+    """A group's mean / max |deviation| as printed: delta-v in km/h and m/s, yaw rate in deg/s."""
+    kmh, ms, dw = g["delta_v_kmh"], g["delta_v_m_s"], g["yaw_rate_change_deg_s"]
+    return (
+        f"{_f(kmh['mean_abs'], '.1f')} / {_f(kmh['max_abs'], '.1f')}",
+        f"{_f(ms['mean_abs'], '.2f')} / {_f(ms['max_abs'], '.2f')}",
+        f"{_f(dw['mean_abs'], '.1f')} / {_f(dw['max_abs'], '.1f')}",
+    )
+
+
 def _headline_lines(summary: dict) -> list[str]:
     """The two rows of :data:`ROWS`: what each uses, then mean / max |deviation| per group."""
     lines: list[str] = []
@@ -1018,12 +1028,10 @@ def _headline_lines(summary: dict) -> list[str]:
             g = b.get(kind)
             if g is None:
                 continue
-            kmh, ms, dw = g["delta_v_kmh"], g["delta_v_m_s"], g["yaw_rate_change_deg_s"]
+            kmh, ms, dw = _deviation_cells(g)
             lines.append(
-                f"    {kind:7} ({g['variant']}) vs {g['target']}: dv {_f(kmh['mean_abs'], '.1f')}"
-                f" / {_f(kmh['max_abs'], '.1f')} km/h = {_f(ms['mean_abs'], '.2f')} / "
-                f"{_f(ms['max_abs'], '.2f')} m/s, dw {_f(dw['mean_abs'], '.1f')} / "
-                f"{_f(dw['max_abs'], '.1f')} deg/s (mean / max, n = {kmh['n']})"
+                f"    {kind:7} ({g['variant']}) vs {g['target']}: dv {kmh} km/h = {ms} m/s, "
+                f"dw {dw} deg/s (mean / max, n = {g['delta_v_kmh']['n']})"
             )
     return [*lines, ""]
 
@@ -1159,12 +1167,10 @@ def markdown_tables(rows: list[dict], summary: dict | None = None) -> str:
             g = b.get(kind)
             if g is None:
                 continue
-            kmh, ms, dw = g["delta_v_kmh"], g["delta_v_m_s"], g["yaw_rate_change_deg_s"]
+            kmh, ms, dw = _deviation_cells(g)
             out.append(
-                f"| {b['label']} | {mu} | {kind} ({g['variant']}) | {g['target']} | {kmh['n']} "
-                f"| {_f(kmh['mean_abs'], '.1f')} / {_f(kmh['max_abs'], '.1f')} "
-                f"| {_f(ms['mean_abs'], '.2f')} / {_f(ms['max_abs'], '.2f')} "
-                f"| {_f(dw['mean_abs'], '.1f')} / {_f(dw['max_abs'], '.1f')} |"
+                f"| {b['label']} | {mu} | {kind} ({g['variant']}) | {g['target']} "
+                f"| {g['delta_v_kmh']['n']} | {kmh} | {ms} | {dw} |"
             )
     out += [
         "",
