@@ -145,7 +145,8 @@ class RunOutSetting(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """The wheels of one vehicle after the impact (``[[collision.runout]]``, one per vehicle).
 
     ``wheels``: ``"pre-crash"`` (default: braked at the deceleration the driver or the system
-    commanded at the impact, else rolling), one state for all four wheels, or a list of four
+    commanded at the impact, else rolling until the driver brakes after the post-crash reaction
+    time), one state for all four wheels, or a list of four
     ``[front-left, front-right, rear-left, rear-right]`` (:mod:`crashviz.runout`).
     ``deceleration`` [m/s^2]: what braked wheels ask for (required with ``"braked"``).
     """
