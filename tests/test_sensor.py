@@ -149,6 +149,19 @@ L_SHAPE = np.array([[0, 0], [10, 0], [10, 4], [4, 4], [4, 10], [0, 10]], dtype=f
 U_SHAPE = np.array([[0, 0], [9, 0], [9, 8], [6, 8], [6, 3], [3, 3], [3, 8], [0, 8]], dtype=float)
 
 
+def _grazes_a_vertex(origin, angle, polygons, max_range, tol=1e-6):
+    """Whether the ray passes within ``tol`` of a polygon vertex ahead of its origin: a touch
+    at a corner or a ray along an edge, where the kernel and shapely may each round either way."""
+    d = np.array([math.cos(angle), math.sin(angle)])
+    for poly in polygons:
+        rel = np.asarray(poly, dtype=float) - origin
+        along = rel @ d
+        across = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])
+        if np.any((along > -tol) & (along < max_range + tol) & (across < tol)):
+            return True
+    return False
+
+
 def _placed(shape, theta, tx, ty):
     c, s = math.cos(theta), math.sin(theta)
     return np.stack(
@@ -181,6 +194,8 @@ def test_non_convex_occluder_closest_hit_matches_shapely(shape, flip, theta, at,
     params = SensorParams(rays=n, opening_deg=deg(op), range=40.0)
     scan = cast_rays(origin[None], np.array([boresight]), polys, params)
     for i, a in enumerate(scan.angle[0]):
+        if _grazes_a_vertex(origin, a, polys, 40.0):
+            continue  # touching a corner or running along an edge: rounding decides either way
         d_ref, p_ref = _shapely_closest(origin, a, polys, 40.0)
         if math.isinf(d_ref):
             assert scan.hit[0, i] == -1
