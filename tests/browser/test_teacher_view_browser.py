@@ -255,17 +255,23 @@ def test_typed_numbers_are_refused_with_a_message_or_used_exactly(tab):
     wait_text(page, row)
     box = field_input(page, "POI x [m]")
     shown = box.input_value()
-    for bad, why in (("1e9", "within 1000 m"), ("abc", "is not a number"), ("1.2.3", "not a")):
+    # each refusal is waited for by its own words: the previous entry's "Not taken" note may
+    # still be on the page when the next one is typed
+    for bad, why in (
+        ("1e9", "within 1000 m"),
+        ("abc", "'abc' is not a number"),
+        ("1.2.3", "'1.2.3' is not a number"),
+    ):
         type_number(page, "POI x [m]", bad)
-        wait_text(page, "Not taken")
-        assert why in page.inner_text("body")
+        wait_text(page, why)
+        assert "Not taken" in page.inner_text("body")
         assert row in page.inner_text("body")  # the delta-v readout is unchanged
         assert session.state.poi[0] == poi[0]
         # the field shows the value in force again
         assert wait_until(lambda: box.input_value() == shown), box.input_value()
-    for bad in ("", "nan"):
+    for bad, why in (("", "empty: type a number"), ("nan", "'nan' is not a number")):
         type_number(page, "POI x [m]", bad)
-        wait_text(page, "Not taken")
+        wait_text(page, why)
         assert wait_until(lambda: box.input_value() == shown)
         assert session.state.poi[0] == poi[0]
     x = 1.23456
