@@ -1013,6 +1013,15 @@ def _deviation_cells(g: dict) -> tuple[str, str, str]:
     )
 
 
+def _deviation_groups(row: dict):
+    """``(kind, group, cells)`` for each group ("barrier", "vehicle") a summary row holds, the
+    cells as :func:`_deviation_cells` prints them (the text and the markdown rows share this)."""
+    for kind in ("barrier", "vehicle"):
+        g = row.get(kind)
+        if g is not None:
+            yield kind, g, _deviation_cells(g)
+
+
 def _headline_lines(summary: dict) -> list[str]:
     """The two rows of :data:`ROWS`: what each uses, then mean / max |deviation| per group."""
     lines: list[str] = []
@@ -1024,11 +1033,7 @@ def _headline_lines(summary: dict) -> list[str]:
         lines.append("    from crashviz: " + "; ".join(b["from_crashviz"]))
         if b.get("not_used"):
             lines.append("    not used: " + "; ".join(b["not_used"]))
-        for kind in ("barrier", "vehicle"):
-            g = b.get(kind)
-            if g is None:
-                continue
-            kmh, ms, dw = _deviation_cells(g)
+        for kind, g, (kmh, ms, dw) in _deviation_groups(b):
             lines.append(
                 f"    {kind:7} ({g['variant']}) vs {g['target']}: dv {kmh} km/h = {ms} m/s, "
                 f"dw {dw} deg/s (mean / max, n = {g['delta_v_kmh']['n']})"
@@ -1163,11 +1168,7 @@ def markdown_tables(rows: list[dict], summary: dict | None = None) -> str:
     for key in ("rerun", "prediction"):
         b = summary[key]
         mu = "published impulse ratio" if key == "rerun" else _mu(b.get("friction"))
-        for kind in ("barrier", "vehicle"):
-            g = b.get(kind)
-            if g is None:
-                continue
-            kmh, ms, dw = _deviation_cells(g)
+        for kind, g, (kmh, ms, dw) in _deviation_groups(b):
             out.append(
                 f"| {b['label']} | {mu} | {kind} ({g['variant']}) | {g['target']} "
                 f"| {g['delta_v_kmh']['n']} | {kmh} | {ms} | {dw} |"
