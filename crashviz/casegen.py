@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import math
 import sys
 from collections.abc import Callable
@@ -140,22 +141,23 @@ def _num(s: str) -> float | None:
     return float(s) if s.strip() else None
 
 
-def vehicle_catalogue(csv_path: FsPath = VEHICLE_CSV) -> dict[str, VehicleEntry]:
-    """The vehicles of vehicles.csv plus a Euro NCAP target-sized car, with documented estimates.
-
-    Estimates where the source lacks a value (ratios of the vehicles that have both values):
-    - cog_to_front = CoG-to-front-axle + front overhang, the overhang being the mean fraction of
-      (length - wheelbase) found in the complete rows;
-    - CoG-to-front-axle = mean fraction of the wheelbase found in the complete rows;
-    - yaw inertia = k m (L^2 + W^2) / 12 with k the mean ratio of the measured yaw inertia to that
-      of a uniform rectangle of the same mass and footprint.
-    """
+def _vehicle_rows(csv_path: FsPath) -> tuple[list[dict[str, str]], dict[str, dict[str, Any]]]:
     with open(csv_path, newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     # value None where the source has no number (typed Any: the ratios below use complete rows only)
     num: dict[str, dict[str, Any]] = {
         r["key"]: {k: _num(r[k]) for k in r if k.endswith(("_kg", "_kgm2", "_m"))} for r in rows
     }
+    return rows, num
+
+
+@functools.lru_cache(maxsize=4)
+def vehicle_ratios(csv_path: FsPath = VEHICLE_CSV) -> tuple[float, float, float]:
+    """Ratios found in the vehicle table (cases/sources/vehicles.csv, SAE 2006-01-0908 data):
+    CoG-to-front-axle / wheelbase (0.478), front overhang beyond the axle / (length -
+    wheelbase), and measured yaw inertia / that of a uniform rectangle m (L^2 + W^2) / 12; each
+    the mean over the rows that have both values."""
+    _, num = _vehicle_rows(csv_path)
     complete = [k for k, r in num.items() if r["cog_to_front_m"] and r["cog_to_front_axle_m"]]
     overhang_ratio = float(
         np.mean(
@@ -180,6 +182,21 @@ def vehicle_catalogue(csv_path: FsPath = VEHICLE_CSV) -> dict[str, VehicleEntry]
             ]
         )
     )
+    return axle_ratio, overhang_ratio, inertia_ratio
+
+
+def vehicle_catalogue(csv_path: FsPath = VEHICLE_CSV) -> dict[str, VehicleEntry]:
+    """The vehicles of vehicles.csv plus a Euro NCAP target-sized car, with documented estimates.
+
+    Estimates where the source lacks a value (ratios of the vehicles that have both values):
+    - cog_to_front = CoG-to-front-axle + front overhang, the overhang being the mean fraction of
+      (length - wheelbase) found in the complete rows;
+    - CoG-to-front-axle = mean fraction of the wheelbase found in the complete rows;
+    - yaw inertia = k m (L^2 + W^2) / 12 with k the mean ratio of the measured yaw inertia to that
+      of a uniform rectangle of the same mass and footprint.
+    """
+    rows, num = _vehicle_rows(csv_path)
+    axle_ratio, overhang_ratio, inertia_ratio = vehicle_ratios(csv_path)
     out: dict[str, VehicleEntry] = {}
     for r in rows:
         n = num[r["key"]]

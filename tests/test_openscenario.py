@@ -16,12 +16,14 @@ import numpy as np
 import pytest
 
 from crashviz.case import Precrash, library_dir
+from crashviz.casegen import vehicle_ratios
 from crashviz.casetools import load_case, load_cases
 from crashviz.cli import main
 from crashviz.openscenario import (
     export_case,
     export_run,
     import_scenario,
+    reference_offset,
     scenario_data,
     schema_file,
     validate_file,
@@ -97,20 +99,60 @@ def test_export_writes_the_entities_and_the_motion_as_the_standard_says(library,
     vehicles = [o.find("Vehicle") for o in objs if o.find("Vehicle") is not None]
     assert len(vehicles) == 2 and len(objs) == 2 + len(case.occluders)
     for v, cv in zip(vehicles, case.vehicles, strict=True):
-        dims, center = v.find("BoundingBox/Dimensions"), v.find("BoundingBox/Center")
+        dims = v.find("BoundingBox/Dimensions")
         assert float(dims.attrib["length"]) == cv.length
-        # the front of the box is cog_to_front ahead of the reference point (the CoG)
-        front = float(center.attrib["x"]) + 0.5 * float(dims.attrib["length"])
-        assert front == pytest.approx(cv.cog_to_front, abs=1e-12)
         assert float(v.attrib["mass"]) == cv.mass
-    for i, poly in enumerate(root.iter("Polyline")):
+        # the reference point is the rear-axle centre (ASAM: RearAxle positionX = 0, >= 0)
+        assert float(v.find("Axles/RearAxle").attrib["positionX"]) == 0.0
+        assert float(v.find("Axles/FrontAxle").attrib["positionX"]) == cv.wheelbase
+    for poly in root.iter("Polyline"):
         verts = poly.findall("Vertex")
         t = np.array([float(v.attrib["time"]) for v in verts])
-        wp = [v.find("Position/WorldPosition").attrib for v in verts]
-        xyh = np.array([[float(p["x"]), float(p["y"]), float(p["h"])] for p in wp]).T
         assert t[0] == 0.0 and t[-1] == case.collision.time and np.all(np.diff(t) > 0)
         assert np.diff(t).max() <= 0.05 + 1e-9
-        np.testing.assert_array_equal(xyh, np.array(case.motion(i).pose_at(t)))
+
+
+def _standard_boxes(xosc_file: Path, t_query: float) -> list[np.ndarray]:
+    """Each vehicle's bounding box at ``t_query`` as the standard defines it, from the file
+    alone: the vertex pose (the reference point, linear between vertices) and BoundingBox
+    Center/Dimensions in the entity's frame; corners counter-clockwise from front right."""
+    root = ET.parse(xosc_file).getroot()
+    boxes = {}
+    for obj in root.findall("Entities/ScenarioObject"):
+        veh = obj.find("Vehicle")
+        if veh is not None:
+            c, d = veh.find("BoundingBox/Center"), veh.find("BoundingBox/Dimensions")
+            boxes[obj.attrib["name"]] = (float(c.attrib["x"]), float(c.attrib["y"]),
+                                         float(d.attrib["length"]), float(d.attrib["width"]))  # fmt: skip
+    out = []
+    for group in root.iter("ManeuverGroup"):
+        name = group.find("Actors/EntityRef").attrib["entityRef"]
+        verts = group.findall(".//Polyline/Vertex")
+        t = np.array([float(v.attrib["time"]) for v in verts])
+        wp = [v.find("Position/WorldPosition").attrib for v in verts]
+        x, y, h = (np.interp(t_query, t, [float(p[k]) for p in wp]) for k in ("x", "y", "h"))
+        cx, cy, length, width = boxes[name]
+        local = np.array([[cx + length / 2, cy - width / 2], [cx + length / 2, cy + width / 2],
+                          [cx - length / 2, cy + width / 2], [cx - length / 2, cy - width / 2]])  # fmt: skip
+        rot = np.array([[math.cos(h), -math.sin(h)], [math.sin(h), math.cos(h)]])
+        out.append(local @ rot.T + [x, y])
+    return out
+
+
+def test_the_exported_boxes_lie_on_crashviz_outlines_at_first_contact(library, exports):
+    # a reader that places the box by the standard's reference point (esmini, CARLA) draws it on
+    # crashviz's outline: at the collision configuration (a vertex) to the written floats'
+    # rounding, and at first contact (between vertices, linear interpolation) within 5 mm
+    worst = {"vertex": 0.0, "first contact": 0.0}
+    for case in library:
+        for what, t in (("vertex", case.collision.time),
+                        ("first contact", case.collision.first_contact_time)):  # fmt: skip
+            for i, box in enumerate(_standard_boxes(exports[case.id][0], t)):
+                x, y, h = (float(a) for a in case.motion(i).pose_at(t))
+                outline = np.asarray(case.outline(i, x, y, h))[:4]
+                worst[what] = max(worst[what], float(np.abs(box - outline).max()))
+    assert worst["vertex"] < 1e-9, worst
+    assert worst["first contact"] < 5e-3, worst
 
 
 # --------------------------------------------------------------------------------------------
@@ -174,7 +216,11 @@ def test_simulated_run_exports_frame_by_frame_and_validates(tmp_path):
         wp = [v.find("Position/WorldPosition").attrib for v in verts]
         xyh = np.array([[float(p["x"]), float(p["y"]), float(p["h"])] for p in wp])
         np.testing.assert_array_equal(t, tr.t[keep])
-        np.testing.assert_array_equal(xyh, tr.pose[keep, i, :])
+        # the vertices carry the rear-axle centre: the CoG lies cog_x ahead along the heading
+        d = reference_offset(case.vehicles[i])
+        cog = xyh[:, :2] + d * np.column_stack([np.cos(xyh[:, 2]), np.sin(xyh[:, 2])])
+        np.testing.assert_allclose(cog, tr.pose[keep, i, :2], rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(xyh[:, 2], tr.pose[keep, i, 2])
         if i == 0:  # the CMS braking is in the file: the vertices' own speed drops at the
             # full CMS deceleration, min(8 m/s^2, mu g), between brake_full and first contact
             speed = np.hypot(*np.diff(xyh[:, :2], axis=0).T) / np.diff(t)
@@ -186,8 +232,10 @@ def test_simulated_run_exports_frame_by_frame_and_validates(tmp_path):
             assert slope == pytest.approx(
                 -min(8.0, case.collision.road_friction * 9.80665), abs=0.05
             )
-        # and the run-out to rest is there: the last vertex is the rest pose
-        np.testing.assert_array_equal(xyh[-1], result.rest[i])
+        # and the run-out to rest is there: the last vertex is the rest pose (of the CoG, d
+        # ahead of the rear-axle centre the vertex carries)
+        np.testing.assert_allclose(cog[-1], result.rest[i][:2], rtol=0, atol=1e-9)
+        assert xyh[-1, 2] == result.rest[i][2]
 
 
 def test_cli_simulate_writes_openscenario_and_keeps_json(capsys, tmp_path):
@@ -323,23 +371,30 @@ def test_third_party_scenario_imports_validates_and_simulates(tmp_path, capsys):
     assert "$SpeedA" in src.read_text()  # the parameters are references in the file
     case = import_scenario(src)
     a, b = case.motions()
-    # car A: the imported motion passes through every vertex at its time, at $SpeedA
+    # the file's positions are the rear-axle centres (the standard's reference point); it gives
+    # no CoG, so crashviz puts it at its documented 0.478 of the wheelbase behind the front
+    # axle: d ahead of the reference point along the heading
+    d = 2.7 - vehicle_ratios()[0] * 2.7
+    # car A: the imported motion passes through every vertex (moved by d) at its time
     ts = np.arange(0.0, 11.0, 1.0)
     x, y, h = a.pose_at(ts)
-    np.testing.assert_allclose(x, -80.0 + 12.0 * ts, atol=1e-9)
+    np.testing.assert_allclose(x, -80.0 + d + 12.0 * ts, atol=1e-9)
     np.testing.assert_allclose(y, -1.75, atol=1e-9)
     assert float(a.speed_at(3.3)) == pytest.approx(12.0, abs=1e-9)
-    # car B: on the circle of radius 1000 m (curvature 0.001) tangent to its start pose
+    # car B: the reference point on the circle of radius 1000 m (curvature 0.001) tangent to
+    # its start pose, so the CoG on the concentric circle through the point d ahead of it
     t = np.arange(0.0, case.collision.time, 0.01)
     xb, yb, _ = b.pose_at(t)
     centre = np.array([1.75 - 1000.0, -60.0])
-    np.testing.assert_allclose(np.hypot(xb - centre[0], yb - centre[1]), 1000.0, atol=1e-6)
+    np.testing.assert_allclose(np.hypot(xb - centre[0], yb - centre[1]), math.hypot(1000.0, d),
+                               atol=1e-6)  # fmt: skip
     # its speed: $SpeedB, then 1 m/s^2 from t = 2 s down to 8 m/s (reached at 4 s)
     assert float(b.speed_at(1.0)) == pytest.approx(10.0, abs=1e-9)
     assert float(b.speed_at(3.0)) == pytest.approx(9.0, abs=1e-9)
     assert float(b.speed_at(5.0)) == pytest.approx(8.0, abs=1e-9)
-    # the file gives no CoG: the reference point, with the box ahead of it
-    assert case.vehicles[0].cog_to_front == pytest.approx(BOX_X + 2.25)
+    # the box front: BOX_X + length / 2 ahead of the reference point, so that less d of the CoG
+    assert case.vehicles[0].cog_to_front == pytest.approx(BOX_X + 2.25 - d)
+    assert case.vehicles[0].cog_to_front_axle == pytest.approx(2.7 - d)
     assert case.vehicles[1].mass == 1200.0
     assert "yaw inertia" in case.provenance["vehicles[0]"]
     assert "restitution" in case.provenance["collision"]
@@ -363,15 +418,19 @@ def test_nurbs_trajectory_imports_on_its_circle(tmp_path):
     motion = msgspec.convert(data["precrash"][1], Precrash).motion()
     t = np.arange(0.0, 4.0, 0.01)
     x, y, h = motion.pose_at(t)
-    np.testing.assert_allclose(np.hypot(x - 31.75, y + 60.0), 30.0, atol=1e-3)
-    # heading along the circle (counter-clockwise from +x, turning right: clockwise)
+    # the rear-axle centre on the circle of radius 30 m, the CoG d ahead of it: on the
+    # concentric circle of radius hypot(30, d), leading the reference point by atan(d / 30)
+    d = 2.7 - vehicle_ratios()[0] * 2.7
+    np.testing.assert_allclose(np.hypot(x - 31.75, y + 60.0), math.hypot(30.0, d), atol=1e-3)
+    # heading along the CoG's circle (counter-clockwise from +x, turning right: clockwise)
     np.testing.assert_allclose(h, np.arctan2(-(x - 31.75), y + 60.0), atol=np.radians(0.1))
-    # the control points' times: at the end point at t = 4 s, at the middle of the arc at 2 s
+    # the control points' times: the reference point at the end point at t = 4 s (heading +x)
+    # and at the middle of the arc at 2 s
     end = motion.pose_at(4.0)
-    assert math.dist((float(end[0]), float(end[1])), (31.75, -30.0)) < 1e-3
+    assert math.dist((float(end[0]), float(end[1])), (31.75 + d, -30.0)) < 1e-3
     mid = motion.pose_at(2.0)
     assert math.atan2(float(mid[1]) + 60.0, float(mid[0]) - 31.75) == pytest.approx(
-        3 * math.pi / 4, abs=1e-3
+        3 * math.pi / 4 - math.atan(d / 30.0), abs=1e-3
     )
 
 
@@ -392,11 +451,11 @@ def _mutations(text: str) -> dict[str, tuple[str, str]]:
     third = first_obj.replace('name="vehicle1"', 'name="vehicle3"', 1)
     trig = re.compile(r"<ByValueCondition>\s*<SimulationTimeCondition[^>]*/>\s*</ByValueCondition>")
     return {
-        "lane position": (
+        "lane position without a road": (
             re.sub(
                 r"<WorldPosition [^>]*/>",
                 '<LanePosition roadId="1" laneId="-1" s="5" offset="0" />',
-                text,
+                re.sub(r"<LogicFile [^>]*/>", "", text),
                 count=1,
             ),  # fmt: skip
             "LanePosition",
@@ -413,13 +472,21 @@ def _mutations(text: str) -> dict[str, tuple[str, str]]:
             _after(text, "<Actions>", private.format("<SynchronizeAction />")),
             "SynchronizeAction",
         ),
-        "controller": (
+        "activated controller": (
             _after(
-                text, "</Vehicle>", '\n<ObjectController><Controller name="c" /></ObjectController>'
+                text,
+                "<Actions>",
+                private.format(
+                    '<ControllerAction><ActivateControllerAction lateral="true" '
+                    'longitudinal="true" /></ControllerAction>'
+                ),
             ),  # fmt: skip
-            "ObjectController",
+            "ActivateControllerAction",
         ),
-        "three vehicles": (_after(text, "<Entities>", "\n" + third), "ScenarioObject"),
+        "third vehicle without motion": (
+            _after(text, "<Entities>", "\n" + third),
+            "ScenarioObject",
+        ),
         "entity trigger": (trig.sub("<ByEntityCondition />", text, count=1), "ByEntityCondition"),
         "unknown parameter": (re.sub(r'mass="[^"]*"', 'mass="$Heavy"', text, count=1), "Vehicle"),
     }
@@ -432,8 +499,8 @@ def _line_of(text: str, tag: str, nth: int = 0) -> int:
 
 @pytest.mark.parametrize(
     "name",
-    ["lane position", "route", "synchronize", "controller", "three vehicles", "entity trigger",
-     "unknown parameter"],
+    ["lane position without a road", "route", "synchronize", "activated controller",
+     "third vehicle without motion", "entity trigger", "unknown parameter"],
 )  # fmt: skip
 def test_unsupported_elements_exit_2_naming_element_and_line(capsys, exports, tmp_path, name):
     text = exports[DEFAULT][0].read_text(encoding="utf-8")
@@ -444,9 +511,8 @@ def test_unsupported_elements_exit_2_naming_element_and_line(capsys, exports, tm
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and out == ""
     nth = 0
-    if name == "three vehicles":  # the third ScenarioObject read is the one too many
-        nth = 2
-        assert "more than two vehicles" in lines[0]
+    if name == "third vehicle without motion":  # the first ScenarioObject: vehicle3
+        assert "vehicle3" in lines[0] and "no TeleportAction" in lines[0]
     expect = f"{src}: line {_line_of(mutated, tag, nth)}: <{tag}>"
     assert lines[0].startswith(f"crashviz cases: {expect}"), (lines[0], expect)
 
