@@ -1,10 +1,12 @@
 """crashviz cases [--summary] [DIR]: list the cases of a folder (default: the shipped library).
 
 --complete FILE computes a hand-written case's collision configuration; --import FILE.xosc turns
-a trajectory-based ASAM OpenSCENARIO scenario (two vehicles placed by WorldPosition, moved by
-FollowTrajectoryAction and/or SpeedAction) into a case with its collision configuration computed
-the same way (docs/openscenario.md); both print the case or write it with --out. What crashviz
-cannot represent exits 2 with one line naming the element and its line.
+an ASAM OpenSCENARIO scenario (vehicles inline or from catalogs, placed by world, lane, road or
+relative positions, moved by FollowTrajectoryAction and/or SpeedAction events) into a case with
+its collision configuration computed the same way (docs/openscenario.md); both print the case or
+write it with --out. With more than two vehicles, --vehicles NAME1,NAME2 picks the pair (default:
+the first pair that touches). What crashviz cannot represent exits 2 with one line naming the
+element and its line.
 
 --summary prints the Table-1-like mix (full vs sliding x manual POI vs geometric rule) with full
 vs sliding computed by the impact model on each case's own POI and contact plane, never read from
@@ -45,6 +47,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "configuration computed from the motion; print it (or write it with --out)",
     )
     p.add_argument(
+        "--vehicles",
+        metavar="NAME1,NAME2",
+        default=None,
+        help="with --import: the two vehicles (ScenarioObject names) to import; default: the "
+        "first pair whose outlines touch",
+    )
+    p.add_argument(
+        "--polyline",
+        choices=("auto", "legs", "sampled", "clothoid"),
+        default="auto",
+        help="with --import: read trajectory polylines as straight legs, as sampled data "
+        "(smoothed), or as crashviz's own clothoid vertices; auto (default) decides per "
+        "trajectory (docs/openscenario.md)",
+    )
+    p.add_argument(
         "--out", default=None, help="with --complete or --import: write here (.toml or .json)"
     )
 
@@ -64,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.complete and args.import_file:
         raise UsageError("--complete and --import: give one of them")
+    if (args.vehicles is not None or args.polyline != "auto") and not args.import_file:
+        raise UsageError("--vehicles and --polyline go with --import")
     if args.complete or args.import_file:
         return _complete(args)
     folder = Path(args.dir) if args.dir else library_dir()
@@ -142,7 +161,13 @@ def _complete(args: argparse.Namespace) -> int:
         if args.complete:
             case = complete_case(read_table(src, what="case"), name=str(src))
         else:
-            case = import_scenario(src)
+            pair = None
+            if args.vehicles is not None:
+                names = tuple(n.strip() for n in args.vehicles.split(","))
+                if len(names) != 2 or not all(names):
+                    raise UsageError(f"--vehicles {args.vehicles}: give two names, NAME1,NAME2")
+                pair = (names[0], names[1])
+            case = import_scenario(src, vehicles=pair, polyline=args.polyline)
     except InputError as exc:
         raise UsageError(one_line(exc.messages)) from exc
     if args.out:

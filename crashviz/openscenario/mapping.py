@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from crashviz import __version__
-from crashviz.case import Case, CaseError
+from crashviz.case import MIN_PRECRASH, Case, CaseError
 from crashviz.errors import Problem
 from crashviz.openscenario import paths as pathfit
 from crashviz.openscenario.catalogs import Catalogs
@@ -915,6 +915,69 @@ def scenario_data(
     return data
 
 
+def _with_lead_in(data: dict[str, Any], lead: float) -> dict[str, Any]:
+    """Every vehicle's motion extended ``lead`` seconds back in time: straight along its start
+    heading at its start speed (case time = scenario time + ``lead``)."""
+    out = copy.deepcopy(data)
+    for pre in out["precrash"]:
+        path, speed = pre["path"], pre["speed"]
+        back = float(speed["initial"]) * lead
+        h = float(path["heading"])
+        x, y = path["start"]
+        path["start"] = [x - back * math.cos(h), y - back * math.sin(h)]
+        if back > 0.0:
+            path["segments"] = [{"kind": "line", "length": back}, *path["segments"]]
+        speed["phases"] = [{"kind": "constant", "duration": lead, "acceleration": 0.0},
+                           *speed["phases"]]  # fmt: skip
+    return out
+
+
+def _complete(data: dict[str, Any], name: str, t_end: float) -> Case:
+    """:func:`crashviz.casetools.complete_case`, with a lead-in where the scenario's first
+    contact comes sooner than the 5 s a case needs before it (the paper's simulations start 5 s
+    before the crash): the motions are extended back in time so that first contact falls at
+    5 s, and the provenance says by how much."""
+    from crashviz.casetools import complete_case
+
+    try:
+        return complete_case(data, name=name, t_end=t_end)
+    except CaseError as exc:
+        if not any("first_contact_time: must be >=" in m for m in exc.messages):
+            raise
+    found = _first_contact(data, t_end)
+    if found is None:
+        raise CaseError(Problem("precrash", "no first contact", name))
+    lead = math.ceil((MIN_PRECRASH - found + 1e-9) * 1000.0) / 1000.0
+    data = _with_lead_in(data, lead)
+    data["provenance"]["lead_in"] = (
+        f"the scenario's first contact is at t = {found:.3f} s; crashviz starts 5 s before it, "
+        f"so every vehicle's motion is extended {lead:.3f} s back in time at its start speed "
+        f"and heading (case time = scenario time + {lead:.3f} s)"
+    )
+    return complete_case(data, name=name, t_end=t_end + lead)
+
+
+def _first_contact(data: dict[str, Any], t_end: float) -> float | None:
+    from crashviz.case import convert_case
+    from crashviz.casetools import collision_from_motion
+
+    case = _placeholder_case(data, convert_case)
+    if case is None:
+        return None
+    found = collision_from_motion(list(case.vehicles), list(case.motions()), t_end)
+    return None if found is None else found[0]
+
+
+def _placeholder_case(data: dict[str, Any], convert_case):
+    raw = copy.deepcopy(data)
+    raw["collision"].update(
+        time=0.0, first_contact_time=0.0,
+        vehicles=[{"position": [0.0, 0.0], "heading": 0.0, "velocity": [0.0, 0.0]}] * 2,
+    )  # fmt: skip
+    case, _ = convert_case(raw)
+    return case
+
+
 def _pair_data(data: dict[str, Any], built, a: str, b: str) -> dict[str, Any]:
     out = copy.deepcopy(data)
     out["vehicles"] = [built[a][0], built[b][0]]
@@ -924,16 +987,12 @@ def _pair_data(data: dict[str, Any], built, a: str, b: str) -> dict[str, Any]:
 
 def _first_pair(data, built, names: list[str], t_end: float, path: FsPath) -> list[str]:
     """The pair of vehicles whose outlines touch first."""
-    from crashviz.casetools import complete_case
-
     best: tuple[float, list[str]] | None = None
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
-            try:
-                case = complete_case(_pair_data(data, built, a, b), name=str(path), t_end=t_end)
-            except CaseError:
+            t = _first_contact(_pair_data(data, built, a, b), t_end)
+            if t is None:
                 continue
-            t = case.collision.first_contact_time
             if best is None or t < best[0]:
                 best = (t, [a, b])
     if best is None:
@@ -948,12 +1007,7 @@ def smallest_gap(data: dict[str, Any], t_end: float, dt: float = 0.05) -> tuple[
 
     from crashviz.case import convert_case
 
-    raw = copy.deepcopy(data)
-    raw["collision"].update(
-        time=0.0, first_contact_time=0.0,
-        vehicles=[{"position": [0.0, 0.0], "heading": 0.0, "velocity": [0.0, 0.0]}] * 2,
-    )  # fmt: skip
-    case, _ = convert_case(raw)
+    case = _placeholder_case(data, convert_case)
     if case is None:
         return math.nan, math.nan
     t = np.arange(0.0, t_end + 0.5 * dt, dt)
@@ -977,11 +1031,16 @@ def import_scenario(
     motion (:func:`crashviz.casetools.complete_case`, first contact searched up to ``t_end``);
     raises :class:`ScenarioError` or :class:`crashviz.case.CaseError` (both ``InputError``). A
     scenario whose vehicles never touch is refused with their smallest gap and when."""
-    from crashviz.casetools import complete_case
-
-    data = scenario_data(path, vehicles=vehicles, polyline=polyline, t_end=t_end)
     try:
-        return complete_case(data, name=str(path), t_end=t_end)
+        data = scenario_data(path, vehicles=vehicles, polyline=polyline, t_end=t_end)
+    except (ArithmeticError, LookupError, TypeError, ValueError, RecursionError) as exc:
+        if isinstance(exc, ScenarioError | CaseError):
+            raise
+        raise ScenarioError(Problem("", f"crashviz could not read this scenario ({type(exc).__name__}: "
+                                    f"{exc}); that is a crashviz defect: please report it with the file",
+                                    str(path))) from exc  # fmt: skip
+    try:
+        return _complete(data, str(path), t_end)
     except CaseError as exc:
         if not any("never touch" in m for m in exc.messages):
             raise

@@ -1,0 +1,431 @@
+"""OpenSCENARIO files as other tools write them: scenariogeneration's writer, and XML written
+here by hand as the ASAM standard and openPASS define it (no file copied from elsewhere).
+
+Covered: parameter declarations with and without ``$``; the ASAM expression grammar, evaluated
+only where crashviz reads; vehicle catalogs in a folder (the standard) and in a file (openPASS),
+with parameter assignments; the rear-axle reference point and where the CoG goes; openPASS's
+``Mass`` / ``MomentInertiaYaw`` properties; three vehicles (the first pair that touches, or
+``--vehicles``); a scenario whose vehicles never touch; triggers on another element's end;
+declared-only controllers. Every refusal is exit 2 with one line naming file, line and element.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from crashviz.casegen import vehicle_ratios
+from crashviz.cli import main
+from crashviz.openscenario import import_scenario, scenario_data, validate_file
+from crashviz.openscenario.expressions import ExpressionError, Scope, evaluate, resolve
+
+xosc = pytest.importorskip("scenariogeneration.xosc")
+
+WHEELBASE = 2.7
+BOX_X = 1.35  # scenariogeneration's car: box centre 1.35 m ahead of the rear axle
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
+    try:
+        code = main(list(argv))
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    cap = capsys.readouterr()
+    assert "Traceback" not in cap.err
+    return code, cap.out, cap.err
+
+
+def line_of(text: str, needle: str) -> int:
+    return text[: text.index(needle)].count("\n") + 1
+
+
+def car(name: str, mass=None) -> xosc.Vehicle:
+    bb = xosc.BoundingBox(1.8, 4.5, 1.5, BOX_X, 0.0, 0.75)
+    front = xosc.Axle(0.5, 0.65, 1.55, WHEELBASE, 0.325)
+    rear = xosc.Axle(0.0, 0.65, 1.55, 0.0, 0.325)
+    return xosc.Vehicle(name, xosc.VehicleCategory.car, bb, front, rear, 70, 10, 10, mass=mass)
+
+
+def time_trigger(name: str, t: float) -> xosc.ValueTrigger:
+    return xosc.ValueTrigger(
+        name, 0, xosc.ConditionEdge.none, xosc.SimulationTimeCondition(t, xosc.Rule.greaterOrEqual)
+    )
+
+
+# the standard layout: A from the west along y = -1.75 at 12 m/s, B from the south along
+# x = 1.75 at 9 m/s; their reference points reach the junction at about t = 6.7 s
+START = {
+    "A": ((-80.0, -1.75, 0.0), 12.0),
+    "B": ((1.75, -60.0, math.pi / 2), 9.0),
+    "C": ((-80.0, 40.0, 0.0), 12.0),  # far to the north: never near the others
+}
+
+
+def write_scenario(
+    path: Path,
+    entities: dict[str, object],
+    *,
+    catalog: xosc.Catalog | None = None,
+    params: xosc.ParameterDeclarations | None = None,
+    events=(),
+    speeds: dict[str, object] | None = None,
+    controllers: dict[str, xosc.Controller] | None = None,
+) -> str:
+    """A junction crossing: ``entities`` maps a name to a Vehicle or a CatalogReference;
+    ``events`` are (name, actor, action, trigger) added to one act."""
+    ents = xosc.Entities()
+    for name, obj in entities.items():
+        if controllers and name in controllers:
+            ents.add_scenario_object(name, obj, controllers[name])
+        else:
+            ents.add_scenario_object(name, obj)
+    init = xosc.Init()
+    step = xosc.TransitionDynamics(xosc.DynamicsShapes.step, xosc.DynamicsDimension.time, 0)
+    for name in entities:
+        (x, y, h), v = START[name]
+        init.add_init_action(name, xosc.TeleportAction(xosc.WorldPosition(x, y, 0, h)))
+        speed = (speeds or {}).get(name, v)
+        init.add_init_action(name, xosc.AbsoluteSpeedAction(speed, step))
+    act = xosc.Act("crossing", time_trigger("go", 0.0))
+    for ev_name, actor, action, trigger in events:
+        group = xosc.ManeuverGroup(f"{ev_name} group")
+        group.add_actor(actor)
+        man = xosc.Maneuver(f"{ev_name} maneuver")
+        ev = xosc.Event(ev_name, xosc.Priority.override)
+        ev.add_action(f"{ev_name} action", action)
+        ev.add_trigger(trigger)
+        man.add_event(ev)
+        group.add_maneuver(man)
+        act.add_maneuver_group(group)
+    if not events:  # an act needs a maneuver group
+        group = xosc.ManeuverGroup("idle")
+        group.add_actor(next(iter(entities)))
+        act.add_maneuver_group(group)
+    story = xosc.Story("story")
+    story.add_act(act)
+    stop = xosc.ValueTrigger(
+        "stop", 0, xosc.ConditionEdge.rising,
+        xosc.SimulationTimeCondition(20.0, xosc.Rule.greaterThan), "stop",
+    )  # fmt: skip
+    board = xosc.StoryBoard(init, stop)
+    board.add_story(story)
+    scenario = xosc.Scenario(
+        "crossing", "scenariogeneration", params or xosc.ParameterDeclarations(), ents, board,
+        xosc.RoadNetwork(), catalog or xosc.Catalog(), osc_minor_version=2,
+    )  # fmt: skip
+    scenario.write_xml(str(path))
+    return path.read_text(encoding="utf-8")
+
+
+# --------------------------------------------------------------------------------------------
+# Expressions: the ASAM grammar, checked against Python's own arithmetic
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("expr", "python"),
+    [
+        ("1 + 2 * 3", 1 + 2 * 3),
+        ("(1 + 2) * 3", (1 + 2) * 3),
+        ("-2 * 3 + 10 / 4", -2 * 3 + 10 / 4),
+        ("7 % 3 + 2", 7 % 3 + 2),
+        ("$a * $b - 1.5e1", 2.5 * -4.0 - 15.0),
+        ("pow($a, 2) + sqrt(16) + abs($b)", 2.5**2 + 4.0 + 4.0),
+        ("round(2.5) + round(-2.5) + floor(-1.5) + ceil(1.2)", 3 - 3 - 2 + 2),
+        ("max($a, $b) + min($a, $b) + sign($b)", 2.5 - 4.0 - 1.0),
+        ("sin(0.5) + cos(0.5) + tan(0.3) + asin(0.2) + acos(0.2) + atan(2)",
+         math.sin(0.5) + math.cos(0.5) + math.tan(0.3) + math.asin(0.2) + math.acos(0.2)
+         + math.atan(2)),
+        ("1 < 2 and 3 >= 3", 1.0),
+        ("1 == 2 or not 0", 1.0),
+        ("2 + 3 > 4 and $a != $b", 1.0),
+        ("true + true", 2.0),
+    ],
+)  # fmt: skip
+def test_expressions_follow_the_asam_grammar(expr, python):
+    scope = Scope({"a": "2.5", "b": "-4"})
+    assert evaluate(expr, scope.lookup) == pytest.approx(python, rel=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("expr", "words"),
+    [("1 / 0", "division"), ("nope(1)", "unknown name"), ("1 +", "expected"),
+     ("$missing + 1", "no parameter $missing"), ("pow(1)", "takes 2"), ("2 3", "unexpected")],
+)  # fmt: skip
+def test_bad_expressions_say_why(expr, words):
+    with pytest.raises(ExpressionError, match=re.escape(words)):
+        evaluate(expr, Scope({}).lookup)
+
+
+def test_declarations_resolve_in_their_own_scope_and_nest():
+    outer = Scope({"v": "10", "twice": "${$v * 2}"})
+    inner = Scope({"v": "1"}, outer)  # shadows v, but 'twice' was declared outside
+    assert resolve("$twice", inner) == "20.0"
+    assert resolve("${$v + $twice}", inner) == "21.0"
+    with pytest.raises(ExpressionError, match="refers to itself"):
+        resolve("$x", Scope({"x": "${$x + 1}"}))
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters as files write them
+# --------------------------------------------------------------------------------------------
+
+
+def _with_dollar_declarations(text: str) -> str:
+    return re.sub(r'(<ParameterDeclaration name=")([A-Za-z])', r"\1$\2", text)
+
+
+@pytest.mark.parametrize("dollar", [False, True], ids=["name", "$name"])
+def test_parameter_declarations_with_or_without_dollar(tmp_path, dollar):
+    params = xosc.ParameterDeclarations()
+    params.add_parameter(xosc.Parameter("SpeedA", xosc.ParameterType.double, "12.0"))
+    params.add_parameter(xosc.Parameter("Owner", xosc.ParameterType.string, "A"))
+    src = tmp_path / "params.xosc"
+    text = write_scenario(src, {"A": car("A", 1400), "B": car("B", 1200)}, params=params,
+                          speeds={"A": "$SpeedA"})  # fmt: skip
+    if dollar:  # as the ASAM examples write it
+        text = _with_dollar_declarations(text)
+        assert 'name="$SpeedA"' in text
+    text = text.replace('entityRef="A"', 'entityRef="$Owner"')
+    src.write_text(text, encoding="utf-8")
+    data = scenario_data(src)
+    assert data["precrash"][0]["speed"]["initial"] == 12.0
+
+
+def test_expressions_are_evaluated_only_where_crashviz_reads(tmp_path, capsys):
+    params = xosc.ParameterDeclarations()
+    params.add_parameter(xosc.Parameter("V", xosc.ParameterType.double, "6"))
+    src = tmp_path / "expr.xosc"
+    text = write_scenario(src, {"A": car("A", 1400), "B": car("B", 1200)}, params=params,
+                          speeds={"A": "${$V * 2}"})  # fmt: skip
+    # an expression crashviz cannot evaluate, in an attribute it never reads (esmini's cut-in
+    # has one in a Condition name): no harm
+    text = text.replace('<Condition name="go"', '<Condition name="${$Unknown + 1}"', 1)
+    src.write_text(text, encoding="utf-8")
+    assert scenario_data(src)["precrash"][0]["speed"]["initial"] == 12.0
+    # the same expression where crashviz reads it: one line naming the element and attribute
+    bad = text.replace('value="${$V * 2}"', 'value="${$Unknown + 1}"', 1)
+    src.write_text(bad, encoding="utf-8")
+    code, out, err = run_cli(capsys, "cases", "--import", str(src))
+    line = line_of(bad, '${$Unknown + 1}"')
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert f"{src}: line {line}: <AbsoluteTargetSpeed>: value: no parameter $Unknown" in err
+
+
+# --------------------------------------------------------------------------------------------
+# Catalogs: a folder (the standard), a file (openPASS); assignments; missing ones
+# --------------------------------------------------------------------------------------------
+
+
+def _vehicle_catalog(path: Path, name: str = "VehicleCatalog") -> None:
+    veh = car("sedan", mass="$Mass")
+    veh.add_parameter(xosc.Parameter("Mass", xosc.ParameterType.double, "1500"))
+    cf = xosc.CatalogFile()
+    cf.create_catalog(str(path), name, "vehicles", "scenariogeneration")
+    cf.add_to_catalog(veh)
+    cf.dump()
+
+
+def _catalog_scenario(tmp_path: Path, location: str) -> Path:
+    cat = xosc.Catalog()
+    cat.add_catalog("VehicleCatalog", location)
+    ref_a = xosc.CatalogReference("VehicleCatalog", "sedan")
+    ref_a.add_parameter_assignment("Mass", 1234)
+    ref_b = xosc.CatalogReference("VehicleCatalog", "sedan")  # the entry's default mass
+    src = tmp_path / "cat.xosc"
+    write_scenario(src, {"A": ref_a, "B": ref_b}, catalog=cat)
+    return src
+
+
+def test_vehicle_catalog_in_a_folder_with_parameter_assignments(tmp_path):
+    folder = tmp_path / "Catalogs" / "Vehicles"
+    folder.mkdir(parents=True)
+    _vehicle_catalog(folder / "VehicleCatalog.xosc")
+    src = _catalog_scenario(tmp_path, "Catalogs/Vehicles")
+    assert validate_file(src) == []
+    data = scenario_data(src)
+    assert [v["mass"] for v in data["vehicles"]] == [1234.0, 1500.0]
+    assert data["vehicles"][0]["name"] == "sedan"
+
+
+def test_vehicle_catalog_given_as_a_file_as_openpass_writes_it(tmp_path):
+    # openPASS: CatalogLocations/VehicleCatalog/Directory path names the catalog file; its
+    # vehicles carry Mass and MomentInertiaYaw as properties and no mass attribute
+    (tmp_path / "VehicleModelsCatalog.xosc").write_text(
+        """<?xml version="1.0"?>
+<OpenSCENARIO>
+  <FileHeader revMajor="1" revMinor="0" date="2020-06-26T00:17:00" description="vehicle models"
+              author="a test"/>
+  <Catalog name="VehicleCatalog">
+    <Vehicle name="car_one" vehicleCategory="car">
+      <Properties>
+        <Property name="AirDragCoefficient" value="0.3"/>
+        <Property name="Mass" value="1320.0"/>
+        <Property name="MomentInertiaYaw" value="2100.0"/>
+        <Property name="SteeringRatio" value="15.0"/>
+      </Properties>
+      <BoundingBox><Center x="1.285" y="0.0" z="0.7"/>
+        <Dimensions width="1.77" length="4.0" height="1.4"/></BoundingBox>
+      <Performance maxSpeed="44.4" maxAcceleration="10.0" maxDeceleration="9.8"/>
+      <Axles>
+        <FrontAxle maxSteering="0.5" wheelDiameter="0.7" trackWidth="1.57" positionX="2.57"
+                   positionZ="0.35"/>
+        <RearAxle maxSteering="0.0" wheelDiameter="0.7" trackWidth="1.57" positionX="0.0"
+                  positionZ="0.35"/>
+      </Axles>
+    </Vehicle>
+  </Catalog>
+</OpenSCENARIO>
+""",
+        encoding="utf-8",
+    )
+    cat = xosc.Catalog()
+    cat.add_catalog("VehicleCatalog", "VehicleModelsCatalog.xosc")
+    src = tmp_path / "pcm.xosc"
+    refs = {n: xosc.CatalogReference("VehicleCatalog", "car_one") for n in ("A", "B")}
+    write_scenario(src, refs, catalog=cat)
+    data = scenario_data(src)
+    v = data["vehicles"][0]
+    assert v["mass"] == 1320.0 and v["yaw_inertia"] == 2100.0
+    assert "Mass property" in data["provenance"]["vehicles[0]"]
+    assert v["wheelbase"] == pytest.approx(2.57)
+
+
+@pytest.mark.parametrize("what", ["folder", "entry", "catalog name"])
+def test_a_missing_catalog_or_entry_names_the_path_and_the_entry(tmp_path, capsys, what):
+    folder = tmp_path / "Catalogs" / "Vehicles"
+    folder.mkdir(parents=True)
+    _vehicle_catalog(folder / "VehicleCatalog.xosc", "Other" if what == "catalog name" else
+                     "VehicleCatalog")  # fmt: skip
+    src = _catalog_scenario(
+        tmp_path, "Catalogs/Nowhere" if what == "folder" else "Catalogs/Vehicles"
+    )
+    text = src.read_text(encoding="utf-8")
+    if what == "entry":
+        text = text.replace('entryName="sedan"', 'entryName="coupe"', 1)
+        src.write_text(text, encoding="utf-8")
+    code, out, err = run_cli(capsys, "cases", "--import", str(src))
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    if what == "folder":
+        assert f"<Directory>: path: {tmp_path / 'Catalogs' / 'Nowhere'}" in err
+    elif what == "entry":
+        assert "has no entry 'coupe'" in err and "VehicleCatalog.xosc" in err
+        line = line_of(text, 'entryName="coupe"')
+        assert f"line {line}: <CatalogReference>" in err
+    else:
+        assert "no catalog named 'VehicleCatalog'" in err and "VehicleCatalog.xosc" in err
+
+
+# --------------------------------------------------------------------------------------------
+# The vehicle: the rear-axle reference point and the CoG
+# --------------------------------------------------------------------------------------------
+
+
+def test_a_rear_axle_referenced_car_comes_in_with_its_cog_between_the_axles(tmp_path):
+    # scenariogeneration's car: box centre 1.35 m, axles at 0 and 2.7 m (refused before as
+    # "cog_to_front_axle outside the wheelbase")
+    src = tmp_path / "car.xosc"
+    write_scenario(src, {"A": car("A", 1400), "B": car("B", 1200)})
+    case = import_scenario(src)
+    ratio = vehicle_ratios()[0]
+    for v in case.vehicles:
+        assert v.wheelbase == pytest.approx(WHEELBASE)
+        assert v.cog_to_front_axle == pytest.approx(ratio * WHEELBASE)
+        # the outline: the box's front is BOX_X + 2.25 ahead of the rear axle, the CoG
+        # (1 - ratio) * wheelbase ahead of it
+        assert v.cog_to_front == pytest.approx(BOX_X + 2.25 - (1 - ratio) * WHEELBASE)
+        # the static front-axle share of the weight is that of the table's cars, not 1-6 %
+        front_share = (v.wheelbase - v.cog_to_front_axle) / v.wheelbase
+        assert 0.45 < front_share < 0.6
+    # the CoG starts (1 - ratio) * wheelbase ahead of the file's position, along the heading
+    (x, y, h), _ = START["A"]
+    x0, y0, _ = case.motion(0).pose_at(0.0)
+    assert float(x0) == pytest.approx(x + (1 - ratio) * WHEELBASE) and float(y0) == pytest.approx(y)
+    assert "0.478 of the wheelbase" in case.provenance["vehicles[0]"]
+
+
+# --------------------------------------------------------------------------------------------
+# Scope: more than two vehicles, no touch, triggers, controllers
+# --------------------------------------------------------------------------------------------
+
+
+def test_three_vehicles_the_first_pair_that_touches_or_the_named_pair(tmp_path, capsys):
+    src = tmp_path / "three.xosc"
+    write_scenario(src, {"A": car("A", 1400), "C": car("C", 1300), "B": car("B", 1200)})
+    case = import_scenario(src)
+    assert [v.mass for v in case.vehicles] == [1400.0, 1200.0]  # A and B touch; C never does
+    assert "'C' not imported" in case.provenance["entities"]
+    code, out, err = run_cli(capsys, "cases", "--import", str(src), "--vehicles", "A,C")
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    m = re.search(r"never touch between t = 0 and 60 s: their smallest gap is ([\d.]+) m at "
+                  r"t = ([\d.]+) s", err)  # fmt: skip
+    assert m, err
+    # C runs parallel to A, 41.75 m to the north: the outlines' gap is that less the width
+    assert float(m.group(1)) == pytest.approx(41.75 - 1.8, abs=1e-6)
+    code, _, err = run_cli(capsys, "cases", "--import", str(src), "--vehicles", "A,D")
+    assert code == 2 and "name two of the scenario's vehicles (A, C, B)" in err
+
+
+def test_a_trigger_on_the_end_of_another_event(tmp_path):
+    # B brakes from 9 to 5 m/s at 2 m/s^2 when A's speed change (12 -> 10 m/s over 1 s,
+    # starting at 1 s) has ended: at t = 2 s, on the open-loop timeline
+    slow_a = xosc.AbsoluteSpeedAction(10.0, xosc.TransitionDynamics(
+        xosc.DynamicsShapes.linear, xosc.DynamicsDimension.time, 1.0))  # fmt: skip
+    slow_b = xosc.AbsoluteSpeedAction(5.0, xosc.TransitionDynamics(
+        xosc.DynamicsShapes.linear, xosc.DynamicsDimension.rate, 2.0))  # fmt: skip
+    after_a = xosc.ValueTrigger(
+        "after A", 0, xosc.ConditionEdge.none,
+        xosc.StoryboardElementStateCondition(xosc.StoryboardElementType.event, "A slows",
+                                             xosc.StoryboardElementState.endTransition),
+    )  # fmt: skip
+    src = tmp_path / "after.xosc"
+    write_scenario(
+        src, {"A": car("A", 1400), "B": car("B", 1200)},
+        events=[("A slows", "A", slow_a, time_trigger("t1", 1.0)),
+                ("B brakes", "B", slow_b, after_a)],
+    )  # fmt: skip
+    assert validate_file(src) == []
+    data = scenario_data(src)
+    phases = data["precrash"][1]["speed"]["phases"]
+    assert phases[0] == {"kind": "constant", "duration": 2.0, "acceleration": 0.0}
+    assert phases[1]["acceleration"] == pytest.approx(-2.0)
+    assert phases[1]["duration"] == pytest.approx(2.0)
+
+
+def test_a_controller_that_only_declares_driver_properties_is_noted(tmp_path):
+    props = xosc.Properties()
+    props.add_property("AgentProfile", "MiddleClassCarAgent")
+    ctrl = xosc.Controller("driver", props)
+    src = tmp_path / "ctrl.xosc"
+    write_scenario(src, {"A": car("A", 1400), "B": car("B", 1200)}, controllers={"A": ctrl})
+    case = import_scenario(src)
+    note = case.provenance["vehicles[0]"]
+    assert "controller 'driver' (AgentProfile=MiddleClassCarAgent) declared and not used" in note
+
+
+def test_a_crash_sooner_than_5_s_gets_a_lead_in(tmp_path):
+    # the same crossing 2 s closer to the junction: first contact before 5 s; the case starts
+    # 5 s before it, both motions extended back at their start speed, and the provenance says so
+    src = tmp_path / "soon.xosc"
+    write_scenario(src, {"A": car("A", 1400), "B": car("B", 1200)})
+    far = import_scenario(src)
+    text = src.read_text(encoding="utf-8")
+    text = text.replace('x="-80.0"', 'x="-56.0"').replace('y="-60.0"', 'y="-42.0"')
+    src.write_text(text, encoding="utf-8")
+    near = import_scenario(src)
+    assert near.collision.first_contact_time == pytest.approx(5.0, abs=1e-3)
+    assert "extended" in near.provenance["lead_in"]
+    # the same crash: the configuration at first contact is the same as the far start's
+    for u, w in zip(far.collision.vehicles, near.collision.vehicles, strict=True):
+        assert math.dist(u.position, w.position) < 1e-6 and u.heading == pytest.approx(w.heading)
+
+
+def test_an_unreadable_file_gives_one_line(tmp_path, capsys):
+    src = tmp_path / "empty.xosc"
+    src.write_bytes(b"\x00\x01 not xml")
+    code, out, err = run_cli(capsys, "cases", "--import", str(src))
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert "not well-formed XML" in err
