@@ -395,6 +395,21 @@ def test_a_trigger_on_the_end_of_another_event(tmp_path):
     assert phases[1]["duration"] == pytest.approx(2.0)
 
 
+def test_a_trigger_on_a_travelled_distance(tmp_path):
+    # B brakes from 9 to 5 m/s at 2 m/s^2 once A (12 m/s) has travelled 30 m: at t = 2.5 s
+    slow_b = xosc.AbsoluteSpeedAction(5.0, xosc.TransitionDynamics(
+        xosc.DynamicsShapes.linear, xosc.DynamicsDimension.rate, 2.0))  # fmt: skip
+    trig = xosc.EntityTrigger("30 m", 0, xosc.ConditionEdge.rising,
+                              xosc.TraveledDistanceCondition(30.0), "A")  # fmt: skip
+    src = tmp_path / "dist.xosc"
+    write_scenario(src, {"A": car("A", 1400), "B": car("B", 1200)},
+                   events=[("B brakes", "B", slow_b, trig)])  # fmt: skip
+    assert validate_file(src) == []
+    phases = scenario_data(src)["precrash"][1]["speed"]["phases"]
+    assert phases[0]["kind"] == "constant"
+    assert phases[0]["duration"] == pytest.approx(2.5, abs=1e-9)
+
+
 def test_a_controller_that_only_declares_driver_properties_is_noted(tmp_path):
     props = xosc.Properties()
     props.add_property("AgentProfile", "MiddleClassCarAgent")

@@ -63,6 +63,10 @@ IMPORT_DEFAULTS: dict[str, float] = {
 }
 """What an import uses where the file says nothing (also written to the case's provenance)."""
 
+TRIGGERS = (
+    "crashviz evaluates SimulationTimeCondition, StoryboardElementStateCondition and "
+    "TraveledDistanceCondition triggers, on the open-loop timeline"
+)
 TANGENT_WINDOW = 0.5  # m each side: the heading of a vertex without one, for the CoG shift
 
 
@@ -316,13 +320,15 @@ class _Reader:
             if el.busy:
                 raise self.err(el.node, "its start trigger depends on itself")
             el.busy = True
-            base = 0.0 if el.parent is None else self.start_of(el.parent)
-            trig = el.node.first("StartTrigger")
-            if el.kind in ("act", "event") and trig is not None:
-                el.start = max(base, self.trigger_time(trig))
-            else:
-                el.start = base
-            el.busy = False
+            try:
+                base = 0.0 if el.parent is None else self.start_of(el.parent)
+                trig = el.node.first("StartTrigger")
+                if el.kind in ("act", "event") and trig is not None:
+                    el.start = max(base, self.trigger_time(trig))
+                else:
+                    el.start = base
+            finally:
+                el.busy = False
         return el.start
 
     def end_of(self, el: _Element) -> float:
@@ -374,9 +380,10 @@ class _Reader:
     def _condition(self, cond: Node) -> float:
         delay = self.num(cond, "delay", 0.0)
         by = self.only(cond)
+        if by.tag == "ByEntityCondition":
+            return self._entity_condition(by) + delay
         if by.tag != "ByValueCondition":
-            raise self.unsupported(by, "crashviz evaluates SimulationTimeCondition and "
-                                   "StoryboardElementStateCondition triggers")  # fmt: skip
+            raise self.unsupported(by, TRIGGERS)
         what = self.only(by)
         if what.tag == "SimulationTimeCondition":
             rule = what.text("rule")
@@ -400,8 +407,70 @@ class _Reader:
                     raise self.unsupported(what, f"{ref!r} never ends on the open-loop timeline")
                 return t + delay
             raise self.unsupported(what, f"state {state!r}")
-        raise self.unsupported(what, "crashviz evaluates SimulationTimeCondition and "
-                               "StoryboardElementStateCondition triggers")  # fmt: skip
+        raise self.unsupported(what, TRIGGERS)
+
+    def _entity_condition(self, by: Node) -> float:
+        """A ``TraveledDistanceCondition``: when the triggering entities (any or all) have
+        travelled ``value`` metres since the start, by their open-loop speed."""
+        ents = self.need(by, "TriggeringEntities")
+        rule = ents.text("triggeringEntitiesRule", "any")
+        cond = self.only(self.need(by, "EntityCondition"))
+        if cond.tag != "TraveledDistanceCondition":
+            raise self.unsupported(cond, TRIGGERS)
+        value = self.num(cond, "value")
+        refs = ents.all("EntityRef")
+        if not refs:
+            raise self.err(ents, "no EntityRef")
+        times = [self._travel_time(r, self._actor(r, r.text("entityRef")), value) for r in refs]
+        t = min(times) if rule == "any" else max(times)
+        if not math.isfinite(t):
+            raise self.unsupported(cond, f"the entity never travels {value:g} m on the "
+                                   "open-loop timeline")  # fmt: skip
+        return t
+
+    def _travel_time(self, node: Node, actor: _Actor, value: float) -> float:
+        from crashviz.motion import SpeedProfile
+
+        if actor.trajectory is not None:
+            raise self.unsupported(node, "a distance trigger on an entity that follows a "
+                                   "trajectory")  # fmt: skip
+        if actor.v0 is None:
+            raise self.err(node, f"entityRef {actor.name!r}: no speed in Init")
+        speeds = []
+        for els in self.elements.values():
+            for el in els:
+                if el.kind != "action" or not self._targets(el, actor):
+                    continue
+                inner = self.only(el.node)
+                act = self.only(inner) if inner.tag == "PrivateAction" else None
+                if act is None or act.tag != "LongitudinalAction":
+                    continue
+                try:
+                    speeds.append((self.start_of(el), self.only(act)))
+                except ScenarioError as exc:
+                    if "depends on itself" not in str(exc):
+                        raise
+                    # the event waits for this very distance: it starts after it
+        probe = _Actor(actor.node, actor.entity, actor.name, v0=actor.v0, speeds=speeds)
+        phases = _speed_events(self, probe, actor.v0)
+        prof = SpeedProfile(actor.v0, [(p["duration"], p["acceleration"]) for p in phases])
+        t_hi = max(60.0, prof.end_time + 60.0)
+        if float(prof.distance_at(t_hi)) < value:
+            return math.inf
+        lo, hi = 0.0, t_hi
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if float(prof.distance_at(mid)) < value else (lo, mid)
+        return hi
+
+    def _targets(self, el: _Element, actor: _Actor) -> bool:
+        group = el
+        while group.parent is not None and group.kind != "maneuverGroup":
+            group = group.parent
+        actors = group.node.first("Actors")
+        return actors is not None and any(
+            r.text("entityRef") == actor.name for r in actors.all("EntityRef")
+        )
 
     # --- the storyboard -------------------------------------------------------------------
 
