@@ -348,6 +348,84 @@ def test_a_rear_axle_referenced_car_comes_in_with_its_cog_between_the_axles(tmp_
 
 
 # --------------------------------------------------------------------------------------------
+# Road positions through a written OpenDRIVE road
+# --------------------------------------------------------------------------------------------
+
+
+def crossing_roads(path: Path) -> None:
+    """Two straight roads of 200 m written by scenariogeneration: road 1 along +x from
+    (-100, 0), road 2 along +y from (0, -100); one 3.5 m lane each side."""
+    xodr = pytest.importorskip("scenariogeneration.xodr")
+    odr = xodr.OpenDrive("crossing")
+    for rid, (x, y, h) in ((1, (-100.0, 0.0, 0.0)), (2, (0.0, -100.0, math.pi / 2))):
+        section = xodr.LaneSection(0, xodr.Lane(a=0))
+        section.add_left_lane(xodr.Lane(a=3.5))
+        section.add_right_lane(xodr.Lane(a=3.5))
+        lanes = xodr.Lanes()
+        lanes.add_lanesection(section)
+        plan = xodr.PlanView(x, y, h)
+        plan.add_geometry(xodr.Line(200.0))
+        odr.add_road(xodr.Road(rid, plan, lanes))
+    odr.adjust_roads_and_lanes()
+    odr.write_xml(str(path))
+
+
+def test_lane_and_road_positions_on_a_written_road(tmp_path):
+    crossing_roads(tmp_path / "crossing.xodr")
+    src = tmp_path / "lanes.xosc"
+    text = write_scenario(src, {"A": car("A", 1400), "B": car("B", 1200), "C": car("C", 1300)})
+    # A on road 1, lane -1 at s = 20: (-80, -1.75) facing +x; B on road 2 by s = 40, t = -1.75:
+    # (1.75, -60) facing +y (a road position faces along s); C on road 1, lane 1 (the left
+    # lane, driven against s in right-hand traffic) at s = 190: (90, 1.75) facing -x
+    placements = {
+        "A": '<LanePosition roadId="1" laneId="-1" s="20" offset="0" />',
+        "B": '<RoadPosition roadId="2" s="40" t="-1.75" />',
+        "C": '<LanePosition roadId="1" laneId="1" s="190" offset="0" />',
+    }
+    for name, pos in placements.items():
+        text = re.sub(
+            rf'(<Private entityRef="{name}">\s*<PrivateAction>\s*<TeleportAction>\s*<Position>)'
+            r"\s*<WorldPosition [^>]*/>",
+            lambda m, pos=pos: m.group(1) + pos, text, count=1,
+        )  # fmt: skip
+    text = text.replace("<RoadNetwork/>", '<RoadNetwork><LogicFile filepath="crossing.xodr"/>'
+                        "</RoadNetwork>").replace("<RoadNetwork />", '<RoadNetwork><LogicFile '
+                        'filepath="crossing.xodr"/></RoadNetwork>')  # fmt: skip
+    src.write_text(text, encoding="utf-8")
+    assert "LanePosition" in text and "crossing.xodr" in text
+    assert validate_file(src) == []
+    data = scenario_data(src)
+    d = (1 - vehicle_ratios()[0]) * WHEELBASE  # the CoG ahead of the reference point
+    starts = {n: data["precrash"][i]["path"] for i, n in enumerate(("A", "B"))}
+    assert starts["A"]["start"] == pytest.approx([-80.0 + d, -1.75], abs=1e-9)
+    assert starts["A"]["heading"] == pytest.approx(0.0, abs=1e-12)
+    assert starts["B"]["start"] == pytest.approx([1.75, -60.0 + d], abs=1e-9)
+    assert starts["B"]["heading"] == pytest.approx(math.pi / 2, abs=1e-12)
+    # C is not in the pair (A and B touch first) but came in through its lane position
+    case = import_scenario(src)
+    assert "'C' not imported" in case.provenance["entities"]
+    only_c = scenario_data(src, vehicles=("C", "A"))
+    c = only_c["precrash"][0]["path"]
+    assert c["start"] == pytest.approx([90.0 - d, 1.75], abs=1e-9)
+    assert math.cos(c["heading"]) == pytest.approx(-1.0, abs=1e-12)
+
+
+def test_a_road_position_off_the_road_network_names_the_road(tmp_path, capsys):
+    crossing_roads(tmp_path / "crossing.xodr")
+    src = tmp_path / "bad.xosc"
+    text = write_scenario(src, {"A": car("A", 1400), "B": car("B", 1200)})
+    text = re.sub(r"<WorldPosition [^>]*/>", '<LanePosition roadId="7" laneId="-1" s="20" '
+                  'offset="0" />', text, count=1)  # fmt: skip
+    text = text.replace("<RoadNetwork/>", '<RoadNetwork><LogicFile filepath="crossing.xodr"/>'
+                        "</RoadNetwork>").replace("<RoadNetwork />", '<RoadNetwork><LogicFile '
+                        'filepath="crossing.xodr"/></RoadNetwork>')  # fmt: skip
+    src.write_text(text, encoding="utf-8")
+    code, out, err = run_cli(capsys, "cases", "--import", str(src))
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert f"line {line_of(text, '<LanePosition')}: <LanePosition>" in err and "7" in err
+
+
+# --------------------------------------------------------------------------------------------
 # Scope: more than two vehicles, no touch, triggers, controllers
 # --------------------------------------------------------------------------------------------
 

@@ -9,10 +9,11 @@
   (:mod:`crashviz.openscenario.opendrive`).
 
 Orientation: an ``Orientation`` child of type ``absolute`` gives the heading ``h``; of type
-``relative`` (the default type) ``h`` is added to the reference direction: the road's reference
-line for road and lane positions, the entity's heading for relative positions. Without an
-``Orientation`` a lane or road position faces its lane's driving direction (as esmini places
-it) and a relative position takes the entity's heading.
+``relative`` (the default type, and what a missing ``Orientation`` means) ``h`` is added to the
+reference direction: a lane's driving direction for lane positions (as esmini reads it: a left
+lane of a right-hand-traffic road faces against the reference line), the reference line for road
+positions, the entity's heading for relative world and object positions
+(:meth:`crashviz.openscenario.opendrive.RoadNetwork.orientation_heading`).
 
 Relative positions are resolved against the entity's pose at t = 0 (its ``Init`` position), so
 they are read in ``Init`` only.
@@ -134,40 +135,40 @@ class Positions:
         except ValueError:
             raise error(p, f"{attr}: expected a lane number, got {raw!r}") from None
 
+    def _heading(self, p: Node, net: RoadNetwork, road: str, s: float, lane: int | None) -> float:
+        o = p.first("Orientation")
+        h = self.num(o, "h", 0.0) if o is not None else None
+        kind = o.get("type") if o is not None else None
+        return self._road(p, lambda: net.orientation_heading(road, s, lane_id=lane, h=h,
+                                                             context=kind))  # fmt: skip
+
     def _road_pose(self, p: Node) -> Pose:
         net = self.network(p)
         tag = p.tag
+        if tag in ("RoadPosition", "RelativeRoadPosition"):
+            if tag == "RoadPosition":
+                road, s, t = p.text("roadId"), self.num(p, "s"), self.num(p, "t")
+            else:  # relative to the entity's road coordinates at t = 0
+                ex, ey, _ = self.entity_pose(p, p.text("entityRef"))
+                loc = self._road(p, lambda: net.locate(ex, ey))
+                road, s, t = loc.road_id, loc.s + self.num(p, "ds"), loc.t + self.num(p, "dt")
+            x, y, _ = self._road(p, lambda: net.road_pose(road, s, t))
+            return x, y, self._heading(p, net, road, s, None)
         if tag == "LanePosition":
             road, lane = p.text("roadId"), self._lane_id(p, "laneId")
-            s, offset = self.num(p, "s"), self.num(p, "offset", 0.0)
-        elif tag == "RoadPosition":
-            road, s, t = p.text("roadId"), self.num(p, "s"), self.num(p, "t")
-            x, y, href = self._road(p, lambda: net.road_pose(road, s, t))
-            loc = self._road(p, lambda: net.locate(x, y, road))
-            drive = self._road(p, lambda: net.driving_heading(road, loc.lane_id or -1, s))
-            h = self._orientation(p, href)
-            return x, y, drive if h is None else h
-        else:  # relative to an entity's road coordinates at t = 0
+            s = self.num(p, "s")
+        else:  # RelativeLanePosition: lanes counted from the entity's, lane 0 skipped
             ex, ey, _ = self.entity_pose(p, p.text("entityRef"))
             loc = self._road(p, lambda: net.locate(ex, ey))
-            road = loc.road_id
-            if tag == "RelativeRoadPosition":
-                s, t = loc.s + self.num(p, "ds"), loc.t + self.num(p, "dt")
-                x, y, href = self._road(p, lambda: net.road_pose(road, s, t))
-                h = self._orientation(p, href)
-                inside = self._road(p, lambda: net.locate(x, y, road))
-                drive = self._road(p, lambda: net.driving_heading(road, inside.lane_id or -1, s))
-                return x, y, drive if h is None else h
+            road, lane = loc.road_id, loc.lane_id
             d_lane = self._lane_id(p, "dLane")
-            lane = loc.lane_id
-            for _ in range(abs(d_lane)):  # lane 0 (the centre lane) is not counted
+            for _ in range(abs(d_lane)):
                 lane += 1 if d_lane > 0 else -1
                 if lane == 0:
                     lane += 1 if d_lane > 0 else -1
+            if p.has("dsLane"):
+                raise error(p, "dsLane: not supported by crashviz (give ds)")
             s = loc.s + self.num(p, "ds", 0.0)
-            offset = self.num(p, "offset", 0.0)
-        x, y, href = self._road(p, lambda: net.lane_pose(road, lane, s, offset))
-        h = self._orientation(p, href)
-        if h is None:
-            h = self._road(p, lambda: net.driving_heading(road, lane, s))
-        return x, y, h
+        offset = self.num(p, "offset", 0.0)
+        x, y, _ = self._road(p, lambda: net.lane_pose(road, lane, s, offset))
+        return x, y, self._heading(p, net, road, s, lane)
