@@ -33,10 +33,14 @@ from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
+import shapely
 
 from crashviz import __version__
-from crashviz.case import MIN_PRECRASH, Case, CaseError
+from crashviz.case import MIN_PRECRASH, Case, CaseError, convert_case
+from crashviz.casegen import vehicle_ratios
+from crashviz.casetools import collision_from_motion, complete_case
 from crashviz.errors import Problem
+from crashviz.motion import ClothoidSegment, Path, PathSpec, SpeedProfile
 from crashviz.openscenario import paths as pathfit
 from crashviz.openscenario.catalogs import Catalogs
 from crashviz.openscenario.positions import Positions
@@ -429,8 +433,6 @@ class _Reader:
         return t
 
     def _travel_time(self, node: Node, actor: _Actor, value: float) -> float:
-        from crashviz.motion import SpeedProfile
-
         if actor.trajectory is not None:
             raise self.unsupported(node, "a distance trigger on an entity that follows a "
                                    "trajectory")  # fmt: skip
@@ -663,8 +665,6 @@ def _shape_samples(r: _Reader, t_start: float, follow: Node):
             x, y = x[moving], y[moving]
             h = None if h is None else h[moving]
     elif shape.tag == "Clothoid":
-        from crashviz.motion import ClothoidSegment, Path, PathSpec
-
         x0, y0, h0 = r.pose(r.need(shape, "Position"), init=False)
         k = r.num(shape, "curvature")
         rate = r.num(shape, "curvaturePrime", r.num(shape, "curvatureDot", 0.0))
@@ -735,8 +735,6 @@ def _speed_events(r: _Reader, actor: _Actor, v0: float) -> list[dict[str, Any]]:
 def _vehicle_data(r: _Reader, actor: _Actor) -> dict[str, Any]:
     """The crashviz vehicle of a ``Vehicle`` entity; sets ``actor.offset`` (CoG ahead of the
     reference point) and adds notes for every default."""
-    from crashviz.casegen import vehicle_ratios
-
     veh, notes = actor.entity, actor.notes
     props = r.properties(veh)
     box = r.need(veh, "BoundingBox")
@@ -1006,8 +1004,6 @@ def _complete(data: dict[str, Any], name: str, t_end: float) -> Case:
     contact comes sooner than the 5 s a case needs before it (the paper's simulations start 5 s
     before the crash): the motions are extended back in time so that first contact falls at
     5 s, and the provenance says by how much."""
-    from crashviz.casetools import complete_case
-
     try:
         return complete_case(data, name=name, t_end=t_end)
     except CaseError as exc:
@@ -1027,17 +1023,14 @@ def _complete(data: dict[str, Any], name: str, t_end: float) -> Case:
 
 
 def _first_contact(data: dict[str, Any], t_end: float) -> float | None:
-    from crashviz.case import convert_case
-    from crashviz.casetools import collision_from_motion
-
-    case = _placeholder_case(data, convert_case)
+    case = _placeholder_case(data)
     if case is None:
         return None
     found = collision_from_motion(list(case.vehicles), list(case.motions()), t_end)
     return None if found is None else found[0]
 
 
-def _placeholder_case(data: dict[str, Any], convert_case):
+def _placeholder_case(data: dict[str, Any]):
     raw = copy.deepcopy(data)
     raw["collision"].update(
         time=0.0, first_contact_time=0.0,
@@ -1072,11 +1065,7 @@ def _first_pair(data, built, names: list[str], t_end: float, path: FsPath) -> li
 
 def smallest_gap(data: dict[str, Any], t_end: float, dt: float = 0.05) -> tuple[float, float]:
     """(gap [m], t [s]): the two vehicles' smallest outline distance on a ``dt`` grid."""
-    import shapely
-
-    from crashviz.case import convert_case
-
-    case = _placeholder_case(data, convert_case)
+    case = _placeholder_case(data)
     if case is None:
         return math.nan, math.nan
     t = np.arange(0.0, t_end + 0.5 * dt, dt)

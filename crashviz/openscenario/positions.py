@@ -24,12 +24,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from pathlib import Path as FsPath
-from typing import TYPE_CHECKING, TypeVar
+from typing import TypeVar
 
+from crashviz.openscenario.opendrive import RoadNetwork, read_opendrive
 from crashviz.openscenario.xmltree import Node, ScenarioError, error
-
-if TYPE_CHECKING:
-    from crashviz.openscenario.opendrive import RoadNetwork
 
 __all__ = ["Positions"]
 
@@ -62,8 +60,6 @@ class Positions:
             if self.road_file is None:
                 raise error(node, "a road position needs the scenario's OpenDRIVE file "
                             "(RoadNetwork/LogicFile), and the scenario names none")  # fmt: skip
-            from crashviz.openscenario.opendrive import read_opendrive
-
             logic, path = self.road_file
             try:
                 self._network = read_opendrive(path)
