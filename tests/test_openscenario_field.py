@@ -15,12 +15,15 @@ import math
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
+import shapely
 
 from crashviz.casegen import vehicle_ratios
 from crashviz.cli import main
 from crashviz.openscenario import import_scenario, scenario_data, validate_file
 from crashviz.openscenario.expressions import ExpressionError, Scope, evaluate, resolve
+from crashviz.simulate import simulate
 
 xosc = pytest.importorskip("scenariogeneration.xosc")
 
@@ -514,6 +517,101 @@ def test_a_crash_sooner_than_5_s_gets_a_lead_in(tmp_path):
     # the same crash: the configuration at first contact is the same as the far start's
     for u, w in zip(far.collision.vehicles, near.collision.vehicles, strict=True):
         assert math.dist(u.position, w.position) < 1e-6 and u.heading == pytest.approx(w.heading)
+
+
+# --------------------------------------------------------------------------------------------
+# A crash re-simulation: two timed polylines at 100 Hz, positions rounded to 1 cm
+# --------------------------------------------------------------------------------------------
+
+BOX = (BOX_X, 4.5, 1.8)  # box centre ahead of the rear axle, length, width (scenariogeneration car)
+
+
+def _truth(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rear-axle poses (x, y, h) of the two cars, in closed form. A: along y = -1.75 from
+    x = -58 at 14 m/s, braking at 6 m/s^2 from t = 3 s. B: north along x = 1.75 at 8 m/s from y = -40,
+    then from y = -10 a left turn on a circle of radius 15 m."""
+    tb = np.clip(t - 3.0, 0.0, 14.0 / 6.0)
+    sa = 14.0 * np.minimum(t, 3.0) + 14.0 * tb - 3.0 * tb**2
+    a = np.stack([-58.0 + sa, np.full_like(t, -1.75), np.zeros_like(t)], axis=1)
+    sb = 8.0 * t
+    straight = sb < 30.0
+    phi = np.maximum(sb - 30.0, 0.0) / 15.0
+    bx = np.where(straight, 1.75, 1.75 - 15.0 * (1.0 - np.cos(phi)))
+    by = np.where(straight, -40.0 + sb, -10.0 + 15.0 * np.sin(phi))
+    b = np.stack([bx, by, math.pi / 2 + phi], axis=1)
+    return a, b
+
+
+def _boxes(pose: np.ndarray):
+    cx, length, width = BOX
+    x, y, h = pose
+    local = [(cx + length / 2, -width / 2), (cx + length / 2, width / 2),
+             (cx - length / 2, width / 2), (cx - length / 2, -width / 2)]  # fmt: skip
+    return shapely.Polygon(
+        [(x + u * math.cos(h) - v * math.sin(h), y + u * math.sin(h) + v * math.cos(h))
+         for u, v in local]
+    )  # fmt: skip
+
+
+def _truth_contact() -> float:
+    """First contact of the two boxes: the first touch on a 1 ms grid, then bisection."""
+    grid = np.arange(0.0, 8.0, 0.001)
+    ga, gb = _truth(grid)
+    k = next(k for k in range(len(grid)) if _boxes(ga[k]).intersects(_boxes(gb[k])))
+    assert k > 0
+    lo, hi = grid[k - 1], grid[k]
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        a, b = _truth(np.array([mid]))
+        lo, hi = (lo, mid) if _boxes(a[0]).intersects(_boxes(b[0])) else (mid, hi)
+    return float(hi)
+
+
+def test_a_100_hz_crash_resimulation_collides_where_its_data_ends(tmp_path):
+    t_contact = _truth_contact()
+    t = np.round(np.arange(0.0, t_contact + 0.005, 0.01), 10)  # 100 Hz up to the contact
+    truth_a, truth_b = _truth(t)
+    ents = {"A": car("A", 1400), "B": car("B", 1200)}
+    events = []
+    for name, truth in (("A", truth_a), ("B", truth_b)):
+        verts = [xosc.WorldPosition(round(x, 2), round(y, 2), 0, round(h, 2))
+                 for x, y, h in truth]  # fmt: skip  # 1 cm and 0.01 rad, as recorded data
+        traj = xosc.Trajectory(f"{name} recorded", False)
+        traj.add_shape(xosc.Polyline(t.tolist(), verts))
+        follow = xosc.FollowTrajectoryAction(
+            traj, xosc.FollowingMode.position, xosc.ReferenceContext.absolute, 1, 0
+        )
+        events.append((f"{name} replay", name, follow, time_trigger(f"{name} t", 0.0)))
+    src = tmp_path / "resim.xosc"
+    write_scenario(src, ents, events=events)
+    text = src.read_text(encoding="utf-8")
+    for name, truth in (("A", truth_a), ("B", truth_b)):  # Init places them where data starts
+        x, y, h = truth[0]
+        (sx, sy, sh), _ = START[name]
+        text = text.replace(f'x="{sx}" y="{sy}" z="0" h="{sh}"', f'x="{x}" y="{y}" z="0" h="{h}"')
+    src.write_text(text, encoding="utf-8")
+    case = import_scenario(src)
+    lead = case.collision.first_contact_time - t_contact  # a lead-in if contact came before 5 s
+    if t_contact < 5.0:
+        assert "lead_in" in case.provenance
+    # it collides where its data ends: first contact within 20 ms of the recorded contact
+    assert abs(case.collision.first_contact_time - lead - t_contact) < 0.02
+    # and follows the data: the CoG (d ahead of the recorded rear axle) within 3 cm of the
+    # truth at every sample, the speed within 0.2 m/s, no curvature beyond the truth's
+    d = (1 - vehicle_ratios()[0]) * WHEELBASE
+    for i, truth in enumerate((truth_a, truth_b)):
+        m = case.motion(i)
+        x, y, h = m.pose_at(t + lead)
+        cog = truth[:, :2] + d * np.column_stack([np.cos(truth[:, 2]), np.sin(truth[:, 2])])
+        assert np.hypot(x - cog[:, 0], y - cog[:, 1]).max() < 0.03, i
+        kappa = np.abs(m.path.curvature_at(m.distance_at(t + lead)))
+        assert kappa.max() < 1.0 / 15.0 * 1.25 + 0.01, (i, kappa.max())
+    speed_a = case.motion(0).speed_at(t + lead)
+    true_a = np.maximum(np.where(t < 3.0, 14.0, 14.0 - 6.0 * (t - 3.0)), 0.0)
+    assert np.abs(speed_a - true_a)[(t > 0.3) & (t < t_contact - 0.3)].max() < 0.2
+    assert "sampled" in case.provenance["vehicles[0]"]
+    # and a CMS can brake on it
+    assert simulate(case, "cms-1").trigger_time is not None
 
 
 def test_an_unreadable_file_gives_one_line(tmp_path, capsys):
