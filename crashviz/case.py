@@ -45,6 +45,7 @@ from crashviz.formats import FORMATS, Format, decode_table, format_of, toml_dump
 from crashviz.motion import (
     ArcSegment,
     ClothoidSegment,
+    CornerSegment,
     PathSpec,
     SpeedSpec,
     VehicleMotion,
@@ -605,6 +606,9 @@ def _path_problems(path: PathSpec, p: str, out: list[Problem]) -> bool:
         ok = False
     for j, seg in enumerate(path.segments):
         sp = f"{p}.segments[{j}]"
+        if isinstance(seg, CornerSegment):
+            ok &= _corner_problems(path, j, sp, out)
+            continue
         if seg.length <= 0.0:
             out.append(Problem(f"{sp}.length", "must be > 0"))
             ok = False
@@ -621,6 +625,31 @@ def _path_problems(path: PathSpec, p: str, out: list[Problem]) -> bool:
         ):
             out.append(Problem(sp, "curvature must be within +-2 1/m (radius >= 0.5 m)"))
             ok = False
+    return ok
+
+
+def _corner_problems(path: PathSpec, j: int, sp: str, out: list[Problem]) -> bool:
+    """Problems of the corner ``path.segments[j]``: a turn of less than half a turn, between two
+    segments of positive length (a first corner is the start heading, a last one would turn
+    only the straight extension, and two in a row are one corner)."""
+    seg = path.segments[j]
+    assert isinstance(seg, CornerSegment)
+    ok = True
+    if not abs(seg.angle) < math.pi:  # also catches NaN
+        out.append(
+            Problem(f"{sp}.angle", "must be finite with |angle| < pi (less than a half turn)")
+        )
+        ok = False
+    if j == 0:
+        out.append(Problem(sp, "a path cannot start with a corner: turn its heading instead"))
+        ok = False
+    elif j == len(path.segments) - 1:
+        out.append(Problem(sp, "a path cannot end with a corner: it would turn nothing but the "
+                           "straight extension beyond the end"))  # fmt: skip
+        ok = False
+    elif isinstance(path.segments[j - 1], CornerSegment):
+        out.append(Problem(sp, "two corners in a row: merge them into one (add the angles)"))
+        ok = False
     return ok
 
 

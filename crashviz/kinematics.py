@@ -14,10 +14,11 @@ A motion is *packed* (:func:`pack`) into one float64 array::
     then P x 6 (s0, x0, y0, h0, k0, dk), Q x 4 (t0, v0, d0, a), B x 6 (k, v, d, alpha, beta, stop)
 
 with exactly the tables :class:`crashviz.motion.Path`, :class:`crashviz.motion.SpeedProfile` and
-:class:`crashviz.brake.BrakedProfile` build. The kernels apply the evaluators' own formulas (the
-chord formula for lines and arcs, 16-point Gauss-Legendre quadrature for clothoid pieces, the
-piecewise-constant and piecewise-linear accelerations, the straight extensions beyond the path's
-ends, standstill at zero speed); the results agree with the numpy evaluators to rounding
+:class:`crashviz.brake.BrakedProfile` build (a corner of the path is no piece: the next piece
+starts with the turned heading, and the end pose has it). The kernels apply the evaluators' own
+formulas (the chord formula for lines and arcs, 16-point Gauss-Legendre quadrature for clothoid
+pieces, the piecewise-constant and piecewise-linear accelerations, the straight extensions
+beyond the path's ends, standstill at zero speed); the results agree with the numpy evaluators to rounding
 (``tests/test_kinematics.py`` checks 1e-12 on every library case). The simulation uses this
 module for every motion it can pack and the numpy evaluators for anything else (a motion object
 of another type), so the one-at-a-time and the batched paths run the same arithmetic.
@@ -48,8 +49,8 @@ _B = 6
 def pack(path: Any, profile: Any) -> np.ndarray | None:
     """The packed array of a motion on ``path`` (:class:`crashviz.motion.Path`) with ``profile``
     (:class:`crashviz.motion.SpeedProfile`, or :class:`crashviz.brake.BrakedProfile` on one),
-    or None for anything else."""
-    if type(path) is not Path:
+    or None for anything else (and for a path without pieces: corners only, no length)."""
+    if type(path) is not Path or not len(path._s0):
         return None
     braked = None
     nominal = profile

@@ -1,15 +1,19 @@
-"""Pre-crash motion: paths of line, arc and clothoid segments, and phase-wise speed profiles.
+"""Pre-crash motion: paths of lines, arcs, clothoids and corners, and phase-wise speed profiles.
 
 Everything here is analytic and vectorized: ``pose_at(s)`` and ``speed_at(t)`` accept numpy arrays
 of any shape and never step in time. A :class:`VehicleMotion` couples a :class:`Path` (the CoG
 trajectory, arc length ``s`` in m) with a :class:`SpeedProfile` (speed in m/s over case time ``t``
 in s): the vehicle is at ``s(t) = distance_at(t)`` with heading equal to the path tangent (no side
 slip), so the CoG velocity is ``v(t) (cos h, sin h)`` and the yaw rate ``v(t) kappa(s(t))``.
+A corner (a polyline vertex) turns the heading at one point without moving: there the heading
+jumps and the yaw rate has no finite value (``yaw_rate_at`` gives the curvature of the piece the
+vehicle is on, 0 on straight legs).
 
 Two layers:
 
 - *Specs* (msgspec Structs, the case-file schema): :class:`PathSpec` (start point, start heading,
-  list of :class:`LineSegment` / :class:`ArcSegment` / :class:`ClothoidSegment`) and
+  list of :class:`LineSegment` / :class:`ArcSegment` / :class:`ClothoidSegment` /
+  :class:`CornerSegment`) and
   :class:`SpeedSpec` (initial speed, list of :class:`Phase`). Lengths in m, angles in rad,
   curvatures in 1/m (positive = turning left, counter-clockwise), speeds in m/s, accelerations in
   m/s^2, durations in s.
@@ -26,7 +30,8 @@ the rest of that phase (a later accelerating phase starts it again).
 Clothoids (linear curvature in ``s``) have no elementary closed form; their positions come from
 16-point Gauss-Legendre quadrature of the tangent over internal pieces of at most 0.25 rad of
 heading change, which is exact to rounding for these smooth integrands (tests compare with
-scipy's Fresnel integrals). Lines and arcs use the exact chord formula.
+scipy's Fresnel integrals). Lines and arcs use the exact chord formula. A corner adds no piece:
+the next piece starts with the turned heading.
 
 For the forward simulation (extra braking along the same path): :meth:`SpeedProfile.acceleration_at`
 gives the case's own (nominal) longitudinal acceleration at any time, :meth:`SpeedProfile.phase_table`
@@ -52,6 +57,7 @@ __all__ = [
     "LineSegment",
     "ArcSegment",
     "ClothoidSegment",
+    "CornerSegment",
     "Segment",
     "PathSpec",
     "Phase",
@@ -97,14 +103,35 @@ class ClothoidSegment(
     curvature_end: float
 
 
-Segment = LineSegment | ArcSegment | ClothoidSegment
+class CornerSegment(
+    msgspec.Struct, tag="corner", tag_field="kind", forbid_unknown_fields=True, frozen=True
+):
+    """A corner: the heading turns by ``angle`` [rad] (signed, positive = left, CCW) at this
+    point of the path. Zero length: the position is continuous, the heading jumps.
+
+    What a polyline of straight legs needs at its vertices (ASAM OpenSCENARIO's polylines).
+    At the corner's own arc length the pose has the turned heading; the heading before the turn
+    is the limit from below. Case validation wants ``|angle| < pi`` and a segment of positive
+    length on both sides (docs/cases.md).
+    """
+
+    angle: float
+
+    @property
+    def length(self) -> float:
+        """0 m: a corner takes no arc length (so code summing ``seg.length`` needs no case)."""
+        return 0.0
+
+
+Segment = LineSegment | ArcSegment | ClothoidSegment | CornerSegment
 
 
 class PathSpec(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """A CoG path: start point ``[x, y]`` [m], start ``heading`` [rad], then segments in order.
 
-    Position and heading are continuous by construction (each segment starts where the previous
-    one ends, tangent to it).
+    Position is continuous by construction (each segment starts where the previous one ends).
+    Heading is continuous too (each segment starts tangent to the previous one) except at a
+    :class:`CornerSegment`, where it turns by the corner's angle.
     """
 
     start: tuple[float, float]
@@ -160,7 +187,9 @@ class Path:
     """Evaluator of a :class:`PathSpec`: pose and curvature at arc length ``s`` [m], vectorized.
 
     Internally the path is a table of pieces (start arc length, start pose, start curvature,
-    curvature rate). Clothoids are split into pieces of at most 0.25 rad of heading change.
+    curvature rate). Clothoids are split into pieces of at most 0.25 rad of heading change. A
+    corner adds no (zero-length) piece: it turns the start heading of the next piece, and of
+    ``end_pose`` when it comes last.
     """
 
     def __init__(self, spec: PathSpec):
@@ -176,6 +205,9 @@ class Path:
         h = float(spec.heading)
         s = 0.0
         for seg in spec.segments:
+            if isinstance(seg, CornerSegment):
+                h += float(seg.angle)
+                continue
             if isinstance(seg, LineSegment):
                 pieces = [(seg.length, 0.0, 0.0)]
             elif isinstance(seg, ArcSegment):
@@ -254,7 +286,8 @@ class Path:
         y = np.empty_like(flat)
         h = np.empty_like(flat)
         before = flat < 0.0
-        after = flat > self.length
+        # a path of corners only has no pieces: from s = 0 on, it is its end extension
+        after = flat > self.length if len(self._s0) else ~before
         inside = ~(before | after)
         if np.any(inside):
             idx, u = self._locate(flat[inside])
@@ -277,9 +310,12 @@ class Path:
         return x.reshape(shape), y.reshape(shape), h.reshape(shape)
 
     def curvature_at(self, s) -> np.ndarray:
-        """Signed curvature [1/m] at arc length ``s`` (0 on the straight extensions)."""
+        """Signed curvature [1/m] at arc length ``s`` (0 on the straight extensions and on
+        lines; a corner's turn is a jump of heading, not a curvature, so it adds nothing here)."""
         s = np.asarray(s, dtype=float)
         flat = s.reshape(-1)
+        if not len(self._s0):
+            return np.zeros(s.shape)
         idx, u = self._locate(flat)
         k = self._k0[idx] + self._dk[idx] * u
         k = np.where((flat < 0.0) | (flat > self.length), 0.0, k)

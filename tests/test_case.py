@@ -347,3 +347,57 @@ def test_bad_occluders_are_refused_naming_file_and_field(tmp_path, polygon, mess
     r = _cli("validate", str(f))
     assert r.returncode == 2
     assert r.stdout.splitlines() == [f"{f}: occluders[1].polygon: {message}"]
+
+
+def _with_segments(tmp_path: Path, edit) -> Path:
+    """The default case with ``edit`` applied to vehicle 1's path segments (a list of dicts)."""
+    from crashviz.case import toml_dumps
+
+    d = msgspec.to_builtins(load_case(default_case_path()))
+    segs = d["precrash"][0]["path"]["segments"]
+    edit(segs)
+    f = tmp_path / "x.toml"
+    f.write_text(toml_dumps(d))
+    return f
+
+
+def test_corners_validate_between_two_segments_and_round_trip(tmp_path):
+    """A corner after the collision (the motion up to it unchanged) is a valid case: polyline
+    legs as OpenSCENARIO means them; it round-trips through TOML as kind = "corner"."""
+
+    def add(segs):
+        line = {"kind": "line", "length": 5.0}
+        segs.extend(
+            [{"kind": "corner", "angle": -2.5}, line, {"kind": "corner", "angle": 0.3}, line]
+        )
+
+    f = _with_segments(tmp_path, add)
+    assert 'kind = "corner"' in f.read_text()
+    assert validate_file(f) == []
+    case = load_case(f)
+    assert [type(s).__name__ for s in case.precrash[0].path.segments][-4:] == [
+        "CornerSegment", "LineSegment", "CornerSegment", "LineSegment"
+    ]  # fmt: skip
+    assert loads_case(dumps_case(case, "toml"), "toml") == case
+
+
+@pytest.mark.parametrize(
+    ("edit", "field", "message"),
+    [
+        (lambda s: s.extend([{"kind": "corner", "angle": 3.2}, {"kind": "line", "length": 1.0}]),
+         "segments[{n}].angle", "must be finite with |angle| < pi (less than a half turn)"),
+        (lambda s: s.insert(0, {"kind": "corner", "angle": 0.1}),
+         "segments[0]", "a path cannot start with a corner: turn its heading instead"),
+        (lambda s: s.append({"kind": "corner", "angle": 0.1}),
+         "segments[{n}]", "a path cannot end with a corner: it would turn nothing but the "
+         "straight extension beyond the end"),
+        (lambda s: s.extend([{"kind": "corner", "angle": 0.1}, {"kind": "corner", "angle": 0.2},
+                             {"kind": "line", "length": 1.0}]),
+         "segments[{m}]", "two corners in a row: merge them into one (add the angles)"),
+    ],
+)  # fmt: skip
+def test_misplaced_or_half_turn_corners_are_refused(tmp_path, edit, field, message):
+    n = len(load_case(default_case_path()).precrash[0].path.segments)
+    f = _with_segments(tmp_path, edit)
+    where = field.format(n=n, m=n + 1)
+    assert f"{f}: precrash[0].path.{where}: {message}" in validate_file(f)

@@ -18,6 +18,7 @@ from crashviz.contact import REL_TOL
 from crashviz.motion import (
     ArcSegment,
     ClothoidSegment,
+    CornerSegment,
     LineSegment,
     Path,
     PathSpec,
@@ -63,6 +64,7 @@ segments = st.one_of(
         st.one_of(st.floats(8.0, 200.0), st.floats(-200.0, -8.0)),
     ),
     st.builds(ClothoidSegment, st.floats(2.0, 30.0), st.floats(-0.1, 0.1), st.floats(-0.1, 0.1)),
+    st.builds(CornerSegment, st.floats(-3.0, 3.0)),
 )
 phases = st.lists(
     st.tuples(
@@ -76,7 +78,9 @@ phases = st.lists(
 
 @settings(max_examples=40, deadline=None)
 @given(
-    st.lists(segments, min_size=1, max_size=5),
+    st.lists(segments, min_size=1, max_size=5).filter(
+        lambda segs: any(not isinstance(seg, CornerSegment) for seg in segs)
+    ),
     st.floats(0.0, 25.0),
     phases,
     st.floats(0.0, 6.0),
@@ -101,6 +105,37 @@ def test_random_motions_match_the_numpy_evaluators(segs, v0, ph, t_on, lag, full
         assert np.allclose(got, ref, rtol=0.0, atol=1e-12 * scale)
 
 
+def test_a_path_with_corners_packs_the_evaluator_s_own_pieces():
+    # straight legs with corners (an OpenSCENARIO polyline), a corner between curved segments,
+    # and times that put the vehicle exactly on each corner, between, and past the end
+    spec = PathSpec(
+        (3.0, -2.0),
+        0.7,
+        [
+            LineSegment(10.0),
+            CornerSegment(0.8),
+            LineSegment(12.0),
+            CornerSegment(-1.9),
+            ArcSegment(6.0, -9.0),
+            CornerSegment(0.4),
+            ClothoidSegment(8.0, 0.05, -0.1),
+            LineSegment(5.0),
+        ],
+    )
+    m = VehicleMotion(Path(spec), SpeedProfile.from_spec(SpeedSpec(10.0)))
+    assert np.all(m.path._len > 0.0)  # a corner adds no (zero-length) piece
+    assert {10.0, 22.0, 28.0} <= set(m.path._s0.tolist())  # the next one starts on it
+    corners = np.array([1.0, 2.2, 2.8])  # s = 10, 22 and 28 m at 10 m/s
+    t = np.concatenate([corners, corners - 1e-9, corners + 1e-9, np.linspace(-0.5, 5.0, 301)])
+    got = kinematics.states(kinematics.packed_of(m), t)
+    ref = _numpy_states(m, t)
+    assert np.allclose(got, ref, rtol=0.0, atol=1e-12 * max(1.0, float(np.max(np.abs(ref)))))
+    # on a corner the pose has the turned heading, as Path.pose_at says
+    np.testing.assert_allclose(
+        got[2, :3], [0.7 + 0.8, 0.7 + 0.8 - 1.9, 0.7 + 0.8 - 1.9 - 6 / 9 + 0.4]
+    )
+
+
 def test_motions_it_cannot_pack_are_left_to_their_own_evaluator():
     class Other:
         path = None
@@ -115,6 +150,8 @@ def test_motions_it_cannot_pack_are_left_to_their_own_evaluator():
     assert kinematics.pack(m.path, Profile(5.0, [])) is None
     assert kinematics.pack(m.path, BrakedProfile(Profile(5.0, []), 1.0, 0.1, 5.0, 7.0)) is None
     assert kinematics.pack(m.path, m.profile) is not None
+    corners_only = Path(PathSpec((0.0, 0.0), 0.0, [CornerSegment(0.5)]))
+    assert kinematics.pack(corners_only, m.profile) is None
 
 
 def test_outlines_are_outline_world():

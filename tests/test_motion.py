@@ -1,4 +1,4 @@
-"""Laws of the analytic motion: paths (line, arc, clothoid) and phase-wise speed profiles."""
+"""Laws of the analytic motion: paths (lines, arcs, clothoids, corners) and speed profiles."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from crashviz.motion import (
     ArcSegment,
     ClothoidSegment,
+    CornerSegment,
     LineSegment,
     Path,
     PathSpec,
@@ -100,6 +101,64 @@ def test_path_is_continuous_at_joints_and_curvature_is_heading_rate(spec):
         else np.ones_like(s, bool)
     )
     np.testing.assert_allclose(((h1 - h0) / (2 * eps))[inner], p.curvature_at(s)[inner], atol=1e-5)
+
+
+def test_corner_turns_the_heading_on_the_spot():
+    # legs of 10 and 5 m with a left corner of 0.5 rad between, then a right corner and an arc
+    spec = PathSpec(
+        (1.0, 2.0),
+        0.3,
+        [LineSegment(10.0), CornerSegment(0.5), LineSegment(5.0), CornerSegment(-1.2),
+         ArcSegment(4.0, 6.0)],
+    )  # fmt: skip
+    p = Path(spec)
+    assert p.length == 19.0
+    assert np.all(p._len > 0.0)  # no zero-length piece
+    cx, cy = 1.0 + 10.0 * math.cos(0.3), 2.0 + 10.0 * math.sin(0.3)
+    x, y, h = p.pose_at(np.array([10.0 - 1e-12, 10.0, 12.5, 15.0]))
+    np.testing.assert_allclose(x, [cx, cx, cx + 2.5 * math.cos(0.8), cx + 5 * math.cos(0.8)])
+    np.testing.assert_allclose(y, [cy, cy, cy + 2.5 * math.sin(0.8), cy + 5 * math.sin(0.8)])
+    np.testing.assert_allclose(h, [0.3, 0.8, 0.8, 0.8 - 1.2])  # the turned heading on it
+    assert np.all(p.curvature_at(np.array([5.0, 10.0, 12.5, 14.999])) == 0.0)
+    np.testing.assert_allclose(p.curvature_at(17.0), 1.0 / 6.0)
+    ex, ey, eh = p.end_pose
+    assert eh == pytest.approx(0.8 - 1.2 + 4.0 / 6.0)
+    # a corner at the end turns the straight extension; corners alone have no length
+    tail = Path(PathSpec((0.0, 0.0), 0.0, [LineSegment(2.0), CornerSegment(0.5)]))
+    assert tail.end_pose == pytest.approx((2.0, 0.0, 0.5))
+    np.testing.assert_allclose(np.ravel(tail.pose_at(3.0)), [2 + math.cos(0.5), math.sin(0.5), 0.5])
+    bare = Path(PathSpec((1.0, 1.0), 0.0, [CornerSegment(0.5)]))
+    assert bare.length == 0.0
+    np.testing.assert_allclose(
+        np.ravel(bare.pose_at(2.0)), [1 + 2 * math.cos(0.5), 1 + 2 * math.sin(0.5), 0.5]
+    )
+    assert bare.curvature_at(1.0) == 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(paths, st.lists(st.floats(-3.0, 3.0), min_size=1, max_size=4))
+def test_a_path_with_corners_is_its_pieces_laid_end_to_end(spec, angles):
+    # corners after the first segments: each segment then starts where the one before ended,
+    # turned by the corner; the same as evaluating each segment as a path of its own
+    segs = list(spec.segments)
+    for j, a in enumerate(angles[: len(segs) - 1]):
+        segs.insert(2 * j + 1, CornerSegment(a))
+    p = Path(PathSpec(spec.start, spec.heading, segs))
+    x, y, h = float(spec.start[0]), float(spec.start[1]), float(spec.heading)
+    s0 = 0.0
+    for seg in segs:
+        if isinstance(seg, CornerSegment):
+            h += seg.angle
+            continue
+        alone = Path(PathSpec((x, y), h, [seg]))
+        u = np.linspace(0.0, seg.length, 8)[1:-1]  # inside: s0 is a sum, rounded
+        np.testing.assert_allclose(
+            np.array(p.pose_at(s0 + u)), np.array(alone.pose_at(u)), atol=1e-9
+        )
+        x, y, h = alone.end_pose
+        s0 += seg.length
+    assert p.length == pytest.approx(s0)
+    np.testing.assert_allclose(p.end_pose, (x, y, h), atol=1e-9)
 
 
 def test_path_extends_straight_beyond_both_ends():
