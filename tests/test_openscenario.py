@@ -17,7 +17,7 @@ import pytest
 
 from crashviz.case import Precrash, library_dir
 from crashviz.casegen import vehicle_ratios
-from crashviz.casetools import load_case, load_cases
+from crashviz.casetools import complete_case, load_case, load_cases
 from crashviz.cli import main
 from crashviz.openscenario import (
     export_case,
@@ -193,6 +193,32 @@ def test_round_trip_of_every_library_case(library, exports):
 # --------------------------------------------------------------------------------------------
 # A simulated run (CMS braking, collision, run-out) as a replayable scenario
 # --------------------------------------------------------------------------------------------
+
+
+def test_a_path_with_a_corner_exports_and_imports_back(tmp_path):
+    # a corner (polyline legs, as a file from another tool brings them) is written as one
+    # vertex twice at one time, with the headings before and after the turn, and comes back
+    case = load_case(library_dir() / "02_tap_slide_geometric.toml")
+    data = msgspec.to_builtins(case)
+    segs = data["precrash"][1]["path"]["segments"]
+    first = segs[0]["length"]
+    segs[:1] = [{"kind": "line", "length": 20.0}, {"kind": "corner", "angle": 0.01},
+                {"kind": "line", "length": first - 20.0}]  # fmt: skip
+    cornered = complete_case(data, name="cornered")
+    files = export_case(cornered, tmp_path)
+    assert validate_file(files[0]) == []
+    back = import_scenario(files[0])
+    kinds = [seg["kind"] for seg in msgspec.to_builtins(back.precrash[1].path)["segments"]]
+    assert "corner" in kinds
+    t = np.arange(0.0, cornered.collision.time, 0.01)
+    a, b = np.array(cornered.motion(1).pose_at(t)), np.array(back.motion(1).pose_at(t))
+    assert np.hypot(*(a[:2] - b[:2])).max() < 1e-9
+    # the heading too, but at the corner itself (a sample on it may fall on either side of the
+    # turn in the two motions: its arc length agrees only to rounding)
+    s_b = np.asarray(back.motion(1).distance_at(t))
+    away = np.abs(s_b - 20.0) > 1e-6
+    assert (~away).sum() <= 1
+    assert np.abs(a[2] - b[2])[away].max() < 1e-9
 
 
 def test_simulated_run_exports_frame_by_frame_and_validates(tmp_path):

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+from scipy import special
 
 from crashviz.casegen import vehicle_ratios
 from crashviz.cli import main
@@ -297,6 +298,39 @@ def test_vehicle_catalog_given_as_a_file_as_openpass_writes_it(tmp_path):
     assert v["wheelbase"] == pytest.approx(2.57)
 
 
+def test_a_trajectory_from_a_catalog_is_the_inline_one(tmp_path):
+    # A's timed polyline inline, then the same Trajectory moved into a TrajectoryCatalog file
+    ts = np.arange(0.0, 11.0, 1.0)
+    poly = xosc.Polyline(ts.tolist(), [xosc.WorldPosition(-80.0 + 12.0 * t, -1.75, 0, 0)
+                                       for t in ts])  # fmt: skip
+    traj = xosc.Trajectory("A path", False)
+    traj.add_shape(poly)
+    follow = xosc.FollowTrajectoryAction(
+        traj, xosc.FollowingMode.position, xosc.ReferenceContext.absolute, 1, 0
+    )
+    inline = tmp_path / "inline.xosc"
+    text = write_scenario(inline, {"A": car("A", 1400), "B": car("B", 1200)},
+                          events=[("A drives", "A", follow, time_trigger("t0", 0.0))])  # fmt: skip
+    element = re.search(r"<Trajectory .*?</Trajectory>", text, re.S).group(0)
+    (tmp_path / "trajectories").mkdir()
+    (tmp_path / "trajectories" / "paths.xosc").write_text(
+        '<?xml version="1.0"?>\n<OpenSCENARIO><FileHeader revMajor="1" revMinor="2" '
+        'date="2024-01-01T00:00:00" description="paths" author="a test"/>'
+        f'<Catalog name="TrajectoryCatalog">{element}</Catalog></OpenSCENARIO>\n',
+        encoding="utf-8",
+    )
+    ref = text.replace(element, '<CatalogReference catalogName="TrajectoryCatalog" '
+                       'entryName="A path"/>')  # fmt: skip
+    ref = re.sub(r"<CatalogLocations\s*/>|<CatalogLocations>\s*</CatalogLocations>",
+                 '<CatalogLocations><TrajectoryCatalog><Directory path="trajectories"/>'
+                 "</TrajectoryCatalog></CatalogLocations>", ref)  # fmt: skip
+    assert "TrajectoryCatalog" in ref and "<Trajectory " not in ref
+    from_catalog = tmp_path / "catalog.xosc"
+    from_catalog.write_text(ref, encoding="utf-8")
+    assert validate_file(from_catalog) == []
+    assert scenario_data(from_catalog)["precrash"] == scenario_data(inline)["precrash"]
+
+
 @pytest.mark.parametrize("what", ["folder", "entry", "catalog name"])
 def test_a_missing_catalog_or_entry_names_the_path_and_the_entry(tmp_path, capsys, what):
     folder = tmp_path / "Catalogs" / "Vehicles"
@@ -527,19 +561,43 @@ BOX = (BOX_X, 4.5, 1.8)  # box centre ahead of the rear axle, length, width (sce
 
 
 def _truth(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rear-axle poses (x, y, h) of the two cars, in closed form. A: along y = -1.75 from
-    x = -58 at 14 m/s, braking at 6 m/s^2 from t = 3 s. B: north along x = 1.75 at 8 m/s from y = -40,
-    then from y = -10 a left turn on a circle of radius 15 m."""
+    """Rear-axle poses (x, y, h) of the two cars, in closed form (Fresnel integrals for the
+    clothoid). A: along y = -1.75 from x = -58 at 14 m/s, braking at 6 m/s^2 from t = 3 s.
+    B: north along x = 1.75 at 8 m/s from y = -40; from y = -10 a left turn: a clothoid of
+    10 m into a circle of radius 15 m."""
     tb = np.clip(t - 3.0, 0.0, 14.0 / 6.0)
     sa = 14.0 * np.minimum(t, 3.0) + 14.0 * tb - 3.0 * tb**2
     a = np.stack([-58.0 + sa, np.full_like(t, -1.75), np.zeros_like(t)], axis=1)
     sb = 8.0 * t
+    radius, spiral = 15.0, 10.0
+    scale = math.sqrt(math.pi * spiral * radius)
+    u = np.clip(sb - 30.0, 0.0, spiral)
+    fs, fc = special.fresnel(u / scale)
+    x, y, h = 1.75 - scale * fs, -10.0 + scale * fc, math.pi / 2 + u**2 / (2 * spiral * radius)
     straight = sb < 30.0
-    phi = np.maximum(sb - 30.0, 0.0) / 15.0
-    bx = np.where(straight, 1.75, 1.75 - 15.0 * (1.0 - np.cos(phi)))
-    by = np.where(straight, -40.0 + sb, -10.0 + 15.0 * np.sin(phi))
-    b = np.stack([bx, by, math.pi / 2 + phi], axis=1)
-    return a, b
+    x, y = np.where(straight, 1.75, x), np.where(straight, -40.0 + sb, y)
+    # the circle after the clothoid
+    fs1, fc1 = special.fresnel(spiral / scale)
+    x1, y1, h1 = 1.75 - scale * fs1, -10.0 + scale * fc1, math.pi / 2 + spiral / (2 * radius)
+    cx, cy = x1 - radius * math.sin(h1), y1 + radius * math.cos(h1)
+    phi = np.maximum(sb - 30.0 - spiral, 0.0) / radius
+    on_arc = sb > 30.0 + spiral
+    x = np.where(on_arc, cx + radius * np.sin(h1 + phi), x)
+    y = np.where(on_arc, cy - radius * np.cos(h1 + phi), y)
+    h = np.where(on_arc, h1 + phi, h)
+    return a, np.stack([x, y, h], axis=1)
+
+
+def _cog_curvature(truth, d: float, t: np.ndarray) -> np.ndarray:
+    """|curvature| of the CoG's path (d ahead of the rear axle), by finite differences of the
+    exact poses on a 1 ms grid."""
+    fine = np.arange(t[0], t[-1], 0.001)
+    poses = truth(fine)
+    x = poses[:, 0] + d * np.cos(poses[:, 2])
+    y = poses[:, 1] + d * np.sin(poses[:, 2])
+    dx, dy = np.gradient(x, fine), np.gradient(y, fine)
+    ddx, ddy = np.gradient(dx, fine), np.gradient(dy, fine)
+    return np.abs(dx * ddy - dy * ddx) / np.maximum(np.hypot(dx, dy), 1e-9) ** 3
 
 
 def _boxes(pose: np.ndarray):
@@ -591,24 +649,29 @@ def test_a_100_hz_crash_resimulation_collides_where_its_data_ends(tmp_path):
         text = text.replace(f'x="{sx}" y="{sy}" z="0" h="{sh}"', f'x="{x}" y="{y}" z="0" h="{h}"')
     src.write_text(text, encoding="utf-8")
     case = import_scenario(src)
-    lead = case.collision.first_contact_time - t_contact  # a lead-in if contact came before 5 s
+    lead = 0.0  # a lead-in if the contact came before 5 s: the provenance says how long
     if t_contact < 5.0:
-        assert "lead_in" in case.provenance
+        lead = float(re.search(r"extended ([\d.]+) s", case.provenance["lead_in"]).group(1))
     # it collides where its data ends: first contact within 20 ms of the recorded contact
     assert abs(case.collision.first_contact_time - lead - t_contact) < 0.02
-    # and follows the data: the CoG (d ahead of the recorded rear axle) within 3 cm of the
-    # truth at every sample, the speed within 0.2 m/s, no curvature beyond the truth's
+    # and follows the data: the CoG (d ahead of the recorded rear axle) within 2 cm of the
+    # truth at every sample, the speed within 0.2 m/s, no curvature beyond the CoG's own
     d = (1 - vehicle_ratios()[0]) * WHEELBASE
     for i, truth in enumerate((truth_a, truth_b)):
         m = case.motion(i)
         x, y, h = m.pose_at(t + lead)
         cog = truth[:, :2] + d * np.column_stack([np.cos(truth[:, 2]), np.sin(truth[:, 2])])
-        assert np.hypot(x - cog[:, 0], y - cog[:, 1]).max() < 0.03, i
+        assert np.hypot(x - cog[:, 0], y - cog[:, 1]).max() < 0.02, i
         kappa = np.abs(m.path.curvature_at(m.distance_at(t + lead)))
-        assert kappa.max() < 1.0 / 15.0 * 1.25 + 0.01, (i, kappa.max())
+        true_kappa = _cog_curvature(lambda tt, i=i: _truth(tt)[i], d, t)
+        assert kappa.max() < 1.1 * true_kappa.max() + 0.01, (i, kappa.max(), true_kappa.max())
     speed_a = case.motion(0).speed_at(t + lead)
     true_a = np.maximum(np.where(t < 3.0, 14.0, 14.0 - 6.0 * (t - 3.0)), 0.0)
-    assert np.abs(speed_a - true_a)[(t > 0.3) & (t < t_contact - 0.3)].max() < 0.2
+    err = np.abs(speed_a - true_a)[(t > 0.3) & (t < t_contact - 0.3)]
+    calm = (np.abs(t - 3.0) > 0.5)[(t > 0.3) & (t < t_contact - 0.3)]
+    # where the deceleration jumps by 6 m/s^2 the fitted speed rounds the kink: about
+    # jump x knot span / 8 (0.47 s knots: 0.35 m/s at most); elsewhere within 0.1 m/s
+    assert err.max() < 0.35 and err[calm].max() < 0.1, (err.max(), err[calm].max())
     assert "sampled" in case.provenance["vehicles[0]"]
     # and a CMS can brake on it
     assert simulate(case, "cms-1").trigger_time is not None

@@ -71,6 +71,8 @@ TRIGGERS = (
     "crashviz evaluates SimulationTimeCondition, StoryboardElementStateCondition and "
     "TraveledDistanceCondition triggers, on the open-loop timeline"
 )
+EXTENSION_S = 1.0  # s of travel: how far a trajectory's path goes on on its end curvature
+EXTENSION_MIN = 2.0  # m
 TANGENT_WINDOW = 0.5  # m each side: the heading of a vertex without one, for the CoG shift
 
 
@@ -800,6 +802,40 @@ def _vehicle_data(r: _Reader, actor: _Actor) -> dict[str, Any]:
     return data
 
 
+def _end_curvature(segments: list[dict[str, Any]]) -> float:
+    for seg in reversed(segments):
+        if seg["kind"] == "arc":
+            return 1.0 / float(seg["radius"])
+        if seg["kind"] == "clothoid":
+            return float(seg["curvature_end"])
+        if seg["kind"] == "line":
+            return 0.0
+    return 0.0
+
+
+def _extend(path: dict[str, Any], speed: dict[str, Any] | None, notes: list[str]) -> None:
+    """A trajectory's path continued on its end curvature for ``EXTENSION_S`` of travel at the
+    end speed (at least ``EXTENSION_MIN`` m), then straight as every path: a recording that
+    ends at the crash keeps turning through the 30 ms of penetration as it turned into it."""
+    k = _end_curvature(path["segments"])
+    v_end = float(speed["initial"]) if speed else 0.0
+    if speed:
+        v_end = max(0.0, v_end + sum(p["duration"] * p["acceleration"] for p in speed["phases"]))
+    length = max(EXTENSION_MIN, EXTENSION_S * v_end)
+    if abs(k) < 1e-9:
+        last = path["segments"][-1]
+        if last["kind"] == "line":
+            last["length"] = float(last["length"]) + length
+        else:
+            path["segments"].append({"kind": "line", "length": length})
+        notes.append("the path goes on straight beyond the trajectory's end")
+        return
+    length = min(length, 0.5 * math.pi / abs(k))  # at most a quarter turn
+    path["segments"].append({"kind": "arc", "length": length, "radius": 1.0 / k})
+    notes.append(f"the path goes on {length:.1f} m beyond the trajectory's end on its end "
+                 f"curvature ({k:.4f} 1/m), then straight")  # fmt: skip
+
+
 def _to_cog(x, y, h, d: float):
     """Reference-point samples moved forward by ``d`` along their headings (a rigid shift)."""
     if d == 0.0:
@@ -833,6 +869,7 @@ def _motion_data(r: _Reader, actor: _Actor) -> dict[str, Any]:
             raise r.err(shape, str(exc)) from None
         actor.notes.extend(fit.notes)
         path, speed = fit.path, fit.speed
+        _extend(path, speed, actor.notes)
         if speed is not None and v0 is not None:
             if abs(v0 - speed["initial"]) > 0.05 * max(1.0, abs(speed["initial"])):
                 actor.notes.append(f"the Init speed {v0:g} m/s differs from the trajectory's "

@@ -28,6 +28,7 @@ import shapely
 
 from crashviz import __version__
 from crashviz.case import Case, Occluder
+from crashviz.motion import CornerSegment
 from crashviz.openscenario.expressions import number_text as _f
 
 __all__ = [
@@ -211,11 +212,35 @@ def _reference_track(v, t, x, y, h, v0: float) -> _Track:
     return _Track(t, x - d * np.cos(h), y - d * np.sin(h), h, v0)
 
 
+def _corner_vertices(case: Case, i: int, t, x, y, h):
+    """A corner of the path written as the same vertex twice, at one time, with the heading
+    before and after the turn (so that an importer that joins vertex poses keeps the corner)."""
+    m = case.motion(i)
+    s_end, corners = 0.0, []
+    for seg in m.path.spec.segments:
+        if isinstance(seg, CornerSegment):
+            corners.append((s_end, float(seg.angle)))
+        s_end += float(seg.length)
+    t_end = float(case.collision.time)
+    for s_c, angle in corners:
+        if s_c > float(m.distance_at(t_end)):
+            continue
+        t_c = float(_distance_inverse(m, np.array([s_c]), t_end)[0])
+        k = int(np.argmin(np.abs(t - t_c)))
+        if abs(t[k] - t_c) > MIN_GAP:
+            continue
+        t = np.insert(t, k, t[k])
+        x, y = np.insert(x, k, x[k]), np.insert(y, k, y[k])
+        h = np.insert(h, k, h[k] - angle)
+    return t, x, y, h
+
+
 def _case_tracks(case: Case, spacing: float) -> list[_Track]:
     tracks = []
     for i in range(2):
         t = case_times(case, i, spacing)
         x, y, h = case.motion(i).pose_at(t)
+        t, x, y, h = _corner_vertices(case, i, t, x, y, h)
         tracks.append(
             _reference_track(case.vehicles[i], t, x, y, h, float(case.motion(i).speed_at(0.0)))
         )
