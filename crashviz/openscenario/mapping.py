@@ -154,7 +154,7 @@ class _Element:
 
 
 class _Reader:
-    def __init__(self, root: Node, path: FsPath, *, polyline: str = "auto"):
+    def __init__(self, root: Node, path: FsPath, *, polyline: pathfit.Mode = "auto"):
         self.root = root
         self.path = path
         self.polyline = polyline
@@ -859,7 +859,7 @@ def _motion_data(r: _Reader, actor: _Actor) -> dict[str, Any]:
             t = t - t[0]
         h_shift = h if h is not None else _tangents(x, y)
         cx, cy = _to_cog(x, y, h_shift, d)
-        mode = r.polyline if shape.tag == "Polyline" else "clothoid"
+        mode: pathfit.Mode = r.polyline if shape.tag == "Polyline" else "clothoid"
         try:
             fit = pathfit.polyline_motion(
                 cx, cy, h if (d == 0.0 or r.by_crashviz) else None, t, mode=mode,
@@ -947,7 +947,7 @@ def scenario_data(
     path: FsPath | str,
     *,
     vehicles: tuple[str, str] | None = None,
-    polyline: str = "auto",
+    polyline: pathfit.Mode = "auto",
     t_end: float = 60.0,
 ) -> dict[str, Any]:
     """The case data (a dict, without the collision configuration) of an OpenSCENARIO file;
@@ -1120,7 +1120,7 @@ def import_scenario(
     *,
     t_end: float = 60.0,
     vehicles: tuple[str, str] | None = None,
-    polyline: str = "auto",
+    polyline: pathfit.Mode = "auto",
 ) -> Case:
     """A validated case from an OpenSCENARIO file, its collision configuration computed from the
     motion (:func:`crashviz.casetools.complete_case`, first contact searched up to ``t_end``);
