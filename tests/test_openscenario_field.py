@@ -298,6 +298,48 @@ def test_vehicle_catalog_given_as_a_file_as_openpass_writes_it(tmp_path):
     assert v["wheelbase"] == pytest.approx(2.57)
 
 
+@pytest.mark.parametrize("timed", [False, True])
+def test_a_cornered_polyline_comes_in_as_straight_legs(tmp_path, timed):
+    # five vertices with 45, 90, 45 deg corners: 10 + 10 sqrt(2) ... legs (reference point)
+    pts = [(-80.0, -1.75), (-60.0, -1.75), (-50.0, 8.25), (-60.0, 18.25), (-80.0, 18.25)]
+    legs = [math.dist(p, q) for p, q in zip(pts, pts[1:], strict=False)]
+    times = np.concatenate([[0.0], np.cumsum(legs) / 8.0])  # 8 m/s along the legs
+    poly = xosc.Polyline(times.tolist(), [xosc.WorldPosition(x, y, 0, 0) for x, y in pts])
+    traj = xosc.Trajectory("B legs", False)
+    traj.add_shape(poly)
+    follow = xosc.FollowTrajectoryAction(traj, xosc.FollowingMode.position,
+                                         xosc.ReferenceContext.absolute, 1, 0)  # fmt: skip
+    src = tmp_path / "legs.xosc"
+    text = write_scenario(src, {"A": car("A", 1400), "B": car("B", 1200)}, speeds={"B": 8.0},
+                          events=[("B drives", "B", follow, time_trigger("t0", 0.0))])  # fmt: skip
+    if not timed:  # the same polyline without vertex times, the speed from Init
+        text = re.sub(r'(<Vertex) time="[^"]*"', r"\1", text)
+        text = re.sub(r"<Timing [^>]*/>", "", text)
+        src.write_text(text, encoding="utf-8")
+    data = scenario_data(src, vehicles=("B", "A"))
+    path = data["precrash"][0]["path"]
+    kinds = [seg["kind"] for seg in path["segments"]]
+    corners = [math.degrees(seg["angle"]) for seg in path["segments"] if seg["kind"] == "corner"]
+    # the CoG's legs turn by the reference legs' angles in sum; each corner within a few
+    # degrees of the file's (the CoG vertices are the reference vertices moved d along the
+    # path's direction there, so the CoG legs are not quite parallel to the reference legs)
+    assert sum(corners) == pytest.approx(180.0, abs=1.0)
+    assert corners == pytest.approx([45.0, 90.0, 45.0], abs=5.0)
+    assert kinds[:7] == ["line", "corner", "line", "corner", "line", "corner", "line"]
+    # the CoG's legs: the reference point's, each end moved d along the heading there (the
+    # file writes h = 0 at every vertex: the path's direction is used instead), so each leg is
+    # within 2 d (1 - cos(corner / 2)) of its reference leg: 68.3 m of legs, no loops
+    d = (1 - vehicle_ratios()[0]) * WHEELBASE
+    lines = [seg["length"] for seg in path["segments"][:7] if seg["kind"] == "line"]
+    for got, leg in zip(lines[:3], legs[:3], strict=True):
+        assert abs(got - leg) < 2 * d * (1 - math.cos(math.radians(45))) + 1e-9
+    assert "vertex headings differ" in data["provenance"]["vehicles[0]"]
+    if timed:  # 8 m/s along the reference legs: about 8 m/s along the CoG's
+        speed = data["precrash"][0]["speed"]
+        assert speed["initial"] == pytest.approx(8.0, abs=0.5)
+        assert all(abs(p["acceleration"]) < 3.0 for p in speed["phases"])
+
+
 def test_a_trajectory_from_a_catalog_is_the_inline_one(tmp_path):
     # A's timed polyline inline, then the same Trajectory moved into a TrajectoryCatalog file
     ts = np.arange(0.0, 11.0, 1.0)

@@ -73,6 +73,7 @@ TRIGGERS = (
 )
 EXTENSION_S = 1.0  # s of travel: how far a trajectory's path goes on on its end curvature
 EXTENSION_MIN = 2.0  # m
+HEADING_AGREE = math.radians(10.0)  # a file's vertex heading is the car's if this close
 TANGENT_WINDOW = 0.5  # m each side: the heading of a vertex without one, for the CoG shift
 
 
@@ -122,6 +123,12 @@ def _tangents(x: np.ndarray, y: np.ndarray, window: float = TANGENT_WINDOW) -> n
     dx, dy = slope(x), slope(y)
     chord = np.arctan2(y[c] - y[a], x[c] - x[a])
     h = np.where(np.isfinite(dx) & np.isfinite(dy), np.arctan2(dy, dx), chord)
+    # an end vertex whose leg is longer than the window: that leg's direction (a polyline of
+    # straight legs starts and ends along its legs)
+    if s[1] - s[0] >= window:
+        h[0] = math.atan2(y[1] - y[0], x[1] - x[0])
+    if s[-1] - s[-2] >= window:
+        h[-1] = math.atan2(y[-1] - y[-2], x[-1] - x[-2])
     return np.unwrap(h)
 
 
@@ -836,6 +843,24 @@ def _extend(path: dict[str, Any], speed: dict[str, Any] | None, notes: list[str]
                  f"curvature ({k:.4f} 1/m), then straight")  # fmt: skip
 
 
+def _shift_headings(x, y, h, notes: list[str]) -> np.ndarray:
+    """The headings by which vertices move from the reference point to the CoG: the file's
+    where they agree with the path's direction (:func:`_tangents`) within
+    ``HEADING_AGREE``, else the path's (a file that writes h = 0 everywhere, or a polyline of
+    straight legs whose vertex headings are those of one leg)."""
+    est = _tangents(x, y)
+    if h is None:
+        return est
+    off = np.abs((np.asarray(h) - est + math.pi) % (2 * math.pi) - math.pi) > HEADING_AGREE
+    moving = np.concatenate([np.hypot(np.diff(x), np.diff(y)) > 0.0, [True]])
+    off &= moving
+    if np.any(off):
+        notes.append(f"{int(off.sum())} of {len(x)} vertex headings differ from the path's "
+                     f"direction by more than {math.degrees(HEADING_AGREE):g} deg: the CoG is "
+                     "placed along the path's direction there")  # fmt: skip
+    return np.where(off, est, h)
+
+
 def _to_cog(x, y, h, d: float):
     """Reference-point samples moved forward by ``d`` along their headings (a rigid shift)."""
     if d == 0.0:
@@ -857,7 +882,7 @@ def _motion_data(r: _Reader, actor: _Actor) -> dict[str, Any]:
                 raise r.unsupported(follow, f"a trajectory that starts at t = {t[0]:g} s; "
                                     "crashviz's motion starts with the scenario at t = 0")  # fmt: skip
             t = t - t[0]
-        h_shift = h if h is not None else _tangents(x, y)
+        h_shift = _shift_headings(x, y, h, actor.notes) if d != 0.0 else h
         cx, cy = _to_cog(x, y, h_shift, d)
         mode: pathfit.Mode = r.polyline if shape.tag == "Polyline" else "clothoid"
         try:
