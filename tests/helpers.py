@@ -1,5 +1,5 @@
-"""Helpers shared by test modules of more than one folder (the browser tests and the headless
-app tests): case files built for a test. Not a test module (pytest collects test_*.py only)."""
+"""Helpers shared by test modules: case files built for a test, and the CLI run in-process.
+Not a test module (pytest collects test_*.py only)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,18 @@ import msgspec
 from crashviz import reconstruct
 from crashviz.case import RestPose, default_case_path, save_case
 from crashviz.casetools import load_case
+from crashviz.cli import main
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
+    """``crashviz ARGV`` in-process: (exit code, stdout, stderr); a traceback fails the test."""
+    try:
+        code = main(list(argv))
+    except SystemExit as exc:  # argparse reports its errors by exiting
+        code = int(exc.code or 0)
+    cap = capsys.readouterr()
+    assert "Traceback" not in cap.err
+    return code, cap.out, cap.err
 
 
 def write_rest_case(folder: Path, *, speed_factors=(1.04, 0.97)) -> Path:

@@ -18,7 +18,6 @@ import pytest
 from crashviz.case import Precrash, library_dir
 from crashviz.casegen import vehicle_ratios
 from crashviz.casetools import complete_case, load_case, load_cases
-from crashviz.cli import main
 from crashviz.openscenario import (
     export_case,
     export_run,
@@ -29,6 +28,7 @@ from crashviz.openscenario import (
     validate_file,
 )
 from crashviz.simulate import SimParams, simulate
+from tests.helpers import run_cli
 
 xosc = pytest.importorskip("scenariogeneration.xosc")
 
@@ -44,16 +44,6 @@ def library():
 def exports(library, tmp_path_factory):
     out = tmp_path_factory.mktemp("osc")
     return {case.id: export_case(case, out) for case in library}
-
-
-def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    assert "Traceback" not in cap.err
-    return code, cap.out, cap.err
 
 
 # --------------------------------------------------------------------------------------------

@@ -21,25 +21,15 @@ import shapely
 from scipy import special
 
 from crashviz.casegen import vehicle_ratios
-from crashviz.cli import main
 from crashviz.openscenario import import_scenario, scenario_data, validate_file
 from crashviz.openscenario.expressions import ExpressionError, Scope, evaluate, resolve
 from crashviz.simulate import simulate
+from tests.helpers import run_cli
 
 xosc = pytest.importorskip("scenariogeneration.xosc")
 
 WHEELBASE = 2.7
 BOX_X = 1.35  # scenariogeneration's car: box centre 1.35 m ahead of the rear axle
-
-
-def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    assert "Traceback" not in cap.err
-    return code, cap.out, cap.err
 
 
 def line_of(text: str, needle: str) -> int:

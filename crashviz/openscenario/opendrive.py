@@ -109,8 +109,7 @@ from __future__ import annotations
 
 import math
 import re
-import xml.parsers.expat
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -118,6 +117,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from crashviz.errors import InputError, Problem
+from crashviz.openscenario.xmltree import Node as _Node
+from crashviz.openscenario.xmltree import parse_xml
 
 __all__ = [
     "CONTINUITY_TOLERANCE",
@@ -169,53 +170,15 @@ def _fmt(x: float) -> str:
 
 
 # --------------------------------------------------------------------------------------------
-# XML: an expat tree with line numbers
+# XML: the package's expat tree (crashviz.openscenario.xmltree), with line numbers
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(eq=False)
-class _Node:
-    tag: str
-    attrib: dict[str, str]
-    line: int
-    children: list[_Node] = field(default_factory=list)
-
-    def all(self, tag: str) -> list[_Node]:
-        return [c for c in self.children if c.tag == tag]
-
-    def first(self, tag: str) -> _Node | None:
-        return next((c for c in self.children if c.tag == tag), None)
-
-    @property
-    def label(self) -> str:
-        """``<tag>``, or ``<tag id="...">`` for an element with an id."""
-        if "id" in self.attrib:
-            return f'<{self.tag} id="{self.attrib["id"]}">'
-        return f"<{self.tag}>"
-
-
-def _parse_xml(data: bytes, name: str) -> _Node:
-    parser = xml.parsers.expat.ParserCreate()
-    stack: list[_Node] = []
-    roots: list[_Node] = []
-
-    def start(tag: str, attrs: dict[str, str]) -> None:
-        node = _Node(tag, dict(attrs), parser.CurrentLineNumber)
-        (stack[-1].children if stack else roots).append(node)
-        stack.append(node)
-
-    def end(tag: str) -> None:
-        stack.pop()
-
-    parser.StartElementHandler = start
-    parser.EndElementHandler = end
-    try:
-        parser.Parse(data, True)
-    except xml.parsers.expat.ExpatError as exc:
-        raise OpenDriveError(
-            Problem(f"line {exc.lineno}", f"not well-formed XML ({exc})", name)
-        ) from None
-    return roots[0]
+def _label(node: _Node) -> str:
+    """``<tag>``, or ``<tag id="...">`` for an element with an id."""
+    if "id" in node.attrib:
+        return f'<{node.tag} id="{node.attrib["id"]}">'
+    return f"<{node.tag}>"
 
 
 class _Reader:
@@ -225,7 +188,7 @@ class _Reader:
         self.name = name
 
     def err(self, node: _Node, rule: str) -> OpenDriveError:
-        return OpenDriveError(Problem(f"line {node.line}: {node.label}", rule, self.name))
+        return OpenDriveError(Problem(f"line {node.line}: {_label(node)}", rule, self.name))
 
     def num(self, node: _Node, attr: str, default: float | None = None) -> float:
         raw = node.attrib.get(attr)
@@ -953,7 +916,7 @@ def read_opendrive(path: str | Path) -> RoadNetwork:
         data = path.read_bytes()
     except OSError as exc:
         raise OpenDriveError(Problem("", f"cannot read: {exc.strerror or exc}", name)) from None
-    root = _parse_xml(data, name)
+    root = parse_xml(data, name, OpenDriveError)
     r = _Reader(name)
     if root.tag != "OpenDRIVE":
         raise r.err(root, "not an OpenDRIVE file (the root must be <OpenDRIVE>)")

@@ -72,8 +72,9 @@ def error(node: Node, rule: str) -> ScenarioError:
     return ScenarioError(Problem(f"line {node.line}: <{node.tag}>", rule, node.source))
 
 
-def parse_xml(data: bytes, name: str) -> Node:
-    """The root element of an XML document (raises :class:`ScenarioError` if not well formed)."""
+def parse_xml(data: bytes, name: str, error_class: type[InputError] | None = None) -> Node:
+    """The root element of an XML document (raises ``error_class``, by default
+    :class:`ScenarioError`, if it is not well formed)."""
     parser = xml.parsers.expat.ParserCreate()
     stack: list[Node] = []
     roots: list[Node] = []
@@ -91,7 +92,7 @@ def parse_xml(data: bytes, name: str) -> Node:
     try:
         parser.Parse(data, True)
     except xml.parsers.expat.ExpatError as exc:
-        raise ScenarioError(
+        raise (error_class or ScenarioError)(
             Problem(f"line {exc.lineno}", f"not well-formed XML ({exc})", name)
         ) from None
     return roots[0]
