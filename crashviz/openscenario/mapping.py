@@ -290,16 +290,16 @@ class _Reader:
 
     def _catalog_entity(self, ref: Node) -> Node:
         name = ref.text("catalogName")
+        last: ScenarioError | None = None
         for kind in ("VehicleCatalog", "MiscObjectCatalog", "PedestrianCatalog"):
             if kind in self.catalogs.locations:
                 try:
                     return self.catalogs.resolve(ref, kind)
-                except ScenarioError as exc:
+                except ScenarioError as exc:  # not in this kind's files: try the next kind
+                    if "no catalog named" not in str(exc):
+                        raise
                     last = exc
-                    if "no catalog named" in str(exc):
-                        continue
-                    raise
-        if "last" in locals():
+        if last is not None:
             raise last
         raise self.err(ref, f"catalog {name!r}: the scenario's CatalogLocations name no "
                        "Vehicle, MiscObject or Pedestrian catalog")  # fmt: skip
