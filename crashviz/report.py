@@ -368,7 +368,7 @@ def _findings(summary: Mapping[str, Any]) -> str:
     if u.get("full") and u.get("sliding"):
         items.append(
             "Where in the overlap the POI lies matters: over POIs drawn from the overlap and planes "
-            f"within {esc(u.get('method', {}).get('contact_plane', ''))}, each vehicle's 5-95 % "
+            f"{esc(u.get('method', {}).get('contact_plane', ''))}, each vehicle's 5-95 % "
             f"delta-v range is {_fmt(u['full']['mean_width_kmh'])} km/h wide on average in full "
             f"impacts (max {_fmt(u['full']['max_width_kmh'])}) and {_fmt(u['sliding']['mean_width_kmh'])} "
             f"km/h in sliding impacts (max {_fmt(u['sliding']['max_width_kmh'])}); read the "

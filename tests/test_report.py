@@ -253,3 +253,121 @@ def test_the_default_study_has_no_by_system_section(tmp_path):
     head = re.findall(r"<th>(.*?)</th>", page[page.index("<h2>Cases</h2>") :].split("</thead>")[0])
     assert head[3:] == ["CMS in vehicle 1", "CMS in vehicle 2"]
     assert "<th>CMS in</th>" in page  # the per-vehicle split of the headline, as before
+
+
+# --- the report's prose ---------------------------------------------------------------------------
+
+# An immediate repeat ("the the"), or a word of four letters or more repeated after one other word
+# ("within uniform within", the typo this guards against) unless that word joins the two ("velocity
+# and velocity direction", "step by step").
+DOUBLED = re.compile(r"\b(\w+)\s+\1\b|\b([A-Za-z]{4,})\s+(\w+)\s+\2\b", re.I)
+JOINING = {"and", "or", "nor", "by", "to", "for", "after", "over", "vs", "versus", "than"}
+
+
+def doubled_words(text: str) -> list[str]:
+    return [
+        m.group(0)
+        for m in DOUBLED.finditer(text)
+        if m.group(1) or (m.group(3) or "").lower() not in JOINING
+    ]
+
+
+def _page_text(page: str) -> list[str]:
+    """The text of each element of a page, as a browser shows it (figures and styles left out)."""
+    parser = _Elements()
+    parser.feed(page)
+    return [" ".join(t.split()) for t in parser.text if t.strip()]
+
+
+def test_the_doubled_word_check_finds_doubled_words():
+    assert doubled_words("planes within uniform within +-15 deg") == ["within uniform within"]
+    assert doubled_words("the the rule") == ["the the"]
+    for ok in ("CMS in vehicle 1 and in vehicle 2", "constant velocity and velocity direction",
+               "5-95 % delta-v range", "1 of 2 of them"):  # fmt: skip
+        assert doubled_words(ok) == [], ok
+
+
+def test_the_report_text_has_no_doubled_words():
+    """Every section a study can have (POI uncertainty over a full and a sliding case, clearance,
+    sweep, validation, assumptions): no word doubled in what the reader sees."""
+    from crashviz.case import load_case
+    from crashviz.report import render_html
+    from crashviz.resources import library_dir
+    from crashviz.study.uncertainty import poi_uncertainty
+    from crashviz.validation import run_validation
+
+    cases = [
+        load_case(library_dir() / f"{c}.toml")
+        for c in ("15_scp_farside_obstructed_slide_manual", "08_tap_full_geometric")
+    ]
+    sweep = [
+        {"variant": "v00000", "params": {"ttc_threshold": 1.5},
+         "effectivity": {"avoided": 1, "collisions": 2, "mean_delta_v_kmh": {"baseline": 20.0, "system_incl_avoided": 5.0}, "reduction_pct": 75.0}}
+    ]  # fmt: skip
+    s = _summary(sweep)
+    s["poi_uncertainty"] = poi_uncertainty(cases, samples=50)
+    assert s["poi_uncertainty"]["full"]["cases"] and s["poi_uncertainty"]["sliding"]["cases"]
+    s["clearance"] = {"margin_m": 0.05, "avoided": [
+        {"case_id": "a", "system": "cms-1", "min_clearance_m": 0.01, "near_miss": True}]}  # fmt: skip
+    page = render_html(
+        s,
+        figures={},
+        case_rows=[["a", "tap", "1/2", "avoided", "avoided"]],
+        assumptions=assumptions(s["parameters"]),
+        validation=run_validation(),
+    )
+    text = _page_text(page)
+    assert any("uniform within" in t for t in text)  # the sentence of the typo is there
+    assert [d for t in text for d in doubled_words(t)] == []
+
+
+# --- file modes ---------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def umask():
+    """Set the process umask for a test (``umask(0o022)``) and restore it afterwards."""
+    import os
+
+    old = os.umask(0o022)
+    os.umask(old)
+    yield lambda mask: os.umask(mask)
+    os.umask(old)
+
+
+def test_study_outputs_follow_the_umask(tmp_path, umask):
+    """summary.json, report.html, the figures and the run tables get 0o666 less the umask like any
+    other new file (they are written atomically through a temporary file, which mkstemp makes
+    0o600), and the folders 0o777 less it."""
+    import stat
+
+    from crashviz.case import default_case_path
+    from crashviz.report import write_report
+    from crashviz.study import run_study
+
+    umask(0o022)
+    out = tmp_path / "out"
+    run_study([default_case_path()], out, workers=1, progress=False, report=write_report,
+              tables=["csv", "jsonl"], poi_samples=20, bootstrap=20)  # fmt: skip
+    modes = {
+        str(p.relative_to(out)): stat.S_IMODE(p.stat().st_mode) for p in sorted(out.rglob("*"))
+    }
+    for name in ("summary.json", "report.html", "runs.csv", "runs.jsonl",
+                 "figures/delta_v_cdf.png", "figures/delta_v_cdf.svg"):  # fmt: skip
+        assert modes.get(name) == 0o644, (name, oct(modes.get(name, 0)))
+    assert {
+        n: oct(m) for n, m in modes.items() if m != (0o755 if (out / n).is_dir() else 0o644)
+    } == {}
+
+
+@pytest.mark.parametrize("mask", [0o002, 0o027, 0o077])
+def test_atomic_writes_follow_the_umask(tmp_path, umask, mask):
+    import stat
+
+    from crashviz.study.store import current_umask, write_atomic
+
+    umask(mask)
+    assert current_umask() == mask
+    write_atomic(tmp_path / "f.txt", "x")
+    assert stat.S_IMODE((tmp_path / "f.txt").stat().st_mode) == 0o666 & ~mask
+    assert [p.name for p in tmp_path.iterdir()] == ["f.txt"]  # no temporary left behind

@@ -89,20 +89,46 @@ def read_rows(path: Path, *, repair: bool = False) -> dict[str, Row]:
     return rows
 
 
+def current_umask() -> int:
+    """The process's umask, from Linux's /proc/self/status where there is one; elsewhere by
+    setting it and setting it back, which races with threads creating files meanwhile."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_atomic(path: Path, text: str | bytes) -> None:
-    """Write a file so readers see either the old or the complete new content."""
+    """Write a file so readers see either the old or the complete new content.
+
+    The file gets the mode any newly created file gets, ``0o666`` less the umask:
+    :func:`tempfile.mkstemp` creates the temporary file ``0o600`` (private, for a temporary),
+    and ``os.replace`` would carry that mode over to the result. A failure names ``path``, not
+    the temporary file."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    path.parent.mkdir(parents=True, exist_ok=True)  # a failure here names the folder
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from exc
     try:
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), 0o666 & ~current_umask())
             f.write(text.encode() if isinstance(text, str) else text)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc
         raise
 
 
