@@ -12,8 +12,12 @@ from __future__ import annotations
 import argparse
 import difflib
 import importlib
+import os
 import sys
+import tempfile
+from collections.abc import Iterable
 from pathlib import Path
+from typing import NoReturn
 
 from crashviz import __version__
 from crashviz.case import case_files
@@ -98,13 +102,52 @@ def input_file(arg: str, flag: str) -> Path:
     return p
 
 
+# Outputs are checked before the work starts (a study may run for minutes before it writes its
+# report), so a path that cannot be written is one line naming it, never a traceback at the end.
+# What the checks cannot foresee (a full disk, a file replaced meanwhile) still reaches the user
+# as one line: :func:`write_error` for the commands, and :func:`main`'s last resort.
+
+
+def os_reason(exc: OSError) -> str:
+    """The operating system's reason of a failed file operation ("Permission denied")."""
+    return exc.strerror or str(exc)
+
+
+def _not_a_folder(arg: str, flag: str, p: Path) -> None:
+    """The first existing ancestor of ``p`` must be a folder (``a/b`` with ``a`` a file is not)."""
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UsageError(f"{flag} {arg}: {parent} is a file, not a folder")
+            return
+
+
+def _probe(folder: Path) -> str | None:
+    """Why a file cannot be created in the existing ``folder``, or None when it can. Creates and
+    removes an unnamed temporary file: the one check that agrees with the write itself (for
+    root, read-only mounts, ACLs and pseudo file systems like /proc alike)."""
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        return os_reason(exc)
+    return None
+
+
 def output_file(arg: str, flag: str) -> Path:
-    """A file to write with ``flag``: not a folder, and its folder must exist."""
+    """A file to write with ``flag``: not a folder, its folder must exist and take a new file,
+    and an existing file must be writable."""
     p = Path(arg)
     if p.is_dir():
         raise UsageError(f"{flag} {arg}: is a folder, not a file")
+    _not_a_folder(arg, flag, p)
     if not p.parent.is_dir():
         raise UsageError(f"{flag} {arg}: folder {p.parent} does not exist")
+    reason = _probe(p.parent)
+    if reason is not None:
+        raise UsageError(f"{flag} {arg}: cannot write into folder {p.parent} ({reason})")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UsageError(f"{flag} {arg}: cannot write (Permission denied)")
     return p
 
 
@@ -115,16 +158,51 @@ def one_line(problems: list[str]) -> str:
     return f"{problems[0]} (and {len(problems) - 1} more: 'crashviz validate' lists them all)"
 
 
-def output_dir(arg: str, flag: str = "--out") -> Path:
-    """A folder to write into with ``flag`` (created later): it must not be an existing file."""
+def output_dir(
+    arg: str, flag: str = "--out", *, files: Iterable[str] = (), folders: Iterable[str] = ()
+) -> Path:
+    """A folder to write into with ``flag`` (created later, by the command's writer): it must not
+    be a file, nor lie under one, and it (or, if it does not exist yet, its nearest existing
+    ancestor) must take a new file. ``files`` and ``folders`` name the entries the command writes
+    in it: an existing entry of the other kind (a folder where summary.json goes) is refused too.
+    Nothing is created, so a mistake found later in the arguments leaves no empty folder."""
     p = Path(arg)
     if p.exists() and not p.is_dir():
         raise UsageError(f"{flag} {arg}: is a file, not a folder")
+    _not_a_folder(arg, flag, p)
+    for name in files:
+        if (p / name).is_dir():
+            raise UsageError(f"{flag} {arg}: {p / name} is a folder, not a file")
+    for name in folders:
+        if (p / name).exists() and not (p / name).is_dir():
+            raise UsageError(f"{flag} {arg}: {p / name} is a file, not a folder")
+    existing = next(a for a in (p, *p.parents) if a.exists())
+    reason = _probe(existing)
+    if reason is not None:
+        what = "write into the folder" if existing == p else f"create it in {existing}"
+        raise UsageError(f"{flag} {arg}: cannot {what} ({reason})")
     return p
 
 
+def write_error(exc: OSError, flag: str, arg: str) -> UsageError:
+    """A write under ``flag arg`` that failed as one line: the path that failed and the reason."""
+    failed = exc.filename2 if exc.filename2 is not None else exc.filename
+    where = "" if failed is None or str(failed) == str(arg) else f" {failed}"
+    return UsageError(f"{flag} {arg}: cannot write{where} ({os_reason(exc)})")
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with a one-line error: ``crashviz study: the following arguments are required:
+    --out (see crashviz study --help)`` and exit 2, instead of the usage block (25 lines for
+    ``crashviz study``) above the one line that says what is wrong. Subparsers are of the same
+    class (argparse makes them with ``type(self)``), so every command reports this way."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="crashviz",
         description=(
             "Crash-severity analysis for prospective safety studies: the momentum impact model "
@@ -152,13 +230,15 @@ def build_parser() -> argparse.ArgumentParser:
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+        p.set_defaults(_run=module.run, _parser=p)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # said by the command they were given to (argparse says it at the top level)
+        getattr(args, "_parser", parser).error(f"unrecognized arguments: {' '.join(extra)}")
     if not getattr(args, "_run", None):
         parser.print_help()
         return 0
@@ -166,6 +246,14 @@ def main(argv: list[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except UsageError as exc:
         print(f"crashviz {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        # the last resort for a file operation no check foresaw (the commands check their
+        # outputs first): the path and the reason on one line, not a traceback
+        failed = exc.filename2 if exc.filename2 is not None else exc.filename
+        if failed is None:
+            raise
+        print(f"crashviz {args.command}: {failed}: {os_reason(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

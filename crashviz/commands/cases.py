@@ -112,9 +112,10 @@ def run(args: argparse.Namespace) -> int:
                 )
             )
             return 0
+        print(f"{'case':48} {'family':6} {'rule':9} {'sight':10} title")
         for c in cases:
             obst = "obstructed" if c.occluders else "open"
-            print(f"{c.id:48} {c.family:4} {c.collision.contact.rule:9} {obst:10} {c.title}")
+            print(f"{c.id:48} {c.family:6} {c.collision.contact.rule:9} {obst:10} {c.title}")
         print(f"{len(cases)} cases in {folder}")
         return 0
     rows = summary_rows(cases)

@@ -48,18 +48,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from crashviz.cli import UsageError, case_argument, output_dir
+    from crashviz.cli import UsageError, case_argument, output_dir, write_error
     from crashviz.openscenario import export_case, validate_file
 
     path = case_argument(args.case)
-    out = output_dir(args.out)
     if not args.spacing > 0.0:
         raise UsageError(f"--spacing {args.spacing}: must be > 0")
     case = load_case_file(path)
+    out = output_dir(args.out, files=[f"{case.id}.xosc", f"{case.id}.xodr"])
     try:
         files = export_case(case, out, spacing=args.spacing)
     except OSError as exc:
-        raise UsageError(f"--out {args.out}: cannot write ({exc.strerror or exc})") from None
+        raise write_error(exc, "--out", args.out) from None
     bad = 0
     for f in files:
         if args.validate:

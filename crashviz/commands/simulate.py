@@ -36,7 +36,7 @@ from typing import Any
 import msgspec
 
 from crashviz import params as params_schema
-from crashviz.cli import UsageError, case_argument, input_file, output_file
+from crashviz.cli import UsageError, case_argument, input_file, output_file, write_error
 from crashviz.commands import add_case_argument, load_case_file
 from crashviz.systems import names as system_names
 
@@ -95,6 +95,9 @@ def run(args: argparse.Namespace) -> int:
         output_file(args.openscenario, "--openscenario")
         if Path(args.openscenario).suffix.lower() != ".xosc":
             raise UsageError(f"--openscenario {args.openscenario}: use a .xosc file name")
+        road = Path(args.openscenario).with_suffix(".xodr")  # written beside it for road lines
+        if road.is_dir():
+            raise UsageError(f"--openscenario {args.openscenario}: {road} is a folder, not a file")
     try:
         params = params_from_mapping(case.simulation, where=f"{path}: simulation")
         if args.settings:
@@ -152,7 +155,7 @@ def _write_trajectory(path: str, result) -> None:
             }
             Path(path).write_text(json.dumps(doc, separators=(",", ":")))
     except OSError as exc:
-        raise UsageError(f"{path}: cannot write ({exc.strerror})") from None
+        raise write_error(exc, "--trajectory", path) from None
 
 
 def _write_openscenario(path: str, case, result) -> None:
@@ -161,7 +164,7 @@ def _write_openscenario(path: str, case, result) -> None:
     try:
         files = export_run(case, result, path)
     except OSError as exc:
-        raise UsageError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        raise write_error(exc, "--openscenario", path) from None
     print(f"wrote {', '.join(str(f) for f in files)}", file=sys.stderr)
 
 

@@ -161,13 +161,21 @@ def run(args: argparse.Namespace) -> int:
     paths = [a if Path(a).is_dir() else str(case_argument(a, "CASES")) for a in args.cases]
     if args.library:
         paths.append(str(library_dir()))
-    output_dir(args.out, "--out")
     try:
         study_systems = parse_list(args.systems)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.sweep:
         input_file(args.sweep, "--sweep")
+    # last of the checks, first of the work: a study runs for minutes before it writes its
+    # figures and report, so every entry it writes into --out is checked here
+    jsonl = args.store == "jsonl" or args.jsonl
+    output_dir(
+        args.out,
+        "--out",
+        files=["summary.json", "report.html"] + ["runs.csv"] * args.csv + ["runs.jsonl"] * jsonl,
+        folders=["figures"] + ["runs.parquet"] * (args.store == "parquet"),
+    )
     try:
         summary = run_study(
             paths,

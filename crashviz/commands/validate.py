@@ -1,5 +1,7 @@
 """crashviz validate PATH...: check case files and folders and list every problem found.
 
+PATH is a case file (TOML or JSON), a folder of them, or the id of a case in the library.
+
 Exit status 0 when every file is valid, 2 when any file is invalid (each problem on its own line
 as "file: field path: rule").
 """
@@ -16,7 +18,12 @@ DESCRIPTION = __doc__
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("paths", nargs="+", help="case files (.toml / .json) or folders of them")
+    p.add_argument(
+        "paths",
+        nargs="+",
+        metavar="PATH",
+        help="case files (.toml / .json), folders of them, or library case ids",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="print only the problems")
 
 
@@ -24,12 +31,24 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from crashviz.casetools import validate_paths
-    from crashviz.cli import UsageError
+    from crashviz.cli import UsageError, case_argument
 
-    missing = [p for p in args.paths if not Path(p).exists()]
+    paths: list[str] = []
+    missing: list[str] = []
+    for arg in args.paths:
+        given = Path(arg)
+        if given.exists():
+            paths.append(arg)
+        elif given.suffix == "" and given.name == arg:  # a bare name: a library case id
+            try:
+                paths.append(str(case_argument(arg, "PATH")))
+            except UsageError as exc:
+                missing.append(str(exc))
+        else:
+            missing.append(f"{arg}: no such file or folder")
     if missing:
-        raise UsageError("; ".join(f"{p}: no such file or folder" for p in missing))
-    results = validate_paths(args.paths)
+        raise UsageError("; ".join(missing))
+    results = validate_paths(paths)
     if not results:
         raise UsageError("no case files (.toml / .json) found in " + ", ".join(args.paths))
     bad = 0
