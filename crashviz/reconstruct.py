@@ -40,11 +40,13 @@ from crashviz.case import (
     CollisionVehicle,
     Contact,
     Precrash,
+    RestPose,
     RunOutSetting,
 )
 from crashviz.case import save_case as write_case
 from crashviz.casetools import (
     HEADING_TOL_DEG,
+    POSITION_TOL,
     collision_from_motion,
     resolve_contact,
     validate_case,
@@ -913,30 +915,120 @@ def _edit_text(rec: Reconstruction, name: str) -> str:
     return name
 
 
+REPRODUCE_M = 1e-3
+"""[m] A saved case reproduces the edited reconstruction when its run-out ends within this of the
+edited rest positions ..."""
+REPRODUCE_DEG = 0.01
+"""[deg] ... and within this of the edited rest headings."""
+
+
+@dataclass(frozen=True)
+class _Written:
+    """One way to write the edited configuration into a case: ``kind`` (``"unchanged"``,
+    ``"exact, penetration time"``, ``"exact"``, ``"recomputed"``), the collision times [s] and
+    the two states."""
+
+    kind: str
+    time: float
+    first_contact_time: float
+    penetration_time: float
+    states: list[CollisionVehicle]
+
+
+def _rest_poses(col: Any, rest: Any) -> tuple[list[RestPose | None], bool]:
+    """The rest poses to record per vehicle (``rest`` (2, 3) ``[x, y, heading]``, a row of NaN
+    for none; None: the case's own) and whether they differ from the case's own."""
+    own = [cv.rest for cv in col.vehicles]
+    if rest is None:
+        return own, False
+    arr = np.asarray(rest, dtype=float).reshape(2, 3)
+    out: list[RestPose | None] = []
+    for i, row in enumerate(arr):
+        if np.isnan(row).all():
+            out.append(None)
+        elif np.isfinite(row).all():
+            out.append(RestPose(position=(float(row[0]), float(row[1])), heading=float(row[2])))
+        else:
+            raise ValueError(
+                f"rest of vehicle {i + 1}: x, y and heading must be finite numbers (or none)"
+            )
+    return out, out != own
+
+
+def _rest_text(r: RestPose | None) -> str:
+    if r is None:
+        return "none"
+    return (
+        f"position [{r.position[0]:.6g}, {r.position[1]:.6g}] m, heading "
+        f"{math.degrees(r.heading):.6g} deg"
+    )
+
+
+def _rest_of(rec: Reconstruction) -> np.ndarray | None:
+    """The rest poses of ``rec``'s post-crash phase (None if it cannot be run)."""
+    try:
+        return post_crash(rec, record=False).rest
+    except Exception:  # noqa: BLE001 - nothing to compare with; the save goes on
+        return None
+
+
+def _rest_shift(case: Case, target: np.ndarray | None) -> tuple[float, float] | None:
+    """How far [m, deg] (the larger vehicle's) the run-out of ``case`` ends from ``target``;
+    None without a target, inf when the case's run-out fails."""
+    if target is None:
+        return None
+    try:
+        rest = post_crash(from_case(case), record=False).rest
+    except Exception:  # noqa: BLE001 - a case that cannot run out reproduces nothing
+        return math.inf, math.inf
+    dist, dh = rest_error(rest, target)
+    return float(np.max(dist)), float(np.max(dh))
+
+
 def case_data(
     rec: Reconstruction,
     *,
     fitted: Iterable[str] = (),
     note: str = "",
     case_id: str | None = None,
+    rest: Any = None,
 ) -> tuple[dict[str, Any], list[str]]:
     """The edited reconstruction as a new valid case (the decoded file, a dict) and notes.
 
     ``fitted`` names the quantities a fit found (the rest of ``rec.edited`` was edited by hand);
-    ``note`` is added to the provenance; ``case_id`` default ``<id>_edited``.
+    ``note`` is added to the provenance; ``case_id`` default ``<id>_edited``; ``rest``: the rest
+    poses to record, (2, 3) ``[x, y, heading]`` [m, m, rad] per vehicle with a row of NaN for a
+    vehicle without one (default: the case's own; entered ones are named in the provenance).
 
-    Masses, inertias, POI, plane, restitution and friction are written as they are (an edited
-    POI or plane makes the contact ``rule = "manual"``; an unedited geometric case stays
-    geometric). Every vehicle whose speed, direction or pose was edited gets a new pre-crash
-    motion, a constant-speed approach along its direction of travel (straight; a vehicle that
-    turns at first contact keeps its yaw rate on a final arc) that is at the edited
-    configuration at ``collision.time``; first contact and the configuration are then
-    recomputed from the motion (:func:`crashviz.casetools.collision_from_motion`), which moves
-    the configuration slightly: the notes and the provenance give by how much. A pre-crash
-    path cannot hold a heading that differs from the direction of travel, so such a sideslip
-    is dropped (the saved heading follows the path; the notes say so). A vehicle that braked at
-    first contact and ran out with its pre-crash wheels keeps braked wheels at that deceleration
-    (written as its ``[[collision.runout]]`` entry). Recorded rest poses are kept.
+    Masses, inertias, POI, plane, restitution, friction, speeds and poses are written at full
+    float precision (an edited POI or plane makes the contact ``rule = "manual"``; an unedited
+    geometric case stays geometric). Every vehicle whose speed, direction or pose was edited
+    gets a new pre-crash motion, a constant-speed approach along its direction of travel
+    (straight; a vehicle that turns at first contact keeps its yaw rate on a final arc) that is
+    at the edited configuration at ``collision.time``, and first contact is recomputed from the
+    motion (:func:`crashviz.casetools.collision_from_motion`).
+
+    A case's configuration is its first contact plus the penetration time, and at the edited
+    speeds the approaches first touch a little earlier or later than the case's own did (a
+    1 ms shift moves a 50 km/h car 14 mm, and a rest pose can move 0.3 m per mm of the
+    configuration). So that the saved case reopens to the run-out the editor showed, the
+    configuration is written as edited, exactly, in the first of these that makes a valid case
+    whose post-crash run-out ends within :data:`REPRODUCE_M` and :data:`REPRODUCE_DEG` of the
+    edited one: (1) the penetration time set to the time from the recomputed first contact to
+    the edited configuration (then motion, configuration and the forward simulation agree
+    exactly), (2) the case's penetration time with the configuration within the case format's
+    tolerance of the motion (:data:`crashviz.casetools.POSITION_TOL`), (3) the configuration
+    recomputed from the motion (first contact + penetration time). If none reproduces the
+    run-out, the valid one that comes closest is written. The notes and the provenance say
+    which, by how much the configuration moved and how far the saved run-out ends from the
+    edited one.
+
+    A pre-crash path cannot hold a heading that differs from the direction of travel, so such a
+    sideslip is dropped (the saved heading follows the path; the notes say so). A vehicle that
+    braked at first contact and ran out with its pre-crash wheels keeps braked wheels at that
+    deceleration (written as its ``[[collision.runout]]`` entry). A manual POI and plane carried
+    with moved vehicles (how the post-crash phase applies them away from the case's
+    configuration) are written as the manual contact of the moved configuration.
 
     Raises ValueError (one line) if the result would not be a valid case."""
     case = rec.case
@@ -947,6 +1039,10 @@ def case_data(
         raise ValueError(f"id {new_id!r}: must be letters, digits, '_', '-', '.'")
     c = case.collision
     notes: list[str] = []
+    rests, rest_changed = _rest_poses(c, rest)
+
+    def with_rest(states: Iterable[CollisionVehicle]) -> list[CollisionVehicle]:
+        return [msgspec.structs.replace(s, rest=r) for s, r in zip(states, rests, strict=True)]
 
     contact = c.contact
     if names & {"poi", "plane"}:
@@ -954,11 +1050,15 @@ def case_data(
 
     rebuilt = [i for i in range(2) if names & set(_motion_names(i))]
     precrash = list(case.precrash)
-    states = list(c.vehicles)
-    t_fc, t_cfg = float(c.first_contact_time), float(c.time)
+    t_cfg, pen = float(c.time), float(c.penetration_time)
     runout = None if c.runout is None else list(c.runout)
-    if rebuilt:
-        pen = float(c.penetration_time)
+    written: list[_Written]
+    if not rebuilt:
+        written = [
+            _Written("unchanged", t_cfg, float(c.first_contact_time), pen, with_rest(c.vehicles))
+        ]
+    else:
+        t_fc = float(c.first_contact_time)
         path_heading = {}
         for i in rebuilt:
             precrash[i], path_heading[i] = _approach(rec.states[i], t_cfg, pen)
@@ -972,6 +1072,32 @@ def case_data(
                     f"the braked wheels of the old one ({braking:.3g} m/s^2) as "
                     f"collision.runout[{i}]"
                 )
+        moved = any(f"pose{i + 1}" in names for i in range(2))
+        if moved and contact is c.contact and contact.rule == "manual":
+            # away from the case's configuration the post-crash phase does not apply the
+            # manual POI as it is: write what it applies, so the saved case applies the same
+            choice = applied_contact(rec, _case_params(case).contact)
+            if choice.source == "rule":
+                contact = Contact(rule="geometric")
+                notes.append(
+                    "contact: at the moved configuration the post-crash phase applies the "
+                    'geometric rule, so the saved case says rule = "geometric"'
+                )
+            elif (
+                choice.source == "case (carried)"
+                and choice.poi is not None
+                and choice.contact_plane_angle is not None
+            ):
+                contact = Contact(
+                    rule="manual",
+                    poi=(float(choice.poi[0]), float(choice.poi[1])),
+                    contact_plane_angle=float(choice.contact_plane_angle),
+                )
+                notes.append(
+                    "contact: the case's POI and plane carried with the moved vehicles (as the "
+                    "post-crash phase applies them) are the manual contact of the saved "
+                    "configuration"
+                )
         motions = [p.motion() for p in precrash]
         found = collision_from_motion(list(rec.vehicles), motions, t_cfg + APPROACH_AFTER, pen)
         if found is None:
@@ -979,26 +1105,73 @@ def case_data(
                 "precrash: the rebuilt approaches never bring the outlines into contact"
             )
         t_fc, new_states = found
-        t_cfg = t_fc + pen
         if t_fc < MIN_PRECRASH:
             raise ValueError(
                 f"collision.first_contact_time: the rebuilt approaches touch at {t_fc:.3f} s, "
                 f"before the {MIN_PRECRASH:g} s of pre-crash motion a case needs"
             )
-        for i in range(2):
-            s_new, s_ed = new_states[i], rec.states[i]
-            states[i] = msgspec.structs.replace(s_new, rest=c.vehicles[i].rest)
-            if i not in rebuilt:
-                continue
-            slip = math.degrees(float(wrap_angle(s_ed.heading - path_heading[i])))
+        for i in rebuilt:
+            slip = math.degrees(float(wrap_angle(rec.states[i].heading - path_heading[i])))
             if abs(slip) > HEADING_TOL_DEG:
                 notes.append(
                     f"vehicle {i + 1}: the edited heading is {slip:.2f} deg off the direction "
                     "of travel (sideslip), which a pre-crash path cannot represent; the saved "
                     "heading follows the path"
                 )
+        exact = with_rest(rec.states)
+        written = [
+            _Written("exact, penetration time", t_cfg, t_fc, t_cfg - t_fc, exact),
+            _Written("exact", t_fc + pen, t_fc, pen, exact),
+            _Written("recomputed", t_fc + pen, t_fc, pen, with_rest(new_states)),
+        ]
+
+    def build(w: _Written, provenance: dict[str, str]) -> Case:
+        collision = msgspec.structs.replace(
+            c,
+            time=w.time,
+            first_contact_time=w.first_contact_time,
+            penetration_time=w.penetration_time,
+            restitution=float(rec.restitution),
+            friction=float(rec.friction),
+            contact=contact,
+            vehicles=w.states,
+            runout=runout,
+        )
+        return msgspec.structs.replace(
+            case,
+            id=new_id,
+            title=case.title if case.title.endswith("(edited)") else f"{case.title} (edited)",
+            provenance=provenance,
+            vehicles=list(rec.vehicles),
+            collision=collision,
+            precrash=precrash,
+        )
+
+    target = _rest_of(rec)
+    chosen: tuple[_Written, tuple[float, float] | None] | None = None
+    closest: tuple[_Written, tuple[float, float]] | None = None
+    first_problem = None
+    for w in written:
+        trial = build(w, dict(case.provenance))
+        problems = validate_case(trial)
+        if problems:
+            first_problem = first_problem or problems[0]
+            continue
+        shift = _rest_shift(trial, target)
+        if shift is None or (shift[0] <= REPRODUCE_M and shift[1] <= REPRODUCE_DEG):
+            chosen = (w, shift)
+            break
+        if closest is None or shift[0] < closest[1][0]:
+            closest = (w, shift)
+    if chosen is None:
+        if closest is None:
+            raise ValueError(f"the saved case would be invalid: {first_problem}")
+        chosen = closest
+    w, shift = chosen
+
+    if rebuilt and w.kind == "recomputed":
         for i in range(2):
-            s_new, s_ed = new_states[i], rec.states[i]
+            s_new, s_ed = w.states[i], rec.states[i]
             dp = 1e3 * math.hypot(
                 s_new.position[0] - s_ed.position[0], s_new.position[1] - s_ed.position[1]
             )
@@ -1010,7 +1183,34 @@ def case_data(
             notes.append(
                 f"vehicle {i + 1}: saved configuration {dp:.1f} mm and {dh:.2f} deg from the "
                 f"edited one (velocity {dv:.2g} m/s, yaw rate {dw:.2g} rad/s), first contact "
-                f"recomputed at {t_fc:.4f} s"
+                f"recomputed at {w.first_contact_time:.4f} s"
+            )
+    if rebuilt:
+        if w.kind == "exact, penetration time":
+            notes.append(
+                "saved configuration as edited, exactly (0 mm, 0 deg), first contact "
+                f"recomputed at {w.first_contact_time:.4f} s: the penetration time is "
+                f"{1e3 * w.penetration_time:.2f} ms (was {1e3 * pen:.2f} ms), the time the "
+                "rebuilt approaches take from first contact to the edited configuration"
+            )
+        elif w.kind == "exact":
+            off = max(
+                math.hypot(*(np.asarray(m.pose_at(w.time)[:2], dtype=float) - s.position))
+                for m, s in zip(motions, w.states, strict=True)
+            )
+            notes.append(
+                "saved configuration as edited, exactly (0 mm, 0 deg), first contact "
+                f"recomputed at {w.first_contact_time:.4f} s: the rebuilt approaches pass "
+                f"{1e3 * off:.1f} mm from it at collision.time (the case format allows "
+                f"{1e3 * POSITION_TOL:g} mm)"
+            )
+        else:
+            notes.append(
+                "saved configuration recomputed from the rebuilt approaches (first contact + "
+                f"penetration time): the edited one does not make a valid case ({first_problem})"
+                if first_problem is not None
+                else "saved configuration recomputed from the rebuilt approaches (first contact "
+                "+ penetration time): it comes closest to the edited run-out"
             )
         for i in rebuilt:
             notes.append(
@@ -1022,17 +1222,20 @@ def case_data(
                     else " (straight line)"
                 )
             )
+    if shift is not None:
+        dm, dd = shift
+        if dm <= REPRODUCE_M and dd <= REPRODUCE_DEG:
+            if rebuilt:
+                notes.append(
+                    f"the saved case's run-out ends at the edited rest poses (within "
+                    f"{1e3 * dm:.2g} mm and {dd:.2g} deg)"
+                )
+        else:
+            notes.append(
+                f"the saved case's run-out ends up to {dm:.3f} m and {dd:.2f} deg from the "
+                "edited rest poses"
+            )
 
-    collision = msgspec.structs.replace(
-        c,
-        time=t_cfg,
-        first_contact_time=t_fc,
-        restitution=float(rec.restitution),
-        friction=float(rec.friction),
-        contact=contact,
-        vehicles=states,
-        runout=runout,
-    )
     provenance = dict(case.provenance)
     provenance["edited_from"] = f"case {case.id}, edited in crashviz"
     hand = sorted(rec.edited - fitted_names)
@@ -1044,21 +1247,21 @@ def case_data(
             + ": fitted to the recorded rest positions (crashviz.reconstruct.fit)"
         )
     if rebuilt:
-        for key, mark in (("precrash", "pre-crash motion replaced"), ("collision", "saved config")):
-            text = "; ".join(n for n in notes if mark in n)
+        for key, marks in (
+            ("precrash", ("pre-crash motion replaced",)),
+            ("collision", ("saved configuration", "saved case's run-out", "contact:")),
+        ):
+            text = "; ".join(n for n in notes if any(m in n for m in marks))
             before = provenance.get(key)
             provenance[key] = f"{before}; after the edit: {text}" if before else text
+    if rest_changed:
+        provenance["rest"] = (
+            "; ".join(f"vehicle {i + 1}: {_rest_text(r)}" for i, r in enumerate(rests))
+            + " (rest poses entered in crashviz)"
+        )
     if note:
         provenance["note"] = note
-    new = msgspec.structs.replace(
-        case,
-        id=new_id,
-        title=case.title if case.title.endswith("(edited)") else f"{case.title} (edited)",
-        provenance=provenance,
-        vehicles=list(rec.vehicles),
-        collision=collision,
-        precrash=precrash,
-    )
+    new = build(w, provenance)
     problems = validate_case(new)
     if problems:
         raise ValueError(f"the saved case would be invalid: {problems[0]}")
@@ -1082,17 +1285,19 @@ def save_case(
     fitted: Iterable[str] = (),
     note: str = "",
     overwrite: bool = False,
+    rest: Any = None,
 ) -> tuple[Path, list[str]]:
     """Write :func:`case_data` as a new case file (.toml or .json by the suffix; the id is the
     file name's stem when that is a valid id, else ``<id>_edited``) and return its path and the
-    notes. Refuses (FileExistsError) to replace an existing file unless ``overwrite``; the
-    written file passes :func:`crashviz.casetools.validate_file` (ValueError otherwise)."""
+    notes (``rest``: the rest poses to record, as :func:`case_data` takes them). Refuses
+    (FileExistsError) to replace an existing file unless ``overwrite``; the written file passes
+    :func:`crashviz.casetools.validate_file` (ValueError otherwise)."""
     p = Path(path)
     if p.exists() and not overwrite:
         raise FileExistsError(f"{p}: exists (pass overwrite=True to replace it)")
     stem = p.stem
     case_id = stem if _ID.fullmatch(stem) and stem != rec.case.id else None
-    data, notes = case_data(rec, fitted=fitted, note=note, case_id=case_id)
+    data, notes = case_data(rec, fitted=fitted, note=note, case_id=case_id, rest=rest)
     write_case(msgspec.convert(data, Case), p)
     problems = validate_file(p)
     if problems:

@@ -198,3 +198,65 @@ def test_a_fit_saves_as_a_case_that_says_it_was_fitted(tmp_path):
     assert validate_file(path) == []
     prov = load_case(path).provenance
     assert "fitted to the recorded rest positions" in prov["fitted"] and "edited" not in prov
+
+
+@pytest.mark.parametrize("case_id", [DEFAULT, GEOMETRIC_TAP, BRAKING])
+def test_a_speed_edit_saves_its_configuration_exactly_and_reopens_to_the_same_rest(
+    tmp_path, case_id
+):
+    # issue 26: the configuration recomputed from the rebuilt approaches moved the poses by
+    # mm, and a rest pose moves up to 0.3 m per mm of the configuration
+    rec = from_case(library(case_id))
+    edited = rec.with_speed(0, 1.04 * rec.speed(0)).with_speed(1, 0.97 * rec.speed(1))
+    path, notes = save_case(edited, tmp_path / "exact.toml", fitted=["speed1", "speed2"])
+    assert validate_file(path) == []
+    saved = load_case(path)
+    for s, e in zip(saved.collision.vehicles, edited.states, strict=True):
+        assert (s.position, s.heading, s.velocity, s.yaw_rate) == (
+            e.position,
+            e.heading,
+            e.velocity,
+            e.yaw_rate,
+        )
+    dist, dh = rest_error(
+        post_crash(from_case(saved), record=False).rest, post_crash(edited, record=False).rest
+    )
+    assert dist.max() <= 1e-3 and dh.max() <= 0.01
+    assert any("as edited, exactly" in n for n in notes)
+    assert any("ends at the edited rest poses" in n for n in notes)
+    c = saved.collision
+    assert c.time == pytest.approx(c.first_contact_time + c.penetration_time, abs=1e-9)
+
+
+def test_a_moved_vehicle_of_a_manual_case_saves_the_contact_the_run_out_applies(tmp_path):
+    rec = from_case(library())
+    x, y = rec.states[0].position
+    moved = rec.with_pose(0, x + 0.2, y, rec.states[0].heading)
+    path, notes = save_case(moved, tmp_path / "moved.toml")
+    saved = load_case(path)
+    # away from the case's configuration the run-out applies the geometric rule: so does the
+    # saved case, and it reopens to the same rest
+    assert post_crash(moved, record=False).contact.source == "rule"
+    assert saved.collision.contact.rule == "geometric"
+    dist, _ = rest_error(
+        post_crash(from_case(saved), record=False).rest, post_crash(moved, record=False).rest
+    )
+    assert dist.max() <= 1e-3
+    assert any("geometric rule" in n for n in notes)
+
+
+def test_entered_rest_poses_are_saved_and_named_in_the_provenance(tmp_path):
+    rec = from_case(library())
+    rest = np.array([[1.5, -8.25, 2.5], [np.nan, np.nan, np.nan]])
+    path, _ = save_case(rec.with_mass(0, 1700.0), tmp_path / "rest.toml", rest=rest)
+    saved = load_case(path)
+    r = saved.collision.vehicles[0].rest
+    assert r == RestPose(position=(1.5, -8.25), heading=2.5)
+    assert saved.collision.vehicles[1].rest is None
+    assert np.array_equal(recorded_rest(saved), rest, equal_nan=True)
+    assert "entered in crashviz" in saved.provenance["rest"]
+    with pytest.raises(ValueError, match="rest of vehicle 2"):
+        case_data(rec, rest=[[1.0, 2.0, 0.0], [1.0, np.inf, 0.0]])
+    # without rest= the case's own are kept, and nothing is said about them
+    data, _ = case_data(rec.with_mass(0, 1700.0))
+    assert "rest" not in data["provenance"]
