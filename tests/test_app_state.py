@@ -207,7 +207,9 @@ def test_explain_panel_numbers_are_the_models_intermediates(default_state):
     assert s.explain["c1"].startswith(f"c1 = {c1:.4e}") and "(eq 17)" in s.explain["c1"]
     assert f"{c3:.4e}" in s.explain["c3"] and "(eq 19)" in s.explain["c3"]
     vT, vN = r.rel_velocity_pre_tn
-    assert f"vT = {vT:.3f}" in s.explain["vT"] and f"vN = {vN:.3f}" in s.explain["vN"]
+    # in the unit in force, and in m/s (the unit of the equations' c1-c3 [1/kg] times N s)
+    assert s.explain["vT"].startswith(f"vT = {ms_to_kmh(vT):.3f} km/h ({vT:.3f} m/s)")
+    assert s.explain["vN"].startswith(f"vN = {ms_to_kmh(vN):.3f} km/h ({vN:.3f} m/s)")
     T, N = r.impulse_tn
     assert f"T = (1 + e) T_C = {T:.1f}" in s.explain["T"] and "(eq 22)" in s.explain["T"]
     assert f"{N:.1f}" in s.explain["N"] and "(eq 23)" in s.explain["N"]
@@ -1007,3 +1009,202 @@ def test_prism_top_of_a_non_convex_building_stays_in_its_footprint(orbit):
             assert foot.buffer(1e-9).contains(t)
         assert total == pytest.approx(foot.area, rel=1e-12)
         assert len(f) == 2 * len(poly) + len(top)  # the side walls as before
+
+
+# ---------------------------------------------------------------------------- panel (issue 26)
+def test_a_fit_saved_from_the_app_reopens_to_the_rest_poses_shown(tmp_path):
+    # the saved case's configuration moved by mm before, and the rest 0.1-1 m with it
+    s = AppState.from_path(write_rest_case(tmp_path))
+    s.fit_rest()
+    assert s.fit_result is not None and s.message == ""
+    shown = s.post.rest.copy()
+    saved = s.save_case(tmp_path / "fitted.toml")
+    assert saved is not None, s.message
+    again = AppState.from_path(saved)
+    assert again.loaded, again.case_error
+    dist = np.hypot(*(again.post.rest[:, :2] - shown[:, :2]).T)
+    assert dist.max() <= 1e-3, dist
+    assert np.abs(again.post.rest[:, 2] - shown[:, 2]).max() <= 1e-4
+    for i in range(2):  # the fitted speeds at full precision
+        assert again.rec.speed(i) == pytest.approx(s.rec.speed(i), rel=1e-12)
+    assert "ends at the edited rest poses" in s.readouts["save"]
+    # the recorded rest poses went with it, and the rest error reads the same
+    assert np.array_equal(again.recorded, s.recorded)
+    for i in (1, 2):
+        assert again.readouts[f"rest_error_{i}"] == s.readouts[f"rest_error_{i}"]
+
+
+def test_rest_poses_typed_in_the_app_are_the_fits_target_and_are_saved(tmp_path):
+    from crashviz import reconstruct
+
+    s = AppState.from_path(write_rest_case(tmp_path))
+    target = s.recorded.copy()
+    case = tmp_path / "no_rest.toml"
+    assert s.clear_recorded_rest(0) and s.clear_recorded_rest(1)
+    assert s.recorded is None and "recorded rest" in s.edits()
+    assert s.save_case(case) is not None
+    t = AppState.from_path(case)
+    assert t.recorded is None and t.edits() == []
+    t.fit_rest()
+    assert "records no rest positions" in t.message
+    for i in range(2):
+        x, y, h = target[i]
+        assert t.set_recorded_rest(i, x, y, math.degrees(h))
+    assert np.allclose(t.recorded, target, rtol=0, atol=1e-12)
+    dist, _ = reconstruct.rest_error(t.post.rest, t.recorded)
+    assert t.readouts["rest_error_1"] == f"{dist[0]:.2f} m, {_[0]:.1f} deg"
+    assert t.fit_text == ""  # the "Not fitted" of before has lost its cause
+    assert not t.set_recorded_rest(0, float("nan"), 0.0, 0.0) and "Rest x" in t.message
+    assert not t.set_recorded_rest(1, 0.0, 5e3, 0.0) and "Rest y" in t.message
+    assert np.allclose(t.recorded, target, rtol=0, atol=1e-12)
+    out = t.save_case(tmp_path / "typed_rest.toml")
+    assert out is not None
+    saved = load_case(out)
+    assert np.array_equal(reconstruct.recorded_rest(saved), t.recorded)
+    assert "entered in crashviz" in saved.provenance["rest"]
+    t.snap_reconstruction()  # back to the case as loaded: no rest poses
+    assert t.recorded is None
+
+
+def test_the_fit_varies_what_the_user_ticks(tmp_path):
+    s = AppState.from_path(write_rest_case(tmp_path))
+    assert s.fit_vary == ("speed1", "speed2")
+    assert s.set_fit_vary(["speed2", "friction"])
+    assert s.fit_vary == ("speed2", "friction")  # in the fit's order
+    rec0 = s.rec
+    s.fit_rest()
+    assert s.fit_result is not None and s.fit_result.vary == ("speed2", "friction")
+    assert s.rec.speed(0) == rec0.speed(0)  # not ticked: kept
+    assert "friction =" in s.fit_text and "speed 2 =" in s.fit_text
+    assert s.set_fit_vary([])
+    s.fit_rest()
+    assert "tick at least one" in s.message
+    assert not s.set_fit_vary(["mass1"]) and "unknown quantity" in s.message
+
+
+def test_restitution_and_friction_refuse_values_outside_their_sliders():
+    from crashviz.app.state import LIMITS
+
+    s = fresh()
+    mu = s.friction
+    assert not s.set_friction(19.0) and "Friction must be between 0 and 1.5" in s.message
+    assert not s.set_friction(float("inf")) and s.friction == mu
+    assert s.set_friction(LIMITS["friction"][1]) and s.friction == 1.5
+    assert not s.set_restitution(1.01) and s.set_restitution(0.0)
+
+
+def test_slider_boxes_refuse_with_the_note_and_the_note_goes_with_its_cause(server, monkeypatch):
+    import crashviz.app.gui as gui
+
+    monkeypatch.setattr(gui, "REVERT_S", 0.05)
+    session = gui.Session(server.gui, server.scene, gui.AppConfig())
+    s = session.state
+    mu, dv = s.friction, s.readouts["delta_v_1"]
+    f = session.friction
+    f.handle.value = 19.0  # what the box sends for a typed "1e9"
+    assert s.friction == mu and s.readouts["delta_v_1"] == dv
+    assert (
+        f.note.visible and "Not taken" in f.note.content and f"In force: {mu:g}" in f.note.content
+    )
+    assert wait_for(lambda: f.handle.value == mu)  # the slider shows the value in force again
+    f.handle.value = 0.6
+    assert s.friction == 0.6 and not f.note.visible
+    # a refused typed number: its note stays while it is the last thing done ...
+    session.poi_x.value = "abc"
+    assert session.poi_x.note.visible
+    session.poi_x.value = "1e9"
+    assert session.poi_x.note.visible and "within" in session.poi_x.note.content
+    # ... and goes with the next action elsewhere (here Reconstruction), text back in force
+    session._user(s.snap_reconstruction)
+    assert not session.poi_x.note.visible
+    assert session.poi_x.handle.value == gui.number_text(s.poi[0], 4)
+    f.handle.value = -1.0
+    assert f.note.visible
+    session._user(lambda: session.set_view("3D"))
+    assert not f.note.visible and f.handle.value == s.friction
+    session.close()
+
+
+def wait_for(cond, timeout: float = 5.0) -> bool:
+    import time
+
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def test_open_with_an_empty_or_unchanged_path_says_so_and_keeps_the_edits(server, tmp_path):
+    from crashviz.app.gui import AppConfig, Session
+
+    path = write_rest_case(tmp_path)
+    session = Session(server.gui, server.scene, AppConfig(initial_case=path))
+    s = session.state
+    assert session.case_path_text.value == str(path)  # as given
+    s.set_speed_kmh(0, 47.0)
+    rec = s.rec
+    session.case_path_text.value = ""
+    session._user(session._open_typed)
+    assert s.rec is rec and s.case_path == path  # not the default case
+    assert session.case_error_md.visible and "empty" in session.case_error_md.content
+    assert "speed1" in session.case_error_md.content
+    session.case_path_text.value = str(path)
+    session._user(session._open_typed)
+    assert session.state.rec is rec and "already open" in session.case_error_md.content
+    session._user(session.state.snap_reconstruction)  # the note goes with the next action
+    assert not session.case_error_md.visible
+    # without edits the same path reads the file again (it may have changed on disk)
+    session._user(session._open_typed)
+    assert session.state.rec is not rec and "again from disk" in session.case_error_md.content
+    session.close()
+
+
+def test_case_file_shows_the_path_as_given_or_relative_never_the_machines(
+    server, tmp_path, monkeypatch
+):
+    from crashviz.app.gui import AppConfig, Session, library_cases
+
+    lib = library_cases()
+    name = default_case_path().name
+    monkeypatch.chdir(default_case_path().parent.parent)  # a source checkout's root
+    session = Session(server.gui, server.scene, AppConfig(library=dict(lib)))
+    assert session.case_path_text.value == f"cases/{name}"
+    session.close()
+    monkeypatch.chdir(tmp_path)  # the library is not under the working folder
+    session = Session(server.gui, server.scene, AppConfig(library=dict(lib)))
+    assert session.case_path_text.value == name  # the dropdown's name, no machine path
+    other = sorted(set(lib) - {name})[0]
+    session.case_dropdown.value = other
+    assert session.state.case_path.name == other and session.case_path_text.value == other
+    session.case_path_text.value = name  # a library name opens the library case
+    session._user(session._open_typed)
+    assert session.state.case_path.name == name and session.state.loaded
+    (tmp_path / "mine.toml").write_text(default_case_path().read_text())
+    session.case_path_text.value = "mine.toml"
+    session._user(session._open_typed)
+    assert session.state.case_path == Path("mine.toml")
+    assert session.case_path_text.value == "mine.toml"  # as typed
+    session.close()
+
+
+def test_the_unit_switch_covers_every_speed_in_the_panel_and_the_map_legend(server):
+    from crashviz.app.gui import AppConfig, Session
+
+    session = Session(server.gui, server.scene, AppConfig())
+    assert "km/h" in session.map_legend.content
+    session._user(lambda: session.set_speed_unit("m/s"))
+    texts = {
+        "readouts": session.readouts_md.content,
+        "facts": session.facts_md.content,
+        "post-crash": session.postcrash_md.content,
+        "explain": session.explain_md.content,
+        "map legend": session.map_legend.content,
+    }
+    for where, text in texts.items():
+        assert "km/h" not in text, where
+    assert "m/s" in texts["map legend"] and "m/s" in texts["explain"]
+    m = session.state.sensitivity_map(centre=session.state.map_centre)
+    assert f"({m.reference_kmh / 3.6:.1f} m/s)" in texts["map legend"]
+    session.close()

@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,7 @@ from crashviz.app.scene import (
     wxyz_yaw,
 )
 from crashviz.app.speedunit import SPEED_UNITS, speed_value
-from crashviz.app.state import AppState
+from crashviz.app.state import FIT_NAMES, LIMITS, AppState, shown_path
 from crashviz.case import case_files, library_dir
 from crashviz.htmltext import esc
 from crashviz.resources import MissingResource
@@ -45,14 +46,36 @@ from crashviz.units import deg, wrap_angle
 
 READOUT_ROWS = (
     ("Delta-v", "delta_v"),
+    ("Post-crash", "post"),
     ("Delta-v long / lat", "delta_v_axes"),
     ("vs reconstruction", "deviation"),
-    ("Post-crash", "post"),
     ("PDOF", "pdof"),
 )
-"""Rows of the explorer's readout table. *Delta-v long / lat* is the delta-v in the vehicle's
-own axes (ISO 8855: + forward / + to the left; a frontal hit gives a negative longitudinal
-value), see :meth:`crashviz.app.state.AppState.delta_v_vehicle_axes`."""
+"""Rows of the explorer's readout table, the key ones (delta-v, post-crash speed) first: the
+table opens the panel. *Delta-v long / lat* is the delta-v in the vehicle's own axes (ISO 8855:
++ forward / + to the left; a frontal hit gives a negative longitudinal value), see
+:meth:`crashviz.app.state.AppState.delta_v_vehicle_axes`."""
+
+PANEL_FONT_PX = 16
+"""Smallest font size [CSS px] of the panel's text, readouts and fields: readable from the back
+of a room on a projected 1920 x 1080 page (viser's own is 11-13 px)."""
+
+PANEL_CSS = f"""
+:root {{
+  --mantine-font-size-xs: {PANEL_FONT_PX}px;
+  --mantine-font-size-sm: {PANEL_FONT_PX}px;
+  --mantine-font-size-md: calc({PANEL_FONT_PX}px / 0.875);
+}}
+.crashviz-html, .crashviz-html * {{ font-size: {PANEL_FONT_PX}px !important; }}
+.mantine-Slider-markLabel {{ font-size: {PANEL_FONT_PX}px !important; }}
+"""
+"""The panel's style sheet (viser 1.1.1 has no font-size setting: ``configure_theme`` sets
+colours, width and layout only). Fields and buttons use Mantine's ``xs`` size, markdown ``sm``;
+labels and folder titles are 0.875 em of the body's ``md``, hence ``md`` = 16 px / 0.875. The
+HTML blocks (momentum diagram, legends) are wrapped in ``crashviz-html``
+(:func:`html_block`), whose inline sizes (0.8 em, SVG labels) it overrides; the slider's end
+marks are 0.6 rem inline. Shipped as a ``<style>`` element in an HTML element of the panel
+(:meth:`Session._build_gui`), so it lives and goes with the tab's GUI."""
 
 VIEWS = ("Top-down", "3D")
 """The explorer's camera views; the first is the default."""
@@ -80,6 +103,11 @@ def parse_number(text: str) -> tuple[float | None, str]:
     return v, ""
 
 
+def html_block(html: str) -> str:
+    """An HTML element's content in the panel's text size (:data:`PANEL_CSS`)."""
+    return f"<div class='crashviz-html'>{html}</div>"
+
+
 def number_text(v: float, digits: int) -> str:
     """A value as the field shows it: rounded to ``digits`` decimals for display, no trailing
     zeros, no "-0"."""
@@ -89,51 +117,60 @@ def number_text(v: float, digits: int) -> str:
     return "0" if t in ("-0", "") else t
 
 
-class NumberField:
-    """A number typed into a viser text field and parsed on the server.
+class _NotedField:
+    """A field with a note right under it: the value in force, the refused entry and the timer
+    that shows the value in force again (:data:`REVERT_S`). Subclasses say how the field shows
+    a value (:meth:`put`) and what it holds now (:meth:`typed`)."""
 
-    viser's number field (Mantine's NumberInput) rewrites keystrokes in the browser before the
-    server sees them (``1e9`` arrives as 19, ``1.2.3`` as 1.23, decimals beyond its precision are
-    cut), so the server could not refuse what the user meant. This field sends the text as typed;
-    :class:`Session` parses it (:func:`parse_number`), hands the number unchanged to the state,
-    and shows a refusal in the note right under the field. :attr:`value` is the value in force;
-    assigning it types a value as a user would (the tests and the benchmark do that).
-    """
+    label: str
+    handle: Any
 
-    def __init__(self, gui, label: str, digits: int, hint: str | None = None) -> None:
-        self.label = label
-        self.digits = digits
-        self.handle = gui.add_text(label, initial_value="", hint=hint)
+    def __init__(self, gui) -> None:
         self.note = gui.add_markdown("", visible=False)
         self.in_force: float | None = None
         self.rejected: str | None = None
         self.timer: threading.Timer | None = None
 
+    def put(self, v: float) -> None:
+        raise NotImplementedError
+
+    def blank(self) -> None:
+        """Show that no value is in force (a text field empties; a slider keeps its place)."""
+
+    def restore(self) -> None:
+        """Show the value in force again (or that there is none)."""
+        if self.in_force is None:
+            self.blank()
+        else:
+            self.put(self.in_force)
+
+    def typed(self) -> str:
+        return str(self.handle.value)
+
+    def shown(self, v: float) -> str:
+        return f"{v:g}"
+
     @property
     def value(self) -> float | None:
         return self.in_force
-
-    @value.setter
-    def value(self, typed) -> None:
-        self.handle.value = str(typed)
 
     def on_update(self, cb) -> None:
         self.handle.on_update(cb)
 
     def show(self, v: float) -> None:
-        """Server side: show the value in force (only when it changed, so text being typed
-        that already gives that value is left alone)."""
+        """Server side: show the value in force (only when it changed, so an entry being typed
+        that already gives that value is left alone; a new value in force ends a refusal)."""
         v = float(v)
         if self.in_force is not None and v == self.in_force:
             return
         self.in_force = v
         self.rejected = None
-        self.handle.value = number_text(v, self.digits)
+        self.put(v)
         if self.note.visible:
             self.note.visible = False
 
     def refuse(self, text: str, why: str) -> None:
-        shown = "-" if self.in_force is None else number_text(self.in_force, self.digits)
+        shown = "-" if self.in_force is None else self.shown(self.in_force)
         self.rejected = text
         self.note.content = (
             f"<span style='color:#b00020'>Not taken: {esc(why)}. In force: {shown}</span>"
@@ -151,6 +188,100 @@ class NumberField:
             self.timer.cancel()
             self.timer = None
 
+    def settle(self) -> None:
+        """The note's cause is gone (the user did something else): hide the note and, where the
+        field still holds the refused entry, show the value in force (server side)."""
+        self.cancel()
+        if self.rejected is not None and self.typed() == self.rejected:
+            self.restore()
+        self.rejected = None
+        if self.note.visible:
+            self.note.visible = False
+
+
+class NumberField(_NotedField):
+    """A number typed into a viser text field and parsed on the server.
+
+    viser's number field (Mantine's NumberInput) rewrites keystrokes in the browser before the
+    server sees them (``1e9`` arrives as 19, ``1.2.3`` as 1.23, decimals beyond its precision are
+    cut), so the server could not refuse what the user meant. This field sends the text as typed;
+    :class:`Session` parses it (:func:`parse_number`), hands the number unchanged to the state,
+    and shows a refusal in the note right under the field. :attr:`value` is the value in force;
+    assigning it types a value as a user would (the tests and the benchmark do that).
+    """
+
+    def __init__(self, gui, label: str, digits: int, hint: str | None = None) -> None:
+        self.label = label
+        self.digits = digits
+        self.handle = gui.add_text(label, initial_value="", hint=hint)
+        super().__init__(gui)
+
+    @property
+    def value(self) -> float | None:
+        return self.in_force
+
+    @value.setter
+    def value(self, typed) -> None:
+        self.handle.value = str(typed)
+
+    def put(self, v: float) -> None:
+        self.handle.value = number_text(v, self.digits)
+
+    def shown(self, v: float) -> str:
+        return number_text(v, self.digits)
+
+    def blank(self) -> None:
+        if self.handle.value != "":
+            self.handle.value = ""
+
+    def clear(self) -> None:
+        """Server side: no value in force (an empty field, e.g. no recorded rest pose); a
+        refused entry and its note stay until they are settled."""
+        self.in_force = None
+        if self.rejected is None:
+            self.blank()
+
+
+class SliderField(_NotedField):
+    """A viser slider whose number box is checked on the server like a :class:`NumberField`.
+
+    viser's slider has a number box next to it that takes any number typed (Mantine rewrites
+    the keystrokes there too: ``1e9`` arrives as 19) and sends it although it lies outside the
+    slider's range. The value arrives as a number, never as text, so the server refuses it when
+    it is not a finite number or the state refuses it (out of :data:`crashviz.app.state.LIMITS`,
+    which the slider spans), with the same note under the slider, and shows the value in force
+    again after :data:`REVERT_S`.
+    """
+
+    def __init__(self, gui, label: str, limits: tuple[float, float], step: float) -> None:
+        self.label = label
+        lo, hi = limits
+        self.handle = gui.add_slider(label, min=lo, max=hi, step=step, initial_value=lo)
+        super().__init__(gui)
+
+    def put(self, v: float) -> None:
+        self.handle.value = float(v)
+
+    def typed(self) -> str:
+        return self.shown(self.handle.value)
+
+    def shown(self, v) -> str:
+        try:
+            return f"{float(v):g}"
+        except (TypeError, ValueError):
+            return str(v)
+
+
+def slider_number(value) -> tuple[float | None, str]:
+    """``(value, "")`` for a finite number from a slider, else ``(None, why)``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None, f"{value!r} is not a number"
+    if not math.isfinite(v):
+        return None, f"{value!r} is not a finite number"
+    return v, ""
+
 
 @dataclass
 class AppConfig:
@@ -159,6 +290,13 @@ class AppConfig:
     initial_case: Path | None = None
     library: dict[str, Path] = field(default_factory=dict)
     export_dir: Path = field(default_factory=Path.cwd)
+
+
+def _same_file(a: str | Path, b: str | Path) -> bool:
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except OSError:
+        return False
 
 
 def library_cases() -> dict[str, Path]:
@@ -250,6 +388,43 @@ def config_values(state: AppState, i: int) -> dict[str, float]:
         "y": float(st.position[1]),
         "heading": float(deg(wrap_angle(st.heading))),
     }
+
+
+REST_FIELDS = (
+    ("rest_x", "Rest x {k} [m]", 4),
+    ("rest_y", "Rest y {k} [m]", 4),
+    ("rest_heading", "Rest heading {k} [deg]", 3),
+)
+"""The *Recorded rest* fields of vehicle k: the rest pose recorded at the scene (CoG and
+heading), empty when none is recorded."""
+
+
+def rest_values(state: AppState, i: int) -> dict[str, float]:
+    """The recorded rest pose of vehicle ``i`` as its fields show it (heading in degrees,
+    wrapped); empty when the vehicle has none."""
+    r = state.recorded
+    if r is None or not np.all(np.isfinite(r[i])):
+        return {}
+    return {
+        "rest_x": float(r[i, 0]),
+        "rest_y": float(r[i, 1]),
+        "rest_heading": float(deg(wrap_angle(float(r[i, 2])))),
+    }
+
+
+def case_field_text(path: str | Path, library: dict[str, Path]) -> str:
+    """What *Case file* shows for a case the user did not type: the path relative to the
+    working folder when it lies in it (:func:`crashviz.app.state.shown_path`), else the file
+    name of a library case (what the *Case* dropdown shows; *Open* finds it by that name), else
+    the path."""
+    shown = shown_path(path)
+    if not Path(shown).is_absolute():
+        return shown
+    p = Path(path)
+    q = library.get(p.name)
+    if q is not None and Path(q).resolve() == p.resolve():
+        return p.name
+    return shown
 
 
 def facts_markdown(state: AppState) -> str:
@@ -526,6 +701,15 @@ class Session:
         self._camera_known = False
         self.explorer: ExplorerScene | None = None
         self.state = AppState.from_path(config.initial_case)
+        self._case_given: tuple[Path, str] | None = (
+            None
+            if config.initial_case is None
+            else (Path(config.initial_case), str(config.initial_case))
+        )
+        """The case file as the user gave it (on the command line or typed into *Case file*)
+        and the text given, shown as long as that case is open."""
+        self.open_note = ""
+        """What *Open case file* says when it opened nothing (cleared by the next action)."""
         self.last_update_ms = 0.0
         self.last_map_ms = 0.0
         self._build_gui()
@@ -538,12 +722,12 @@ class Session:
     # ------------------------------------------------------------------ layout
     def _build_gui(self) -> None:
         gui = self.gui
+        # the key readouts open the panel: on screen without scrolling, also at 150 % zoom
+        self.readouts_md = gui.add_markdown("")
         options = list(self.config.library) or ["(no cases found)"]
         initial = self._initial_option(options)
         self.case_dropdown = gui.add_dropdown("Case", options, initial_value=initial)
-        self.case_path_text = gui.add_text(
-            "Case file", initial_value=str(self.state.case_path or "")
-        )
+        self.case_path_text = gui.add_text("Case file", initial_value=self._case_text())
         self.open_button = gui.add_button("Open case file")
         self.case_error_md = gui.add_markdown("", visible=False)
         self.mode_buttons = gui.add_button_group("View", ("Explorer", "Replay"))
@@ -560,30 +744,28 @@ class Session:
             self.poi_x = NumberField(gui, "POI x [m]", 4)
             self.poi_y = NumberField(gui, "POI y [m]", 4)
             self.cp_deg = NumberField(gui, "Contact plane [deg]", 3)
-            self.restitution = gui.add_slider(
-                "Restitution", min=0.0, max=1.0, step=0.01, initial_value=0.0
-            )
-            self.friction = gui.add_slider(
-                "Friction", min=0.0, max=1.5, step=0.01, initial_value=0.0
-            )
+            self.restitution = SliderField(gui, "Restitution", LIMITS["restitution"], 0.01)
+            self.friction = SliderField(gui, "Friction", LIMITS["friction"], 0.01)
             self.geo_button = gui.add_button(
                 "Geometric rule",
                 hint="POI = centroid of the overlap, plane through the edge crossings",
             )
             self.rec_button = gui.add_button(
                 "Reconstruction",
-                hint="Back to the case as loaded: its configuration, POI, plane, e and mu",
+                hint="Back to the case as loaded: its configuration, POI, plane, e and mu, "
+                "and its recorded rest poses",
             )
-            self.readouts_md = gui.add_markdown("")
         self.momentum_folder = gui.add_folder("Momentum (p1 + p2 = p1' + p2')")
         with self.momentum_folder:
             self.momentum_html = gui.add_html("")
         self.legend_folder = gui.add_folder("Legend")
         with self.legend_folder:
-            self.legend_html = gui.add_html(explorer_legend_html())
+            self.legend_html = gui.add_html(html_block(explorer_legend_html()))
         self.config_folder = gui.add_folder("Collision configuration")
         with self.config_folder:
             self.config_fields: list[dict[str, NumberField]] = []
+            self.rest_fields: list[dict[str, NumberField]] = []
+            self.rest_clear_buttons = []
             for i in range(2):
                 with gui.add_folder(f"Vehicle {i + 1}"):
                     self.config_fields.append(
@@ -594,9 +776,28 @@ class Session:
                             for key, label, digits in CONFIG_FIELDS
                         }
                     )
+                    self.rest_fields.append(
+                        {
+                            key: NumberField(gui, label.format(k=i + 1), digits)
+                            for key, label, digits in REST_FIELDS
+                        }
+                    )
+                    self.rest_clear_buttons.append(
+                        gui.add_button(
+                            f"Clear rest {i + 1}",
+                            hint="No rest pose recorded for this vehicle (the rest error and "
+                            "the fit leave it out)",
+                        )
+                    )
+            with gui.add_folder("Fit varies"):
+                self.fit_checks = {
+                    name: gui.add_checkbox(label, initial_value=name in self.state.fit_vary)
+                    for name, label in FIT_NAMES.items()
+                }
             self.fit_button = gui.add_button(
                 "Fit to rest positions",
-                hint="Vary both pre-impact speeds so the run-out ends at the recorded rest poses",
+                hint="Vary what is ticked under Fit varies so the run-out ends at the recorded "
+                "rest poses",
             )
             self.undo_fit_button = gui.add_button("Undo fit")
             self.save_path_text = gui.add_text("Save to", initial_value="")
@@ -620,13 +821,13 @@ class Session:
                 "Re-centre map", hint="Centre the map's grid on the current POI"
             )
             self.map_legend = gui.add_html("")
+        # the panel's type size: a style sheet, so it is last (no empty row at the top)
+        self.style_html = gui.add_html(f"<style>{PANEL_CSS}</style>")
 
         self.case_dropdown.on_update(self._guarded(self._on_case_dropdown))
-        self.open_button.on_click(
-            lambda _e: self._run(lambda: self._open(self.case_path_text.value))
-        )
-        self.mode_buttons.on_click(lambda e: self._run(lambda: self.set_mode(e.target.value)))
-        self.camera_buttons.on_click(lambda e: self._run(lambda: self.set_view(e.target.value)))
+        self.open_button.on_click(lambda _e: self._user(self._open_typed))
+        self.mode_buttons.on_click(lambda e: self._user(lambda: self.set_mode(e.target.value)))
+        self.camera_buttons.on_click(lambda e: self._user(lambda: self.set_view(e.target.value)))
         self.unit_dropdown.on_update(
             self._guarded(lambda: self.set_speed_unit(self.unit_dropdown.value))
         )
@@ -634,17 +835,21 @@ class Session:
         self._bind_number(self.poi_x, lambda v: st().set_poi(v, st().poi[1]))
         self._bind_number(self.poi_y, lambda v: st().set_poi(st().poi[0], v))
         self._bind_number(self.cp_deg, lambda v: st().set_contact_plane_deg(v))
-        self.restitution.on_update(
-            self._guarded(lambda: self.state.set_restitution(self.restitution.value))
-        )
-        self.friction.on_update(self._guarded(lambda: self.state.set_friction(self.friction.value)))
-        self.geo_button.on_click(lambda _e: self._run(lambda: self.state.snap_geometric()))
-        self.rec_button.on_click(lambda _e: self._run(lambda: self.state.snap_reconstruction()))
+        self._bind_slider(self.restitution, lambda v: st().set_restitution(v))
+        self._bind_slider(self.friction, lambda v: st().set_friction(v))
+        self.geo_button.on_click(lambda _e: self._user(lambda: self.state.snap_geometric()))
+        self.rec_button.on_click(lambda _e: self._user(lambda: self.state.snap_reconstruction()))
         for i, fields in enumerate(self.config_fields):
             self._bind_config(i, fields)
-        self.fit_button.on_click(lambda _e: self._run(lambda: self.state.fit_rest()))
-        self.undo_fit_button.on_click(lambda _e: self._run(lambda: self.state.undo_fit()))
-        self.save_button.on_click(lambda _e: self._run(self._save))
+        for i, fields in enumerate(self.rest_fields):
+            self._bind_rest(i, fields)
+        for i, button in enumerate(self.rest_clear_buttons):
+            button.on_click(lambda _e, i=i: self._user(lambda: self.state.clear_recorded_rest(i)))
+        for check in self.fit_checks.values():
+            check.on_update(self._guarded(self._on_fit_checks))
+        self.fit_button.on_click(lambda _e: self._user(lambda: self.state.fit_rest()))
+        self.undo_fit_button.on_click(lambda _e: self._user(lambda: self.state.undo_fit()))
+        self.save_button.on_click(lambda _e: self._user(self._save))
         self.map_show.on_update(self._guarded(lambda: None))
         self.map_vehicle.on_update(
             self._guarded(
@@ -656,7 +861,7 @@ class Session:
         self.map_reference.on_update(
             self._guarded(lambda: self.state.set_map_reference(self.map_reference.value))
         )
-        self.recentre_button.on_click(lambda _e: self._run(lambda: self.state.recentre_map()))
+        self.recentre_button.on_click(lambda _e: self._user(lambda: self.state.recentre_map()))
 
     def state_proxy(self) -> AppState:
         """The state in force (a callable, so bindings made once follow a replaced state)."""
@@ -668,17 +873,34 @@ class Session:
             self.poi_y,
             self.cp_deg,
             *(f for d in self.config_fields for f in d.values()),
+            *(f for d in self.rest_fields for f in d.values()),
         ]
+
+    def noted_fields(self) -> list[_NotedField]:
+        """Every field with a *Not taken* note: the number fields and both sliders."""
+        return [*self.number_fields(), self.restitution, self.friction]
 
     def _bind_number(self, f: NumberField, apply: Callable[[float], bool]) -> None:
         """A typed text goes through :func:`parse_number` and then, unchanged, to ``apply`` (a
         state action returning whether it took the value); a refusal is shown next to the field
         and, after :data:`REVERT_S` without a new keystroke, the field shows the value in force."""
+        self._bind_field(f, apply, lambda: parse_number(str(f.handle.value)))
 
-        def typed() -> None:
-            text = str(f.handle.value)
+    def _bind_slider(self, f: SliderField, apply: Callable[[float], bool]) -> None:
+        """A slider (dragged, or a number typed into its box) goes to ``apply`` like a typed
+        number: refused with the same note unless finite and taken by the state."""
+        self._bind_field(f, apply, lambda: slider_number(f.handle.value))
+
+    def _bind_field(
+        self,
+        f: _NotedField,
+        apply: Callable[[float], bool],
+        parse: Callable[[], tuple[float | None, str]],
+    ) -> None:
+        def entered() -> None:
+            text = f.typed()
             f.cancel()
-            value, why = parse_number(text)
+            value, why = parse()
             if value is not None:
                 if apply(value):
                     f.accept(value)
@@ -689,15 +911,15 @@ class Session:
             f.timer.daemon = True
             f.timer.start()
 
-        f.on_update(self._guarded(typed))
+        f.on_update(self._guarded(entered, source=f))
 
-    def _revert(self, f: NumberField, text: str) -> None:
+    def _revert(self, f: _NotedField, text: str) -> None:
         with self.lock:
-            if f.rejected != text or str(f.handle.value) != text or f.in_force is None:
+            if f.rejected != text or f.typed() != text:
                 return  # typed on since, or the value in force changed meanwhile
             self._syncing = True
             try:
-                f.handle.value = number_text(f.in_force, f.digits)
+                f.restore()
             finally:
                 self._syncing = False
 
@@ -725,6 +947,34 @@ class Session:
         for key, action in actions.items():
             self._bind_number(f[key], action)
 
+    def _bind_rest(self, i: int, f: dict[str, NumberField]) -> None:
+        """*Rest x/y/heading k*: one typed value with the other two in force; for a vehicle
+        without a recorded rest pose the other two start from its simulated rest pose."""
+        st = self.state_proxy
+        keys = ("rest_x", "rest_y", "rest_heading")
+
+        def place(key: str) -> Callable[[float], bool]:
+            def apply(v: float) -> bool:
+                vals = [v if k == key else f[k].in_force for k in keys]
+                post = st().post
+                if any(a is None for a in vals) and post is not None:
+                    rx, ry, rh = (float(a) for a in post.rest[i])
+                    start = (rx, ry, float(deg(wrap_angle(rh))))
+                    vals = [s0 if a is None else a for a, s0 in zip(vals, start, strict=True)]
+                x, y, h = vals
+                if x is None or y is None or h is None:
+                    st().message = "Recorded rest: no run-out to start from; open a case first"
+                    return False
+                return st().set_recorded_rest(i, x, y, h)
+
+            return apply
+
+        for key in keys:
+            self._bind_number(f[key], place(key))
+
+    def _on_fit_checks(self) -> None:
+        self.state.set_fit_vary(n for n, c in self.fit_checks.items() if c.value)
+
     def _save(self) -> None:
         self.state.save_case(self.save_path_text.value)
 
@@ -751,18 +1001,33 @@ class Session:
         return name
 
     # ------------------------------------------------------------------ event plumbing
-    def _guarded(self, action: Callable[[], None]):
-        """An ``on_update`` callback that ignores the server's own assignments."""
+    def _guarded(self, action: Callable[[], None], *, source: _NotedField | None = None):
+        """An ``on_update`` callback that ignores the server's own assignments (a user action,
+        :meth:`_user`; ``source``: the field it comes from)."""
 
         def cb(_event) -> None:
             if self._syncing:
                 return
-            self._run(action)
+            self._user(action, source=source)
 
         return cb
 
+    def _user(self, action: Callable[[], object], *, source: _NotedField | None = None) -> None:
+        """A user action: the notes answering an earlier one are stale now (their cause is
+        gone), except the note of the field typed in (``source``); then :meth:`_run`."""
+        with self.lock:
+            self._syncing = True
+            try:
+                for f in self.noted_fields():
+                    if f is not source and (f.note.visible or f.rejected is not None):
+                        f.settle()
+            finally:
+                self._syncing = False
+            self.open_note = ""
+            self._run(action)
+
     def _run(self, action: Callable[[], object], *, move_gizmo: bool = True) -> None:
-        """Apply one user action and redraw; nothing a user does may escape as an exception."""
+        """Apply one action and redraw; nothing a user does may escape as an exception."""
         with self.lock:
             try:
                 action()
@@ -775,7 +1040,16 @@ class Session:
             return
         x, y = float(handle.position[0]), float(handle.position[1])
         angle = wxyz_yaw(handle.wxyz)
-        self._run(lambda: self.state.set_pose(x, y, angle), move_gizmo=False)
+        with self.lock:
+            self._syncing = True
+            try:
+                for f in self.noted_fields():
+                    if f.note.visible or f.rejected is not None:
+                        f.settle()
+            finally:
+                self._syncing = False
+            self.open_note = ""
+            self._run(lambda: self.state.set_pose(x, y, angle), move_gizmo=False)
 
     def _on_camera(self, _camera) -> None:
         """The browser's first camera report brings the canvas size and field of view: frame
@@ -792,14 +1066,60 @@ class Session:
         if path is not None:
             self._open(path)
 
-    def _open(self, path) -> None:
+    def _typed_case_path(self, text: str) -> Path:
+        """The file *Case file* names: the path as typed (relative to the working folder), or,
+        for a bare file name that is no file there, the library case of that name (what the
+        *Case* dropdown lists and *Case file* shows for a library case)."""
+        p = Path(text).expanduser()
+        if not p.exists() and p.name == text and text in self.config.library:
+            return Path(self.config.library[text])
+        return p
+
+    def _open_typed(self) -> None:
+        """*Open case file*: open what *Case file* names. An empty field, or the case already
+        open while it has edits, opens nothing and says so: a click must not drop the edits
+        (*Reconstruction* goes back to the case as loaded)."""
+        text = str(self.case_path_text.value).strip()
+        edits = self.state.edits() if self.state.loaded else []
+        kept = f" Your edits ({', '.join(edits)}) stay." if edits else ""
+        if not text:
+            self.open_note = (
+                "Case file is empty: type the path of a case file (or choose a case under "
+                f"Case). Nothing was opened.{kept}"
+            )
+            return
+        p = self._typed_case_path(text)
+        current = self.state.case_path
+        same = current is not None and _same_file(p, current)
+        if same and self.state.loaded and edits:
+            self.open_note = (
+                f"{text} is the case already open: not reopened, so your edits "
+                f"({', '.join(edits)}) stay. Reconstruction goes back to the case as loaded."
+            )
+            return
+        self._open(p, given=text)
+        if same and self.state.loaded and not self.state.case_error:
+            self.open_note = f"Read {text} again from disk (it had no edits)."
+
+    def _open(self, path, *, given: str | None = None) -> None:
         """Open a case; the dropdown and *Case file* follow the case in force either way (a
-        broken file leaves the case open before loaded, and both fields back on it)."""
-        text = str(path).strip()
-        ok = self.state.open_case(Path(text) if text else None)
+        broken file leaves the case open before loaded, and both fields back on it).
+        ``given``: the text the user typed for it (shown while it is open)."""
+        ok = self.state.open_case(Path(path))
         if ok:
+            self._case_given = None if given is None else (Path(path), given)
             self._rebuild_scene()
         self._sync_case_controls()
+
+    def _case_text(self) -> str:
+        """What *Case file* shows for the case in force: the path as the user gave it, or
+        :func:`case_field_text`."""
+        p = self.state.case_path
+        if p is None:
+            return ""
+        if self._case_given is not None and _same_file(self._case_given[0], p):
+            return self._case_given[1]
+        return case_field_text(p, self.config.library)
 
     def _sync_case_controls(self) -> None:
         p = self.state.case_path
@@ -811,8 +1131,9 @@ class Session:
                 name = self._option_for(p)
                 if self.case_dropdown.value != name:
                     self.case_dropdown.value = name
-            if self.case_path_text.value != str(p):
-                self.case_path_text.value = str(p)
+            text = self._case_text()
+            if self.case_path_text.value != text:
+                self.case_path_text.value = text
         finally:
             self._syncing = False
 
@@ -820,7 +1141,7 @@ class Session:
         """Switch the scene and panels between the explorer and the replay."""
         self.mode = "Replay" if mode == "Replay" else "Explorer"
         self.replay.set_active(self.mode == "Replay")
-        for folder in (self.momentum_folder, self.legend_folder):
+        for folder in (self.momentum_folder, self.legend_folder, self.readouts_md):
             folder.visible = self.mode == "Explorer"
         if self.mode == "Explorer":
             self.apply_camera()
@@ -849,6 +1170,7 @@ class Session:
         for k, fields in enumerate(self.config_fields, 1):
             fields["speed"].handle.label = f"Speed {k} [{unit}]"
             fields["speed"].in_force = None  # re-shown in the new unit
+        # the map legend follows in refresh_map, which every action runs
 
     def camera_size(self) -> tuple[tuple[int, int], float]:
         """The canvas size [px] and vertical field of view [rad] the browser reported (1920 x
@@ -889,7 +1211,7 @@ class Session:
             self.explorer.remove()
             self.explorer = None
         self.replay.clear()
-        for f in self.number_fields():
+        for f in self.noted_fields():
             f.cancel()
             f.in_force = None
         if not self.state.loaded:
@@ -909,7 +1231,7 @@ class Session:
         s = self.state
         self._syncing = True
         try:
-            self.case_error_md.visible = bool(s.case_error)
+            self.case_error_md.visible = bool(s.case_error or self.open_note)
             if s.case_error:
                 kept = (
                     f" The case shown is still {esc(s.scenario.case_id)}."
@@ -917,22 +1239,39 @@ class Session:
                     else ""
                 )
                 self.case_error_md.content = f"**Case error:** {esc(s.case_error)}{kept}"
+            elif self.open_note:
+                self.case_error_md.content = (
+                    f"<span style='color:#b00020'>{esc(self.open_note)}</span>"
+                )
             else:
                 self.case_error_md.content = ""
             if s.loaded:
                 self.poi_x.show(s.poi[0])
                 self.poi_y.show(s.poi[1])
                 self.cp_deg.show(float(deg(s.contact_plane_angle)))
-                self.restitution.value = s.restitution
-                self.friction.value = s.friction
+                self.restitution.show(s.restitution)
+                self.friction.show(s.friction)
                 for i, fields in enumerate(self.config_fields):
                     for key, value in config_values(s, i).items():
                         fields[key].show(value)
+                for i, fields in enumerate(self.rest_fields):
+                    rest = rest_values(s, i)
+                    for key, f in fields.items():
+                        if key in rest:
+                            f.show(rest[key])
+                        else:
+                            f.clear()
+                    if self.rest_clear_buttons[i].disabled != (not rest):
+                        self.rest_clear_buttons[i].disabled = not rest
+            for name, check in self.fit_checks.items():
+                ticked = name in s.fit_vary
+                if check.value != ticked:
+                    check.value = ticked
             self.readouts_md.content = readouts_markdown(s)
             self.facts_md.content = facts_markdown(s)
             self.postcrash_md.content = postcrash_markdown(s)
             self.explain_md.content = explain_markdown(s)
-            self.momentum_html.content = momentum_html(s)
+            self.momentum_html.content = html_block(momentum_html(s))
             if self.explorer is not None:
                 self.explorer.update(s, move_gizmo=move_gizmo)
                 self.explorer.set_visible(self.mode == "Explorer")
@@ -948,8 +1287,9 @@ class Session:
     def refresh_map(self) -> None:
         if self.mode != "Explorer":
             return
+        unit = self.state.speed_unit
         if self.explorer is None or not self.state.loaded:
-            self.map_legend.content = legend_html(None, "")
+            self.map_legend.content = html_block(legend_html(None, "", unit=unit))
             return
         show = bool(self.map_show.value) and self.mode == "Explorer"
         m = self.state.sensitivity_map(centre=self.state.map_centre) if show else None
@@ -958,10 +1298,12 @@ class Session:
         assert sc is not None  # loaded, checked above
         name = sc.vehicles[self.state.map_vehicle].name
         self.map_legend.content = (
-            legend_html(m, name, contour_step=self.explorer.contour_step) if show else ""
+            html_block(legend_html(m, name, contour_step=self.explorer.contour_step, unit=unit))
+            if show
+            else ""
         )
 
     def close(self) -> None:
-        for f in self.number_fields():
+        for f in self.noted_fields():
             f.cancel()
         self.replay.stop()

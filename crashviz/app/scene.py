@@ -20,8 +20,10 @@ import numpy as np
 import shapely
 
 from crashviz.app.carmesh import PART_NAMES, car_vertices, load_car_parts
+from crashviz.app.speedunit import speed_value
 from crashviz.app.state import AppState, SensitivityMap
 from crashviz.htmltext import esc
+from crashviz.units import kmh_to_ms
 
 if TYPE_CHECKING:  # viser is imported by the app at run time; the scene only needs its types
     import viser
@@ -1140,28 +1142,34 @@ def map_image_rgba(m: SensitivityMap) -> np.ndarray:
     return img
 
 
-def legend_html(m: SensitivityMap | None, vehicle_name: str, *, contour_step: float = 0.0) -> str:
-    """HTML colour bar [km/h] for the map (GUI side); the vehicle name comes from the case, so it
+def legend_html(
+    m: SensitivityMap | None, vehicle_name: str, *, contour_step: float = 0.0, unit: str = "km/h"
+) -> str:
+    """HTML colour bar for the map (GUI side), its speeds in ``unit`` (km/h or m/s, the app's
+    speed unit; the map itself is made in km/h); the vehicle name comes from the case, so it
     is escaped (viser renders this HTML unsanitised). ``contour_step`` [km/h]: the spacing of the
     iso-lines drawn over the map (0: none)."""
     if m is None:
         return "<div style='font-size:0.8em'>No map</div>"
+    f = speed_value(float(kmh_to_ms(1.0)), unit)  # km/h -> unit
     lim = nice_limit(m.limit_kmh)
     ref = "current result" if m.reference == "current" else "reconstruction"
     return (
         "<div style='font-size:0.8em;line-height:1.3'>"
-        f"delta-v of <b>{esc(vehicle_name)}</b> minus the {ref} ({m.reference_kmh:.1f} km/h), km/h"
+        f"delta-v of <b>{esc(vehicle_name)}</b> minus the {ref} "
+        f"({m.reference_kmh * f:.1f} {unit}), {unit}"
         "<div style='height:12px;margin:3px 0;border:1px solid #888;"
         "background:linear-gradient(to right,#2166ac,#f7f7f7,#b2182b)'></div>"
         "<div style='display:flex;justify-content:space-between'>"
-        f"<span>-{lim:g}</span><span>0</span><span>+{lim:g}</span></div>"
-        f"colours saturate beyond +-{lim:g} (95% of the grid); grey: no momentum exchange; "
+        f"<span>-{lim * f:.4g}</span><span>0</span><span>+{lim * f:.4g}</span></div>"
+        f"colours saturate beyond +-{lim * f:.4g} {unit} (95% of the grid); grey: no momentum "
+        "exchange; "
         f"grid {len(m.xs)} x {len(m.ys)}, "
         f"{m.xs[-1] - m.xs[0]:.1f} m square centred at ({0.5 * (m.xs[0] + m.xs[-1]):.2f}, "
         f"{0.5 * (m.ys[0] + m.ys[-1]):.2f}) m (it stays there when the POI moves: "
         "<i>Re-centre map</i> moves it to the POI)"
         + (
-            f"; dark lines: delta-v of {esc(vehicle_name)} every {contour_step:g} km/h"
+            f"; dark lines: delta-v of {esc(vehicle_name)} every {contour_step * f:.4g} {unit}"
             if contour_step > 0
             else ""
         )

@@ -18,7 +18,7 @@ the previous valid state is kept, so a drag to an absurd place cannot stop the s
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -26,7 +26,7 @@ from typing import Any, Literal
 import numpy as np
 
 from crashviz import reconstruct, systems
-from crashviz.app.speedunit import SPEED_UNITS, speed_text
+from crashviz.app.speedunit import SPEED_UNITS, speed_text, speed_value
 from crashviz.case import CollisionVehicle, default_case_path
 from crashviz.casetools import load_case
 from crashviz.contact import geometric_contact
@@ -56,12 +56,37 @@ LIMITS = {
     "mass": (0.0, 1.0e5),  # [kg]: > 0 .. 100 t
     "yaw_inertia": (0.0, 1.0e7),  # [kg m^2]: > 0
     "angle": (-3600.0, 3600.0),  # [deg]: any angle, wrapped; ten turns bound a typing slip
+    "restitution": (0.0, 1.0),  # plastic .. elastic
+    "friction": (0.0, 1.5),  # inter-vehicle friction: 1.5 is beyond any sheet metal on metal
 }
-"""The range a typed value must lie in (open at 0 for mass and inertia, closed elsewhere)."""
+"""The range a typed value must lie in (open at 0 for mass and inertia, closed elsewhere); the
+*Restitution* and *Friction* sliders span theirs."""
 
 FIT_VARY = ("speed1", "speed2")
-"""What *Fit to rest positions* varies (:data:`crashviz.reconstruct.VARY_NAMES`): both
-pre-impact speeds, directions kept."""
+"""What *Fit to rest positions* varies by default (both pre-impact speeds, directions kept);
+the user may tick any of :data:`FIT_NAMES`."""
+
+FIT_NAMES = {
+    "speed1": "Speed 1",
+    "speed2": "Speed 2",
+    "poi": "POI",
+    "plane": "Contact plane",
+    "restitution": "Restitution",
+    "friction": "Friction",
+}
+"""The quantities the fit can vary (:data:`crashviz.reconstruct.VARY_NAMES`) and their names
+in the panel."""
+assert tuple(FIT_NAMES) == reconstruct.VARY_NAMES
+
+
+def shown_path(p: str | Path) -> str:
+    """A path as the page shows it: relative to the working folder when it lies in it, else as
+    it is (so a screenshot or a projected page does not show where the machine keeps things)."""
+    path = Path(p)
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return str(path)
 
 
 @dataclass(frozen=True)
@@ -246,13 +271,18 @@ class AppState:
     rec: reconstruct.Reconstruction | None = None
     post: reconstruct.PostCrash | None = None
     recorded: np.ndarray | None = None
+    """(2, 3) rest poses ``[x, y, heading]`` [m, m, rad] the run-out is compared with (a row of
+    NaN for a vehicle without one): the case's own when it opens, then as entered
+    (:meth:`set_recorded_rest`); None when there are none."""
     rest_errors: tuple[np.ndarray, np.ndarray] | None = None
+    fit_vary: tuple[str, ...] = FIT_VARY
     fit_result: reconstruct.FitResult | None = None
     fit_text: str = ""
     save_text: str = ""
     saved_path: Path | None = None
     _case_obj: Any = None
     _rec_loaded: reconstruct.Reconstruction | None = None
+    _recorded_loaded: np.ndarray | None = None
     _fit_undo: list[Any] = field(default_factory=list)
     _fitted: tuple[str, ...] = ()
     _map_cache: tuple[Any, Any] | None = None
@@ -291,7 +321,7 @@ class AppState:
             self._case_obj = None
             self.result = self.reference = self.contact = None
             self.rec = self.post = self._rec_loaded = None
-            self.recorded = self.rest_errors = None
+            self.recorded = self.rest_errors = self._recorded_loaded = None
             self.replay_runs = {}
             self.message = ""
             self.readouts = {"status": f"Case not loaded: {self.case_error}"}
@@ -329,6 +359,7 @@ class AppState:
             # the case's own angle, not its wrapped copy one ulp off ("Edited: plane" on open)
             self.contact_plane_angle = float(self.rec.contact_plane_angle)
         self.recorded = None if case is None else reconstruct.recorded_rest(case)
+        self._recorded_loaded = self.recorded
         note = self.message
         self._recompute()
         if note and not self.message:
@@ -406,6 +437,7 @@ class AppState:
             self.message = keep
         if self.replay_runs:
             self.replay_readouts = self._make_replay_readouts()
+        self.explain = self._make_explain()
         return True
 
     def poi_limits(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -419,25 +451,27 @@ class AppState:
             (float(c[1]) - POI_REACH, float(c[1]) + POI_REACH),
         )
 
-    def set_restitution(self, e: float) -> None:
-        """User action: restitution coefficient (0 plastic .. 1 elastic)."""
-        if not self._check_finite(("Restitution", e)):
-            return
-        if not 0.0 <= e <= 1.0:
-            self.message = f"Restitution must be between 0 and 1 (got {e:g})"
-            return
+    def set_restitution(self, e: float) -> bool:
+        """User action: restitution coefficient (0 plastic .. 1 elastic); returns whether it
+        was taken (refused with a message when not a finite number in :data:`LIMITS`)."""
+        if not self._check_finite(("Restitution", e)) or not self._check_range(
+            "Restitution", e, *LIMITS["restitution"]
+        ):
+            return False
         self.restitution = float(e)
         self._recompute()
+        return True
 
-    def set_friction(self, mu: float) -> None:
-        """User action: inter-vehicle friction coefficient (>= 0)."""
-        if not self._check_finite(("Friction", mu)):
-            return
-        if mu < 0.0:
-            self.message = f"Friction must be >= 0 (got {mu:g})"
-            return
+    def set_friction(self, mu: float) -> bool:
+        """User action: inter-vehicle friction coefficient (0 .. 1.5, :data:`LIMITS`); returns
+        whether it was taken."""
+        if not self._check_finite(("Friction", mu)) or not self._check_range(
+            "Friction", mu, *LIMITS["friction"]
+        ):
+            return False
         self.friction = float(mu)
         self._recompute()
+        return True
 
     def snap_geometric(self) -> None:
         """User action: POI and contact plane from the geometric rule (overlap centroid)."""
@@ -459,6 +493,7 @@ class AppState:
         fit is undone."""
         if self.scenario is None:
             return
+        self.recorded = self._recorded_loaded
         if self._rec_loaded is not None:
             self._fit_undo, self._fitted = [], ()
             self.fit_result, self.fit_text = None, ""
@@ -553,22 +588,101 @@ class AppState:
             lambda r: r.with_pose(i, float(x), float(y), float(wrap_angle(rad(heading_deg))))
         )
 
+    def set_recorded_rest(self, i: int, x: float, y: float, heading_deg: float) -> bool:
+        """User action: the rest pose recorded at the scene for vehicle ``i`` (0 or 1): CoG
+        ``x``, ``y`` [m] and heading [deg], used exactly; the rest error, the fit and a saved
+        case use it. Refused (message, pose kept) unless finite, the CoG within
+        :data:`POI_REACH` of the POI and the heading within +-3600 deg."""
+        k = i + 1
+        if not (
+            self._check_vehicle(i)
+            and self._check_finite(
+                (f"Rest x of vehicle {k}", x),
+                (f"Rest y of vehicle {k}", y),
+                (f"Rest heading of vehicle {k}", heading_deg),
+            )
+            and self._check_range(
+                f"Rest heading of vehicle {k} [deg]", heading_deg, *LIMITS["angle"]
+            )  # fmt: skip
+        ):
+            return False
+        px, py = self.poi
+        for name, value, centre in ((f"Rest x of vehicle {k}", x, px),
+                                    (f"Rest y of vehicle {k}", y, py)):  # fmt: skip
+            if not self._check_range(
+                f"{name} [m] (within {POI_REACH:g} m of the POI)",
+                value,
+                centre - POI_REACH,
+                centre + POI_REACH,
+            ):
+                return False
+        rec = np.full((2, 3), np.nan) if self.recorded is None else self.recorded.copy()
+        rec[i] = (float(x), float(y), float(rad(float(heading_deg))))
+        self._set_recorded(rec)
+        return True
+
+    def clear_recorded_rest(self, i: int) -> bool:
+        """User action: vehicle ``i`` has no recorded rest pose (the rest error and the fit
+        leave it out)."""
+        if not self._check_vehicle(i):
+            return False
+        if self.recorded is None or not np.isfinite(self.recorded[i]).any():
+            self.message = f"Vehicle {i + 1} has no recorded rest pose to clear"
+            return False
+        rec = self.recorded.copy()
+        rec[i] = np.nan
+        self._set_recorded(None if np.isnan(rec).all() else rec)
+        return True
+
+    def _set_recorded(self, recorded: np.ndarray | None) -> None:
+        self.recorded = recorded
+        if self.fit_text.startswith("Not fitted"):
+            self.fit_text = ""  # its cause (no recorded rest) has changed
+        self._recompute()
+
+    def set_fit_vary(self, names: Iterable[str]) -> bool:
+        """User action: what *Fit to rest positions* varies, any of :data:`FIT_NAMES` (an empty
+        choice is taken; the fit then says to tick one)."""
+        chosen = tuple(n for n in FIT_NAMES if n in set(names))
+        unknown = sorted(set(names) - set(FIT_NAMES))
+        if unknown:
+            self.message = f"Fit: unknown quantity {unknown[0]!r} (known: {', '.join(FIT_NAMES)})"
+            return False
+        self.fit_vary = chosen
+        return True
+
+    def edits(self) -> list[str]:
+        """What differs from the case as it was opened: the reconstruction's edited and fitted
+        quantities and entered rest poses (empty: nothing to lose by reopening)."""
+        out = sorted(self.rec.edited) if self.rec is not None else []
+        a, b = self.recorded, self._recorded_loaded
+        if (a is None) != (b is None) or (
+            a is not None and b is not None and not np.array_equal(a, b, equal_nan=True)
+        ):
+            out.append("recorded rest")
+        return out
+
     def fit_rest(self) -> None:
-        """User action: fit both pre-impact speeds so the run-out ends at the rest poses the case
-        records (:func:`crashviz.reconstruct.fit`); :meth:`undo_fit` goes back."""
+        """User action: fit the quantities of :attr:`fit_vary` so the run-out ends at the
+        recorded rest poses (:func:`crashviz.reconstruct.fit`); :meth:`undo_fit` goes back."""
         if self.rec is None:
             self.message = "Fit: no reconstruction (open a case file first)"
             return
         if self.recorded is None:
             self.message = (
-                "Fit: this case records no rest positions ([[collision.vehicles]] rest = "
-                "{position, heading}), so there is nothing to fit to"
+                "Fit: the case records no rest positions and none were typed (Rest x, y, heading "
+                "under Collision configuration, or [[collision.vehicles]] rest = {position, "
+                "heading} in the case), so there is nothing to fit to"
             )
             self.fit_text = "Not fitted: the case records no rest positions"
             return
+        if not self.fit_vary:
+            self.message = "Fit: tick at least one quantity to vary"
+            self.fit_text = "Not fitted: nothing ticked to vary"
+            return
         before = self.rec
         try:
-            result = reconstruct.fit(before, self.recorded, vary=FIT_VARY)
+            result = reconstruct.fit(before, self.recorded, vary=self.fit_vary)
         except Exception as exc:  # noqa: BLE001
             self.message = f"Fit failed: {_error_text(exc)}"
             return
@@ -598,14 +712,16 @@ class AppState:
         try:
             text = "" if path is None else str(path).strip()
             target = Path(text).expanduser() if text else self.default_save_path()
-            written, notes = reconstruct.save_case(self.rec, target, fitted=self._fitted)
+            rest = np.full((2, 3), np.nan) if self.recorded is None else self.recorded
+            written, notes = reconstruct.save_case(self.rec, target, fitted=self._fitted, rest=rest)
         except Exception as exc:  # noqa: BLE001
             self.message = f"Save failed: {_error_text(exc)}"
             self.save_text = self.readouts["save"] = self.message
             return None
         self.saved_path = Path(written)
         note = "; ".join(str(n) for n in notes)
-        self.save_text = f"Saved {written}" + (f" ({note})" if note else "")
+        where = text if text else shown_path(written)
+        self.save_text = f"Saved {where}" + (f" ({note})" if note else "")
         self.readouts["save"] = self.save_text
         self.message = ""
         return self.saved_path
@@ -1096,6 +1212,14 @@ class AppState:
         """A speed [m/s] as text in the unit in force (every explorer speed readout)."""
         return speed_text(float(v_ms), self.speed_unit, signed=signed)
 
+    def _explain_speed(self, v_ms: float) -> str:
+        """A speed of the Explain panel in the unit in force, 3 decimals; in km/h also in m/s,
+        the unit the equations' impulses [N s] and c1-c3 [1/kg] give."""
+        v = float(v_ms)
+        if self.speed_unit == "m/s":
+            return f"{v:.3f} m/s"
+        return f"{speed_value(v, self.speed_unit):.3f} {self.speed_unit} ({v:.3f} m/s)"
+
     def delta_v_vehicle_axes(self, i: int) -> tuple[float, float]:
         """Vehicle ``i``'s delta-v [m/s] in its own axes at the configuration (ISO 8855):
         (longitudinal, lateral) = ((v' - v) . x_i, (v' - v) . y_i) with x_i the heading and y_i
@@ -1122,8 +1246,10 @@ class AppState:
         mu = self.friction
         out = {
             "cog_tn": f"t1 = {t1:.3f} m, n1 = {n1:.3f} m, t2 = {t2:.3f} m, n2 = {n2:.3f} m (Fig. 1)",
-            "vT": f"vT = {vT:.3f} m/s (eqs 5-8: relative tangential velocity at the POI)",
-            "vN": f"vN = {vN:.3f} m/s (eqs 5-8: relative normal velocity; < 0 approaching)",
+            "vT": f"vT = {self._explain_speed(vT)} (eqs 5-8: relative tangential velocity at "
+            "the POI)",
+            "vN": f"vN = {self._explain_speed(vN)} (eqs 5-8: relative normal velocity; < 0 "
+            "approaching)",
             "c1": f"c1 = {c1:.4e} 1/kg (eq 17)",
             "c2": f"c2 = {c2:.4e} 1/kg (eq 18)",
             "c3": f"c3 = {c3:.4e} 1/kg (eq 19)",
@@ -1144,7 +1270,10 @@ class AppState:
         out["T"] = f"T = (1 + e) T_C = {t:.1f} N s (eq 22)"
         out["N"] = f"N = (1 + e) N_C = {n:.1f} N s (eq 23)"
         vtp, vnp = r.rel_velocity_post_tn
-        out["post"] = f"v'T = {vtp:.3f} m/s, v'N = {vnp:.3f} m/s (eqs 15-16 with T, N)"
+        out["post"] = (
+            f"v'T = {self._explain_speed(vtp)}, v'N = {self._explain_speed(vnp)} (eqs 15-16 "
+            "with T, N)"
+        )
         return out
 
     # ------------------------------------------------------------------ replay

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -314,5 +315,7 @@ def test_a_broken_case_keeps_the_open_one_and_shows_the_error_once(tab, tmp_path
     assert session.state.loaded and session.explorer is not None
     assert session.state.scenario.case_id == case.id
     wait_text(page, case.title)
-    assert wait_until(lambda: box.input_value() == str(default_case_path()))
+    # back on the case in force, shown relative to the working folder (no machine path)
+    assert wait_until(lambda: Path(box.input_value()).resolve() == default_case_path().resolve())
+    assert not Path(box.input_value()).is_absolute()
     assert "Delta-v" in page.inner_text("body")
