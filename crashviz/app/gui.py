@@ -30,12 +30,14 @@ from crashviz.app.scene import (
     PRE_COLOURS,
     ExplorerScene,
     TopDownFrame,
+    apply_oblique,
     apply_topdown,
     explorer_legend_html,
     legend_html,
     topdown_frame,
     wxyz_yaw,
 )
+from crashviz.app.settle import MAP_SETTLE_S, Settle
 from crashviz.app.speedunit import SPEED_UNITS, speed_value
 from crashviz.app.state import AppState
 from crashviz.case import case_files, library_dir
@@ -415,6 +417,10 @@ def _nice_step(x: float) -> float:
     return max(k * p for k in (1.0, 2.0, 5.0) if k * p <= x + 1e-12)
 
 
+DIAGRAM_FONT_PX = 14
+"""Font size [px] of the momentum diagram's labels and scale (legible across a room)."""
+
+
 def momentum_svg(d: MomentumDiagram | None, width: int = 330, height: int = 250) -> str:
     """The diagram as inline SVG: x right, y up as in the top-down view, one scale for every
     arrow (a scale bar in N s), pre-crash momenta in the dark vehicle colours, post-crash ones in
@@ -467,7 +473,7 @@ def momentum_svg(d: MomentumDiagram | None, width: int = 330, height: int = 250)
         )
         lx, ly = 0.5 * (x1 + x2), 0.5 * (y1 + y2)
         parts.append(
-            f"<text x='{lx + 4:.1f}' y='{ly - 4:.1f}' font-size='12' fill='{c}' "
+            f"<text x='{lx + 4:.1f}' y='{ly - 4:.1f}' font-size='{DIAGRAM_FONT_PX}' fill='{c}' "
             f"stroke='#fafafa' stroke-width='3' paint-order='stroke'>{name}</text>"
         )
     ox, oy = xy(np.zeros(2))
@@ -477,7 +483,7 @@ def momentum_svg(d: MomentumDiagram | None, width: int = 330, height: int = 250)
     parts.append(
         f"<line x1='{pad}' y1='{height - 10}' x2='{pad + bar:.1f}' y2='{height - 10}' "
         "stroke='#000' stroke-width='2'/>"
-        f"<text x='{pad + bar + 6:.1f}' y='{height - 6}' font-size='11'>{step:g} N s</text>"
+        f"<text x='{pad + bar + 6:.1f}' y='{height - 6}' font-size='{DIAGRAM_FONT_PX}'>{step:g} N s</text>"
     )
     parts.append("</svg>")
     return "".join(parts)
@@ -528,6 +534,7 @@ class Session:
         self.state = AppState.from_path(config.initial_case)
         self.last_update_ms = 0.0
         self.last_map_ms = 0.0
+        self.map_settle = Settle(MAP_SETTLE_S, lambda: self._run(lambda: None))
         self._build_gui()
         self.replay = ReplayPanel(self)
         self._rebuild_scene()
@@ -609,7 +616,7 @@ class Session:
             self.explain_md = gui.add_markdown("")
         self.map_folder = gui.add_folder("POI sensitivity map")
         with self.map_folder:
-            self.map_show = gui.add_checkbox("Show map", initial_value=True)
+            self.map_show = gui.add_checkbox("Show map", initial_value=False)
             self.map_vehicle = gui.add_dropdown(
                 "Map vehicle", ("vehicle 1", "vehicle 2"), initial_value="vehicle 1"
             )
@@ -761,21 +768,25 @@ class Session:
 
         return cb
 
-    def _run(self, action: Callable[[], object], *, move_gizmo: bool = True) -> None:
+    def _run(
+        self, action: Callable[[], object], *, move_gizmo: bool = True, with_map: bool = True
+    ) -> None:
         """Apply one user action and redraw; nothing a user does may escape as an exception."""
         with self.lock:
             try:
                 action()
             except Exception as exc:  # noqa: BLE001 - keep the server alive, show the error
                 self.state.message = f"Internal error: {exc}"
-            self.refresh(move_gizmo=move_gizmo)
+            self.refresh(move_gizmo=move_gizmo, with_map=with_map)
 
     def _on_gizmo(self, handle) -> None:
         if self._syncing:
             return
         x, y = float(handle.position[0]), float(handle.position[1])
         angle = wxyz_yaw(handle.wxyz)
-        self._run(lambda: self.state.set_pose(x, y, angle), move_gizmo=False)
+        # the map follows once the gizmo is still (crashviz.app.settle), not on every update
+        self._run(lambda: self.state.set_pose(x, y, angle), move_gizmo=False, with_map=False)
+        self.map_settle.poke()
 
     def _on_camera(self, _camera) -> None:
         """The browser's first camera report brings the canvas size and field of view: frame
@@ -867,18 +878,15 @@ class Session:
         size, fov = self.camera_size()
         self.frame = explorer_frame(self.state, size, fov)
         if self.explorer is not None:
-            self.explorer.set_scale_bar(self.frame if self.view == "Top-down" else None)
+            self.explorer.set_view(self.frame if self.view == "Top-down" else None)
             self.explorer.set_visible(self.mode == "Explorer")
         if self.client is None:
             return
         cam = self.client.camera
         if self.view == "Top-down":
             apply_topdown(cam, self.frame)
-        else:
-            (cx, cy), d = self.frame.look_at, self.frame.height
-            cam.up_direction = (0.0, 0.0, 1.0)
-            cam.position = (cx - 0.15 * d, cy - 0.75 * d, 0.6 * d)
-            cam.look_at = (cx, cy, 0.0)
+        elif self.explorer is not None:
+            apply_oblique(cam, self.explorer.oblique(size, fov))
 
     # ------------------------------------------------------------------ drawing
     def _rebuild_scene(self) -> None:
@@ -962,6 +970,7 @@ class Session:
         )
 
     def close(self) -> None:
+        self.map_settle.close()
         for f in self.number_fields():
             f.cancel()
         self.replay.stop()

@@ -31,12 +31,17 @@ import shapely
 
 from crashviz import systems
 from crashviz.app.scene import (
+    LABEL_SCALE,
     VEHICLE_COLOURS,
+    Car,
+    GroundGrid,
     add_car,
     add_ground,
+    add_lines,
     add_occluders,
     add_road,
-    yaw_wxyz,
+    set_lighting,
+    topdown_near,
 )
 from crashviz.app.speedunit import speed_value
 from crashviz.app.state import SYSTEM_LABELS, SYSTEMS, AppState
@@ -53,8 +58,8 @@ RAY_COLOURS = {
 }
 """Rays by what they hit first; ``none`` is paler than the ground grid's cell lines (viser's
 default (200, 200, 200) on white) and blue, not grey."""
-RAY_THICKNESS = {"hit": 0.05, "none": 0.015}
-"""Line thickness [m]: rays that end on something, rays that hit nothing."""
+RAY_THICKNESS = {"hit": 2.5, "none": 1.0}
+"""Line width [screen px]: rays that end on something, rays that hit nothing."""
 PANEL_INSET = 0.3
 """Fraction of the canvas width, on the right, that the camera keeps free for viser's control
 panel floating over the scene."""
@@ -81,8 +86,27 @@ CURSOR_COLOUR = "#555555"
 PLOT_POINTS = 700
 """At most about this many frames go into the plot (decimated; phase changes and markers kept)."""
 GHOST_OPACITY = 0.3
-FRAME_INTERVAL = 0.05
-"""Wall-clock seconds between replay frames while playing (viser shows about 20 updates/s)."""
+FRAME_INTERVAL = 1.0 / 30.0
+"""Wall-clock seconds between replay frames while playing (30 a second: only the cars, the
+labels, the rays and the camera move, a few small messages)."""
+PANEL_INTERVAL = 0.25
+"""While playing, the panel (readouts, time slider, plot, table) follows the cursor at most this
+often [s]; the scene and the camera every frame. A panel update re-renders markdown and the plot
+in the browser, which at 20 per second held a software-rendered page to 4 frames/s."""
+REPLAY_MIN_CAR_PX = 120.0
+"""The replay opens at the earliest time at which its top-down framing draws each car at least
+this long [px] (both cars at 50 km/h are some 100 m apart at the start of a run: framed whole,
+each is a 20 px dash)."""
+CELL_MIN_PX = 30.0
+"""The replay ground's 1 m cells are drawn only while they are at least this far apart [px]
+(closer than the opening framing's; farther out only the 10 m sections: software WebGL pays for
+each long line, and the replay is for watching, not for reading positions off the grid)."""
+GROUND_MAX = 400.0
+"""Largest side [m] of the replay's ground grid."""
+RAY_Z = 0.6
+"""Height [m] of the sensor rays."""
+LABEL_Z = 2.0
+"""Height [m] of the replay's vehicle labels."""
 
 
 def ray_segments(run, k: int) -> tuple[np.ndarray, np.ndarray] | None:
@@ -101,7 +125,7 @@ def ray_segments(run, k: int) -> tuple[np.ndarray, np.ndarray] | None:
     pts = np.zeros((r, 2, 3), dtype=np.float32)
     pts[:, 0, :2] = origin
     pts[:, 1, :2] = ends
-    pts[:, :, 2] = 0.6
+    pts[:, :, 2] = RAY_Z
     colours = np.empty((r, 3), dtype=np.uint8)
     colours[hit == 0] = RAY_COLOURS["vehicle"]
     colours[hit >= 1] = RAY_COLOURS["occluder"]
@@ -113,29 +137,106 @@ def equipped_vehicle(system: str) -> int | None:
     return systems.equipped(system)
 
 
+def visible_box(f: Framing, aspect: float) -> tuple[float, float, float, float]:
+    """(x0, x1, y0, y1) [m]: the ground a straight-down framing shows in a viewport of
+    ``aspect`` (width / height)."""
+    hh = f.position[2] * math.tan(0.5 * f.fov)
+    hw = hh * aspect
+    x, y = f.look_at[0], f.look_at[1]
+    return (x - hw, x + hw, y - hh, y + hh)
+
+
+def replay_ground(
+    state: AppState, *, aspect: float, fov: float, step: float = 0.5
+) -> tuple[tuple[float, float], float]:
+    """Centre and side [m] of a square ground grid covering all the ground the replay's camera
+    shows while following any run (its framing every ``step`` seconds, ghost-free), at most
+    :data:`GROUND_MAX` on a side."""
+    assert state.scenario is not None and state.replay_runs
+    boxes = []
+    for system, run in state.replay_runs.items():
+        shadow = AppState(
+            scenario=state.scenario,
+            replay=type(state.replay)(system=system),
+            replay_runs=state.replay_runs,
+        )
+        t = run.trajectory.t
+        for tk in np.arange(float(t[0]), float(t[-1]) + step, step):
+            boxes.append(
+                visible_box(replay_framing(shadow, float(tk), aspect=aspect, fov=fov), aspect)
+            )
+    b = np.asarray(boxes, dtype=float)
+    lo = np.array([b[:, 0].min(), b[:, 2].min()])
+    hi = np.array([b[:, 1].max(), b[:, 3].max()])
+    size = float(min(max(hi - lo) + 20.0, GROUND_MAX))  # + the grid's 10 m corner snap
+    centre = 0.5 * (lo + hi)
+    return (float(centre[0]), float(centre[1])), size
+
+
+def opening_time(
+    state: AppState,
+    *,
+    aspect: float,
+    fov: float,
+    image_height: int,
+    min_px: float = REPLAY_MIN_CAR_PX,
+    step: float = 0.05,
+) -> float:
+    """The earliest cursor time [s] at which :func:`replay_framing` draws each car at least
+    ``min_px`` long on a canvas ``image_height`` [px] tall; the first impact of the primary run
+    (its end when it has none) if no earlier time does."""
+    sc = state.scenario
+    assert sc is not None and state.replay_runs
+    run = state.replay_runs[state.replay.system]
+    t = run.trajectory.t
+    last = float(run.time) if run.time is not None else float(t[-1])
+    focal = 0.5 * image_height / math.tan(0.5 * fov)
+    shortest = min(v.length for v in sc.vehicles)
+    for tk in np.arange(float(t[0]), last + 1e-9, step):
+        f = replay_framing(state, float(tk), aspect=aspect, fov=fov)
+        if shortest * focal / f.position[2] >= min_px:
+            return float(tk)
+    return last
+
+
 @dataclass
 class ReplayScene:
-    """Scene handles of a replay: the primary run's cars, the ghost run's cars and the rays."""
+    """Scene handles of a replay: its ground, the primary run's cars, the ghost run's cars and
+    the rays; :meth:`update` sends only what the frame changes."""
 
     scene: viser.SceneApi
-    cars: list[viser.FrameHandle]
-    ghost_cars: list[viser.FrameHandle]
+    cars: list[Car]
+    ghost_cars: list[Car]
     rays: viser.LineSegmentsHandle | None
-    paths: list[viser.SceneNodeHandle]
+    paths: list
     labels: list[viser.LabelHandle]
     misses: viser.LineSegmentsHandle | None = None
     prefix: str = "/replay"
+    ground: GroundGrid | None = None
+    _frame_key: tuple | None = None
 
     @classmethod
     def build(
-        cls, scene: viser.SceneApi, state: AppState, *, prefix: str = "/replay", world: bool = False
+        cls,
+        scene: viser.SceneApi,
+        state: AppState,
+        *,
+        prefix: str = "/replay",
+        world: bool = False,
+        aspect: float = 16.0 / 9.0,
+        fov: float = math.radians(50.0),
     ) -> ReplayScene:
+        """The replay's nodes; ``world``: also the road and the occluders (the app shares the
+        explorer's). The ground grid covers what the following camera shows
+        (:func:`replay_ground` for a viewport of ``aspect`` and vertical ``fov`` [rad])."""
         sc = state.scenario
         assert sc is not None
         extra: list = []
         if world:
             extra += add_road(scene, sc.road, prefix=f"{prefix}/road")
             extra += add_occluders(scene, sc.occluders, prefix=f"{prefix}/occluders")
+        centre, size = replay_ground(state, aspect=aspect, fov=fov)
+        ground = add_ground(scene, centre, size, name=f"{prefix}/ground")
         cars = [
             add_car(scene, f"{prefix}/car{i + 1}", v, VEHICLE_COLOURS[i])
             for i, v in enumerate(sc.vehicles)
@@ -148,34 +249,37 @@ class ReplayScene:
             scene.add_label(
                 f"{prefix}/label{i + 1}",
                 f"{i + 1}: {v.name}",
-                position=(0.0, 0.0, 2.0),
+                position=(0.0, 0.0, LABEL_Z),
                 anchor="bottom-center",
+                font_screen_scale=LABEL_SCALE,
             )
             for i, v in enumerate(sc.vehicles)
         ]
-        out = cls(scene, cars, ghost, None, extra, labels, None, prefix)
+        out = cls(scene, cars, ghost, None, extra, labels, None, prefix, ground)
         out.update(state)
         return out
 
     def update(self, state: AppState) -> None:
+        """Draw the frame at the cursor (nothing is sent when the frame shown is the same)."""
         if not state.replay_runs:
             return
         view = state.replay
         run = state.replay_runs[view.system]
         k = state.replay_frame(view.system)
+        kg = state.replay_frame(view.ghost) if view.ghost is not None else None
+        key = (view.system, view.ghost, k, kg)
+        if key == self._frame_key:
+            return
+        self._frame_key = key
         pose = run.trajectory.pose[k]
         for i, car in enumerate(self.cars):
-            car.position = (float(pose[i, 0]), float(pose[i, 1]), 0.0)
-            car.wxyz = yaw_wxyz(float(pose[i, 2]))
-            self.labels[i].position = (float(pose[i, 0]), float(pose[i, 1]), 2.0)
-        if view.ghost is not None:
-            g = state.replay_runs[view.ghost]
-            kg = state.replay_frame(view.ghost)
-            gpose = g.trajectory.pose[kg]
+            car.set_pose(float(pose[i, 0]), float(pose[i, 1]), float(pose[i, 2]))
+            self.labels[i].position = (float(pose[i, 0]), float(pose[i, 1]), LABEL_Z)
+        if view.ghost is not None and kg is not None:
+            gpose = state.replay_runs[view.ghost].trajectory.pose[kg]
             for i, car in enumerate(self.ghost_cars):
                 car.visible = True
-                car.position = (float(gpose[i, 0]), float(gpose[i, 1]), 0.0)
-                car.wxyz = yaw_wxyz(float(gpose[i, 2]))
+                car.set_pose(float(gpose[i, 0]), float(gpose[i, 1]), float(gpose[i, 2]))
         else:
             for car in self.ghost_cars:
                 car.visible = False
@@ -187,29 +291,35 @@ class ReplayScene:
             return
         pts, colours = seg
         miss = np.all(colours[:, 0] == RAY_COLOURS["none"], axis=1)
-        self.rays = self._set_rays(self.rays, "rays", pts[~miss], colours[~miss], "hit")
-        self.misses = self._set_rays(self.misses, "misses", pts[miss], colours[miss], "none")
+        self.rays = self._set_rays(self.rays, "rays", pts, colours, ~miss, "hit")
+        self.misses = self._set_rays(self.misses, "misses", pts, colours, miss, "none")
 
-    def _set_rays(self, handle, name: str, pts: np.ndarray, colours: np.ndarray, kind: str):
-        """One line-segments node (rays that hit something, or rays that hit nothing)."""
-        if len(pts) == 0:
+    def _set_rays(self, handle, name: str, pts, colours, keep: np.ndarray, kind: str):
+        """One line-segments node of all R rays' slots (rays that hit something, or rays that
+        hit nothing): the slots of the other kind repeat one of this kind's rays, so the node
+        keeps its size from frame to frame and is updated in place, never rebuilt."""
+        if not np.any(keep):
             if handle is not None:
                 handle.visible = False
             return handle
-        if handle is None or len(handle.points) != len(pts):
+        first = int(np.argmax(keep))
+        idx = np.where(keep, np.arange(len(keep)), first)
+        p, c = pts[idx], colours[idx]
+        if handle is None or len(handle.points) != len(p):
             if handle is not None:
                 handle.remove()
-            return self.scene.add_line_segments(
-                f"{self.prefix}/{name}", pts, colours, thickness=RAY_THICKNESS[kind]
-            )
-        handle.points = pts
-        handle.colors = colours
+            return add_lines(self.scene, f"{self.prefix}/{name}", p, c, RAY_THICKNESS[kind], z=0.0)
+        handle.points = p
+        handle.colors = c
         handle.visible = True
         return handle
 
     def set_visible(self, visible: bool, state: AppState) -> None:
+        self._frame_key = None  # the next update redraws (and shows the rays again)
         for h in (*self.cars, *self.labels, *self.paths):
             h.visible = visible
+        if self.ground is not None:
+            self.ground.visible = visible
         for h in self.ghost_cars:
             h.visible = visible and state.replay.ghost is not None
         for rh in (self.rays, self.misses):
@@ -219,6 +329,8 @@ class ReplayScene:
     def remove(self) -> None:
         for h in (*self.cars, *self.ghost_cars, *self.paths, *self.labels):
             h.remove()
+        if self.ground is not None:
+            self.ground.remove()
         for rh in (self.rays, self.misses):
             if rh is not None:
                 rh.remove()
@@ -433,6 +545,7 @@ def apply_framing(client, framing: Framing) -> bool:
     """Point a viser client's camera as ``framing`` says; False (nothing sent) while the
     client has not reported its camera yet."""
     try:
+        client.camera.near = topdown_near(framing.position[2])
         client.camera.position = framing.position
         client.camera.look_at = framing.look_at
     except AssertionError:  # viser: the client's camera state is not known yet
@@ -567,24 +680,48 @@ class ReplayPanel:
         self._thread.start()
 
     def _play_loop(self, stop: threading.Event) -> None:
+        """Advance the cursor on a :data:`FRAME_INTERVAL` clock (by the wall time that really
+        passed, so a slow frame skips ahead instead of slowing the replay down): every tick
+        moves the scene and the camera, the panel follows every :data:`PANEL_INTERVAL`."""
         last = time.perf_counter()
-        while not stop.wait(FRAME_INTERVAL):
+        panel_at = last
+        tick = last
+        while True:
+            tick += FRAME_INTERVAL
+            if stop.wait(max(0.0, tick - time.perf_counter())):
+                break
             now = time.perf_counter()
+            tick = max(tick, now - FRAME_INTERVAL)  # after a long frame, do not race to catch up
             dt, last = now - last, now
-            done = False
-
-            def step(dt: float = dt) -> None:
-                nonlocal done
-                done = self.state.advance(dt)
-
-            if stop.is_set():
-                return
-            self.session._run(step)
-            if done or not self.state.replay.playing:
+            with_panel = now - panel_at >= PANEL_INTERVAL
+            if with_panel:
+                panel_at = now
+            if not self._frame(dt, with_panel) or not self.state.replay.playing:
                 break
         if stop is self._stop:  # not superseded by a newer playback
             self.state.replay.playing = False
             self.play.label = "Play"
+            self.session._run(lambda: None)  # the panel at the time it stopped
+
+    def _frame(self, dt: float, with_panel: bool) -> bool:
+        """One playback tick: advance by ``dt`` [s] of wall time and draw; the whole panel too
+        when ``with_panel`` or at the end. Returns whether to go on; never raises (an error
+        becomes the state's message and stops the playback)."""
+        s = self.session
+        with s.lock:
+            try:
+                done = self.state.advance(dt)
+                if with_panel or done:
+                    s.refresh()
+                elif self.scene_handles is not None and s.mode == "Replay":
+                    self.scene_handles.update(self.state)
+                    if self.follow.value:
+                        self.frame_camera()
+                return not done
+            except Exception as exc:  # noqa: BLE001 - keep the server alive, show the error
+                self.state.message = f"Internal error: {exc}"
+                s.refresh()
+                return False
 
     def _export(self, client) -> None:
         s = self.state
@@ -635,19 +772,37 @@ class ReplayPanel:
             self.time.min = round(s.state.replay_start(), 2)
             self.time.max = round(s.state.replay_end(), 2)
             if self.scene_handles is None:
-                self.scene_handles = ReplayScene.build(s.scene, s.state)
+                aspect, fov, height = self.viewport()
+                # a new case's replay opens with both cars framed large enough to see
+                s.state.set_time(opening_time(s.state, aspect=aspect, fov=fov, image_height=height))
+                self.scene_handles = ReplayScene.build(s.scene, s.state, aspect=aspect, fov=fov)
                 self._update_plot()
         if self.scene_handles is not None:
             self.scene_handles.set_visible(active, s.state)
+        if s.explorer is not None:  # the replay draws its own, larger ground
+            s.explorer.site.ground.visible = not (active and self.scene_handles is not None)
+        if active:  # a top-down view: flat light (the explorer sets its own when it is back)
+            set_lighting(s.scene, True)
         self._framed = None
         if active:
             self.frame_camera()
         if not active and s.state.replay.playing:
             self.toggle_play()
 
+    def viewport(self) -> tuple[float, float, int]:
+        """Aspect (width / height), vertical field of view [rad] and height [px] of the tab's
+        canvas (16:9, 50 deg and 1080 px before the browser has reported its camera)."""
+        client = self.session.client
+        try:
+            cam = client.camera
+            return float(cam.aspect), float(cam.fov), int(cam.image_height)
+        except (AssertionError, AttributeError, TypeError, ValueError):
+            return 16.0 / 9.0, math.radians(50.0), 1080
+
     def frame_camera(self) -> Framing | None:
         """Point the tab's camera at the replay (:func:`replay_framing` at the cursor, for the
-        tab's own viewport); returns the framing applied, or None."""
+        tab's own viewport; the ground's 1 m cells only while :data:`CELL_MIN_PX` apart);
+        returns the framing applied, or None."""
         s = self.session
         client = s.client
         if client is None or not s.state.replay_runs:
@@ -657,6 +812,11 @@ class ReplayPanel:
         except AssertionError:  # the client has not reported its camera yet
             return None
         framing = replay_framing(s.state, s.state.replay.time, aspect=aspect, fov=fov)
+        handles = self.scene_handles
+        if handles is not None and handles.ground is not None:
+            _, _, height = self.viewport()
+            ppm = 0.5 * height / (math.tan(0.5 * fov) * framing.position[2])
+            handles.ground.cells.visible = ppm >= CELL_MIN_PX
         old = self._framed
         if old is not None and np.allclose(old.position, framing.position, atol=0.05):
             return old
@@ -817,7 +977,6 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
         run = state.replay_runs[view.system]
         t = run.trajectory.t
         centre = tuple(np.mean(run.trajectory.pose[:, :, :2].reshape(-1, 2), axis=0))
-        add_ground(server.scene, (float(centre[0]), float(centre[1])), size=120.0)
         # A fixed top-down view (an export cannot follow): the vehicles and the occluder
         # between them over the last seconds before the impact (or the closest approach).
         t_ref = run.time if run.time is not None else float(t[-1])
@@ -825,6 +984,8 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
         framing = replay_framing(
             state, times.tolist(), aspect=16.0 / 9.0, fov=server.initial_camera.fov
         )
+        server.initial_camera.near = topdown_near(framing.position[2])
+        set_lighting(server.scene, True)
         server.initial_camera.position = framing.position
         server.initial_camera.look_at = framing.look_at
         # A copy of the state so the export's cursor does not move the user's replay.
@@ -833,12 +994,15 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
             replay=type(view)(system=view.system, ghost=view.ghost, time=float(t[0])),
             replay_runs=state.replay_runs,
         )
-        rs = ReplayScene.build(server.scene, shadow, world=True)
+        rs = ReplayScene.build(
+            server.scene, shadow, world=True, aspect=16.0 / 9.0, fov=server.initial_camera.fov
+        )
         server.scene.add_label(
             "/replay/title",
             f"{state.scenario.title}: {SYSTEM_LABELS[view.system]}"
             + (f" (ghost: {SYSTEM_LABELS[view.ghost]})" if view.ghost else ""),
             position=(float(centre[0]), float(centre[1]), 6.0),
+            font_screen_scale=LABEL_SCALE,
         )
         serializer = server.get_scene_serializer()
         step = 1.0 / fps

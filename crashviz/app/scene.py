@@ -1,8 +1,23 @@
 """Scene drawing for the app: small functions that take a viser ``SceneApi`` and return handles.
 
 Nothing here computes physics: the explorer scene draws what an :class:`~crashviz.app.state.AppState`
-holds. Handles are created once per case and then updated in place (``handle.points = ...``),
-which keeps a redraw to a handful of small messages while the POI is dragged.
+holds. Handles are created once per case and then updated in place (``handle.points = ...``;
+viser sends a property only when its value changed), which keeps a redraw to a handful of small
+messages while the POI is dragged.
+
+Two views, two sets of heights (:class:`Layers`). *Top-down* is a plan: every element lies in the
+ground plane, stacked by fractions of a millimetre (:data:`PLAN`: cars and buildings flattened to
+slabs, the overlays on top in a fixed order, everything within :data:`PLAN_TOP` of the ground), so
+a ground point and the overlay drawn at it land on the same pixel and the scale bar is exact. viser
+1.1.1 has no orthographic camera and no render order for scene nodes, so the order is by these
+small heights, with the camera's near plane set from its height (:data:`NEAR_FRACTION`) so the
+depth buffer resolves them. *3D* (:data:`SOLID`) keeps the cars' and buildings' heights and lifts
+the arrows, outlines and gizmo over the roofs. Each node's geometry lies at z = 0 in its own frame
+and its height is its node position, so switching view moves nodes and sends no geometry.
+
+Lines are drawn in screen pixels (:data:`LINE_PX`): viser draws world-unit lines twice (a core and
+an alpha-blended antialiasing fringe) with a per-pixel ray-to-segment distance, which made them the
+largest cost of a frame in software WebGL (headless browsers, projector laptops).
 
 Scales (documented in docs/app.md): velocity arrows are drawn as the distance covered in
 :data:`ARROW_TIME` seconds; the impulse arrow as the delta-v it gives vehicle 1 over the same time,
@@ -13,13 +28,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
+import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import shapely
 
-from crashviz.app.carmesh import PART_NAMES, car_vertices, load_car_parts
+from crashviz.app.carmesh import CAR_HEIGHT, PART_NAMES, car_vertices, load_car_parts
 from crashviz.app.state import AppState, SensitivityMap
 from crashviz.htmltext import esc
 
@@ -42,12 +59,6 @@ not)."""
 
 ARROW_RIM = (0, 0, 0)
 """Colour of the rim drawn under the post-crash arrows."""
-
-ARROW_Z = 1.6
-"""Height [m] of arrows, contact plane and gizmo: just above the roofs, so a top view shows them."""
-
-PATH_Z = 0.06
-"""Height [m] of the post-crash paths, rest outlines and impact markers: just above the road."""
 
 RECORDED_COLOUR = (60, 60, 60)
 """Dashed dark grey: the rest outlines recorded at the scene (the simulated ones are solid, in
@@ -83,16 +94,233 @@ vehicles are drawn as cars (:func:`add_parked_car`) in this neutral grey."""
 OCCLUDER_HEIGHTS = {"vegetation": 1.6, "wall": 2.0}
 """Heights [m] of the extruded occluders (4 m otherwise); parked cars use the car mesh."""
 
+PARKED_HEIGHT = 1.45
+"""Height [m] of a parked car (where its name label goes in the 3D view)."""
+
+ROAD_COLOUR = (185, 185, 185)
+ROAD_LINE_COLOUR = (250, 250, 250)
+
 SCALE_BAR_COLOUR = (0, 0, 0)
 
 GIZMO_SCALE = 2.5
 """Size of the POI gizmo (viser's transform-controls scale)."""
 
-MAP_Z = 1.5
-"""Height [m] of the sensitivity map: above the cars (their roofs are at
-:data:`crashviz.app.carmesh.CAR_HEIGHT`), below the arrows; the car outlines are drawn over it."""
+DRAG_SCENE_INTERVAL = 1.0
+"""While the POI gizmo is dragged, the scene (arrows, contact plane, paths, rest outlines)
+follows it at most this often [s], and once more when it has been still for
+:data:`crashviz.app.settle.MAP_SETTLE_S`; the readouts follow every update. In headless
+Chromium with software WebGL each scene update during a drag delays the page's handling of the
+next mouse move by about a frame or two: at 4 scene updates a second a drag gave 5 readouts a
+second, at 1 about 9, with none 10 (see :meth:`ExplorerScene.update`)."""
 
-CONTOUR_COLOUR = (40, 40, 40)
+CONTOUR_COLOUR = (110, 130, 0)
+"""Olive: the sensitivity map's iso-lines. No other element is olive (the contact plane and the
+rims are black, the recorded rest dark grey), so an iso-line cannot be taken for the contact
+plane; it reads on the map's blue, white and red."""
+
+LINE_PX = {
+    "grid_cell": 1.0,
+    "grid_section": 2.0,
+    "road_line": 3.0,
+    "outline": 3.0,
+    "path": 2.5,
+    "rest": 3.0,
+    "recorded": 3.0,
+    "secondary": 3.0,
+    "overlap": 2.0,
+    "plane": 3.0,
+    "contour": 1.5,
+    "scale_bar": 4.0,
+}
+"""Line widths [screen px] of the explorer's lines (viser ``thickness_units="screen"``)."""
+
+LABEL_SCALE = 16.0 / 12.0
+"""viser's screen-space labels are 12 px high at ``font_screen_scale`` 1; the scene's labels are
+16 px (legible across a room at 1920 x 1080)."""
+
+NEAR_FRACTION = 0.1
+"""The top-down camera's near plane as a fraction of its height. A 24-bit depth buffer resolves
+d^2 / (near 2^24) at distance d: with this the plan's layers (:data:`PLAN_STEP` apart) stay
+resolved at any framed height up to 150 m and zoomed out 3 times from a 40 m one, and the user
+can zoom in 10 times before the ground is clipped; viser's default 0.01 m resolves only about
+5 mm at 30 m."""
+
+NEAR_MIN = 1.05
+"""The smallest near plane [m] of the top-down views: viser draws a full-screen background quad
+1 m in front of the camera (for background images, which the app does not use); behind the near
+plane it is clipped, which saves software WebGL about 50 ms a frame at 1920 x 1080."""
+
+NEAR_3D = 0.1
+"""Near plane [m] of the 3D view (its ground layers are centimetres apart)."""
+
+
+def topdown_near(height: float) -> float:
+    """Near plane [m] of a straight-down camera ``height`` [m] above the ground."""
+    return max(NEAR_FRACTION * float(height), NEAR_MIN)
+
+
+FLAT_AMBIENT = math.pi
+"""Intensity of the plan's only light: three.js lights a surface with ambient intensity I at
+I / pi of its colour, so pi shows every surface in exactly its colour (the legend's)."""
+
+_LIGHTING: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def set_lighting(scene: viser.SceneApi, flat: bool) -> None:
+    """Light the scene for a plan (``flat``: one ambient light, no environment map, every
+    surface its own colour) or for 3D (viser's two directional lights, without shadows, and its
+    environment map). Sent only when it changes (a change recompiles the materials).
+
+    A plan's surfaces all face up, so shading would only tint them; and in software WebGL the
+    environment map's lookups and the shadow maps cost 100-150 ms a frame on a large surface
+    (a building filling the replay's view), flat ambient light almost nothing.
+    """
+    state = _LIGHTING.get(scene)
+    if state is not None and state[0] == flat:
+        return
+    if state is not None and state[1] is not None:
+        state[1].remove()
+    ambient = None
+    if flat:
+        scene.configure_default_lights(enabled=False, cast_shadow=False)
+        scene.configure_environment_map(hdri=None)
+        ambient = scene.add_light_ambient("/lighting/flat", intensity=FLAT_AMBIENT)
+    else:
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
+        scene.configure_environment_map(hdri="city")
+    _LIGHTING[scene] = (flat, ambient)
+
+
+def simplify_polyline(points, tolerance: float = 0.005) -> np.ndarray:
+    """A polyline (N, 2) [m] with the points that deviate less than ``tolerance`` [m] from it
+    dropped (Douglas-Peucker): a run-out path of 400 samples becomes a few dozen segments, and
+    software WebGL pays per segment drawn."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(pts) < 3:
+        return pts
+    line = shapely.LineString(pts).simplify(tolerance, preserve_topology=False)
+    out = np.asarray(line.coords, dtype=float)
+    return out if len(out) >= 2 else pts[[0, -1]]
+
+
+def simplify_segments(segments, tolerance: float = 0.01) -> np.ndarray:
+    """Segments (N, 2, 2) [m] joined into polylines where they meet and each simplified
+    (:func:`simplify_polyline`); marching squares cuts an iso-line into one segment per cell."""
+    seg = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
+    if len(seg) == 0:
+        return seg
+    merged = shapely.line_merge(shapely.MultiLineString([s for s in seg]))
+    parts = getattr(merged, "geoms", [merged])
+    out = []
+    for g in parts:
+        p = simplify_polyline(np.asarray(g.coords, dtype=float), tolerance)
+        out.append(np.stack([p[:-1], p[1:]], axis=1))
+    return np.concatenate(out) if out else seg
+
+
+PLAN_STEP = 0.0005
+"""Height step [m] between two layers of the plan view."""
+
+PLAN_SLAB = 0.001
+"""Thickness [m] of the flattened cars in the plan view (buildings: half of it)."""
+
+
+@dataclass(frozen=True)
+class Layers:
+    """Height [m] of each element of the explorer's scene (the base of its node), bottom to top,
+    and the vertical scale of the cars and buildings (1: their true height)."""
+
+    name: str
+    grid: float
+    road: float
+    road_lines: float
+    occluder: float
+    map: float
+    contours: float
+    path: float
+    rest: float
+    recorded: float
+    secondary: float
+    car: float
+    outline: float
+    overlap: float
+    plane: float
+    arrow_pre: float
+    arrow_rim: float
+    arrow_post: float
+    impulse: float
+    scale_bar: float
+    gizmo: float
+    label: float
+    flat: bool
+
+    def car_scale(self) -> float:
+        """Vertical scale of a car mesh (its unit mesh is :data:`CAR_HEIGHT` high)."""
+        return PLAN_SLAB / CAR_HEIGHT if self.flat else 1.0
+
+    def occluder_scale(self, height: float) -> float:
+        """Vertical scale of an occluder prism ``height`` [m] high."""
+        return 0.5 * PLAN_SLAB / max(height, 1e-6) if self.flat else 1.0
+
+    def occluder_label(self, height: float) -> float:
+        """Height [m] of an occluder's name label."""
+        return self.label if self.flat else height + 0.3
+
+    def top(self) -> float:
+        """The highest point [m] of any element drawn with these layers (cars: their roof)."""
+        tops = [getattr(self, f.name) for f in dataclasses.fields(self) if f.type == "float"]
+        return max(max(tops), self.car + CAR_HEIGHT * self.car_scale())
+
+
+def _plan_layers() -> Layers:
+    order = (
+        "grid road road_lines occluder map contours path rest recorded secondary car "
+        "outline overlap plane arrow_pre arrow_rim arrow_post impulse scale_bar gizmo label"
+    ).split()
+    z = {name: k * PLAN_STEP for k, name in enumerate(order)}
+    # the flattened car is PLAN_SLAB thick: the layers above it start over its roof
+    lift = PLAN_SLAB
+    for name in order[order.index("outline") :]:
+        z[name] += lift
+    return Layers(name="plan", flat=True, **z)
+
+
+PLAN = _plan_layers()
+"""The Top-down view's layers: grid, road, buildings (flattened), sensitivity map, iso-lines,
+paths, rest outlines, recorded rest, secondary impacts, cars (flattened slabs), car outlines,
+overlap, contact plane, arrows, scale bar, gizmo, labels: :data:`PLAN_STEP` apart, all within
+:data:`PLAN_TOP` of the ground."""
+
+PLAN_TOP = PLAN.top()
+"""The highest element of the plan view [m] (about 11 mm)."""
+
+SOLID = Layers(
+    name="3d",
+    grid=-0.005,
+    road=0.002,
+    road_lines=0.01,
+    occluder=0.0,
+    map=0.02,
+    contours=0.025,
+    path=0.06,
+    rest=0.07,
+    recorded=0.08,
+    secondary=0.09,
+    car=0.0,
+    outline=1.53,
+    overlap=1.55,
+    plane=1.6,
+    arrow_pre=1.6,
+    arrow_rim=1.62,
+    arrow_post=1.7,
+    impulse=1.8,
+    scale_bar=0.08,
+    gizmo=1.6,
+    label=2.0,
+    flat=False,
+)
+"""The 3D view's layers: cars and buildings at their heights, the sensitivity map on the ground
+under the cars, outlines, contact plane, arrows and gizmo just over the roofs (1.45 m)."""
 
 _CAR_PARTS = None
 
@@ -119,29 +347,98 @@ def wxyz_yaw(wxyz) -> float:
     return math.atan2(r10, r00)
 
 
+class Car:
+    """One drawn car: a frame at its CoG (``frame``) holding one mesh per part (``parts``).
+
+    ``position``, ``wxyz``, ``visible``, ``name`` and ``remove`` are the frame's, so a car is
+    moved like a frame; :meth:`set_layers` puts it on its layer and flattens it for the plan.
+    """
+
+    def __init__(self, frame: viser.FrameHandle, parts: list[viser.MeshHandle]) -> None:
+        self.frame = frame
+        self.parts = parts
+
+    @property
+    def name(self) -> str:
+        return self.frame.name
+
+    @property
+    def position(self):
+        return self.frame.position
+
+    @position.setter
+    def position(self, p) -> None:
+        self.frame.position = p
+
+    @property
+    def wxyz(self):
+        return self.frame.wxyz
+
+    @wxyz.setter
+    def wxyz(self, q) -> None:
+        self.frame.wxyz = q
+
+    @property
+    def visible(self) -> bool:
+        return bool(self.frame.visible)
+
+    @visible.setter
+    def visible(self, v: bool) -> None:
+        self.frame.visible = bool(v)
+
+    def set_pose(self, x: float, y: float, heading: float, z: float | None = None) -> None:
+        """Move the car's CoG to (x, y) [m] and turn it to ``heading`` [rad] (its base height
+        stays unless ``z`` is given)."""
+        zz = float(self.frame.position[2]) if z is None else float(z)
+        self.frame.position = (float(x), float(y), zz)
+        self.frame.wxyz = yaw_wxyz(float(heading))
+
+    def set_layers(self, base: float, scale: float) -> None:
+        """Stand the car at height ``base`` [m] with its meshes scaled by ``scale`` vertically."""
+        x, y = (float(c) for c in self.frame.position[:2])
+        self.frame.position = (x, y, float(base))
+        for part in self.parts:
+            part.scale = (1.0, 1.0, float(scale))
+
+    def remove(self) -> None:
+        self.frame.remove()
+
+
 def add_car(
-    scene: viser.SceneApi, name: str, vehicle, colour, *, opacity: float | None = None
-) -> viser.FrameHandle:
-    """One vehicle as a frame at its CoG holding the car parts; returns the frame handle."""
+    scene: viser.SceneApi,
+    name: str,
+    vehicle,
+    colour,
+    *,
+    opacity: float | None = None,
+    base: float = 0.0,
+    scale: float = 1.0,
+) -> Car:
+    """One vehicle as a frame at its CoG holding the car parts (at height ``base`` [m], scaled
+    vertically by ``scale``: 1 is the car's height, :meth:`Layers.car_scale` flattens it)."""
     frame = scene.add_frame(
         name,
         show_axes=False,
-        position=(*vehicle.position, 0.0),
+        position=(*vehicle.position, float(base)),
         wxyz=yaw_wxyz(vehicle.heading),
     )
+    parts = []
     for part in PART_NAMES:
         mesh = car_parts()[part]
-        scene.add_mesh_simple(
-            f"{name}/{part}",
-            vertices=car_vertices(mesh, vehicle.length, vehicle.width, vehicle.cog_to_front),
-            faces=np.asarray(mesh.faces, dtype=np.uint32),
-            color=colour if part == "body" else PART_COLOURS[part],
-            opacity=opacity,
-            flat_shading=True,
-            cast_shadow=False,
-            receive_shadow=False,
+        parts.append(
+            scene.add_mesh_simple(
+                f"{name}/{part}",
+                vertices=car_vertices(mesh, vehicle.length, vehicle.width, vehicle.cog_to_front),
+                faces=np.asarray(mesh.faces, dtype=np.uint32),
+                color=colour if part == "body" else PART_COLOURS[part],
+                opacity=opacity,
+                flat_shading=True,
+                scale=(1.0, 1.0, float(scale)),
+                cast_shadow=False,
+                receive_shadow=False,
+            )
         )
-    return frame
+    return Car(frame, parts)
 
 
 PANEL_PX = 400
@@ -221,12 +518,121 @@ def topdown_frame(
 
 
 def apply_topdown(camera, frame: TopDownFrame) -> None:
-    """Point a viser camera (``client.camera``) straight down as ``frame`` says: position first,
-    then look_at (in the other order the client keeps the orientation aimed from the old
-    position)."""
+    """Point a viser camera (``client.camera``) straight down as ``frame`` says: near plane
+    from the height (:func:`topdown_near`), position first, then look_at (in the other order
+    the client keeps the orientation aimed from the old position)."""
     camera.up_direction = (0.0, 0.0, 1.0)
+    camera.near = topdown_near(frame.height)
     camera.position = frame.position
     camera.look_at = (*frame.look_at, 0.0)
+
+
+OBLIQUE_DIRECTION = (-0.15, -0.75, 0.6)
+"""Direction (x, y, z) from the 3D view's look-at point to its camera: from -y, a little from -x,
+about 38 deg above the ground."""
+
+
+@dataclass(frozen=True)
+class ObliqueFrame:
+    """The 3D view's camera: ``position`` and ``look_at`` [m] (z up)."""
+
+    position: tuple[float, float, float]
+    look_at: tuple[float, float, float]
+
+
+def camera_axes(direction) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(right, up, forward) unit vectors of a camera looking along ``-direction`` with +z up
+    (viser's camera frame: x right, y down, z forward; here y is up on screen)."""
+    u = np.asarray(direction, dtype=float)
+    u = u / np.linalg.norm(u)
+    fwd = -u
+    right = np.cross(fwd, np.array([0.0, 0.0, 1.0]))
+    right = right / np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    return right, up, fwd
+
+
+def project_pinhole(points, position, direction, image_size, fov) -> np.ndarray:
+    """Pixels (N, 2) and depths (N,) [px, px, m] of ``points`` (N, 3) seen from ``position``
+    looking along ``-direction`` (+z up) by a pinhole of vertical ``fov`` [rad]."""
+    right, up, fwd = camera_axes(direction)
+    w, h = image_size
+    focal = 0.5 * h / math.tan(0.5 * fov)
+    v = np.asarray(points, dtype=float).reshape(-1, 3) - np.asarray(position, dtype=float)
+    depth = v @ fwd
+    with np.errstate(divide="ignore", invalid="ignore"):
+        px = 0.5 * w + focal * (v @ right) / depth
+        py = 0.5 * h - focal * (v @ up) / depth
+    return np.column_stack([px, py, depth])
+
+
+def oblique_frame(
+    points,
+    *,
+    image_size: tuple[int, int] = (1920, 1080),
+    fov: float = math.radians(50.0),
+    panel_px: int = PANEL_PX,
+    margin_px: float = 40.0,
+    direction=OBLIQUE_DIRECTION,
+) -> ObliqueFrame:
+    """The 3D view's camera: looking along ``-direction`` at the ground centre of ``points``
+    (N, 3) [m] (moved sideways only, to clear the panel), as close as it can be with every
+    point at least ``margin_px`` inside the part of the canvas the panel leaves free; the
+    look-at point (the orbit's pivot) is where the view axis meets the ground.
+
+    With the orientation fixed, "point q is inside" is linear in the camera position: in the
+    camera's axes (right, up, forward) = (a, b, c), q = (qr, qu, qf) shows at pixel offset
+    F (qr - a) / (qf - c) from the centre, so for each forward coordinate c the admissible a
+    is an interval, and the pinned b must lie in another; both widen as the camera backs off.
+    The camera is the largest c that satisfies both (bisection), a the interval's midpoint.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(pts) == 0:
+        pts = np.zeros((1, 3))
+    w, h = (max(int(image_size[0]), 1), max(int(image_size[1]), 1))
+    free = w - panel_px if w > 2 * panel_px else w
+    focal = 0.5 * h / math.tan(0.5 * fov)
+    xl, xh = margin_px - 0.5 * w, free - margin_px - 0.5 * w  # px right of the centre
+    yl, yh = margin_px - 0.5 * h, 0.5 * h - margin_px  # px above the centre
+    right, up, fwd = camera_axes(direction)
+    qr, qu, qf = pts @ right, pts @ up, pts @ fwd
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    middle = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.0])
+    b = float(middle @ up)  # the view axis passes over the points' ground centre
+
+    def a_interval(c: float) -> tuple[float, float] | None:
+        z = qf - c
+        if b < np.max(qu - yh * z / focal) or b > np.min(qu - yl * z / focal):
+            return None
+        a_lo, a_hi = float(np.max(qr - xh * z / focal)), float(np.min(qr - xl * z / focal))
+        return (a_lo, a_hi) if a_lo <= a_hi else None
+
+    c_hi = float(qf.min()) - 1.0  # at least 1 m in front of the nearest point
+    c_lo = c_hi - 1.0
+    while a_interval(c_lo) is None and c_hi - c_lo < 1e6:
+        c_lo = c_hi - 2.0 * (c_hi - c_lo)
+    if a_interval(c_hi) is not None:
+        c_lo = c_hi
+    for _ in range(60):
+        mid = 0.5 * (c_lo + c_hi)
+        c_lo, c_hi = (mid, c_hi) if a_interval(mid) is not None else (c_lo, mid)
+    a_lo, a_hi = a_interval(c_lo) or (float(middle @ right),) * 2
+    pos = 0.5 * (a_lo + a_hi) * right + b * up + c_lo * fwd
+    t = -pos[2] / fwd[2] if fwd[2] < -1e-9 and pos[2] > 0 else 1.0
+    look = pos + t * fwd
+    return ObliqueFrame(
+        (float(pos[0]), float(pos[1]), float(pos[2])),
+        (float(look[0]), float(look[1]), float(look[2])),
+    )
+
+
+def apply_oblique(camera, frame: ObliqueFrame) -> None:
+    """Point a viser camera as the 3D view's ``frame`` says (near plane :data:`NEAR_3D`)."""
+    camera.up_direction = (0.0, 0.0, 1.0)
+    camera.near = NEAR_3D
+    camera.position = frame.position
+    camera.look_at = frame.look_at
 
 
 def scale_bar_length(visible_width: float) -> float:
@@ -236,9 +642,9 @@ def scale_bar_length(visible_width: float) -> float:
     return max(m * p for m in (1.0, 2.0, 5.0) if m * p <= target + 1e-12)
 
 
-def scale_bar_segments(frame: TopDownFrame, z: float = 0.08) -> tuple[np.ndarray, float, tuple]:
-    """Segments (3, 2, 3) of a scale bar (bar and two end ticks) in the lower left of the
-    visible ground, its length [m] and the label position."""
+def scale_bar_segments(frame: TopDownFrame) -> tuple[np.ndarray, float, tuple[float, float]]:
+    """Segments (3, 2, 3) of a scale bar (bar and two end ticks, at z = 0) in the lower left of
+    the visible ground, its length [m] and the (x, y) [m] of its label."""
     x0, x1, y0, y1 = frame.visible
     length = scale_bar_length(x1 - x0)
     pad = 0.06 * (y1 - y0)
@@ -248,8 +654,8 @@ def scale_bar_segments(frame: TopDownFrame, z: float = 0.08) -> tuple[np.ndarray
     seg = np.array(
         [[a, b], [a - (0, tick), a + (0, tick)], [b - (0, tick), b + (0, tick)]], dtype=float
     )
-    seg3 = np.concatenate([seg, np.full((3, 2, 1), z)], axis=2).astype(np.float32)
-    return seg3, length, (float(0.5 * (a[0] + b[0])), float(a[1] + tick), z)
+    seg3 = np.concatenate([seg, np.zeros((3, 2, 1))], axis=2).astype(np.float32)
+    return seg3, length, (float(0.5 * (a[0] + b[0])), float(a[1] + tick))
 
 
 def contour_segments(xs, ys, values, levels) -> np.ndarray:
@@ -311,6 +717,11 @@ def contour_levels(lo: float, hi: float, max_lines: int = 12) -> tuple[np.ndarra
     return np.arange(first, hi + 1e-9, step), step
 
 
+GRID_MARGIN = 0.25
+"""The plan's grid reaches this fraction of the view beyond each edge (room to pan a little)."""
+GRID_3D = 80.0
+"""Side [m] of the 3D view's grid."""
+
 GRID_CELL_COLOUR = (200, 200, 200)
 """The ground grid's 1 m lines (light grey on the white background)."""
 GRID_SECTION_COLOUR = (150, 150, 150)
@@ -324,7 +735,7 @@ class GroundGrid:
     Not viser's ``add_grid``: its grid is a full-screen fragment shader, and with software WebGL
     (headless browsers, remote desktops, a projector laptop without a GPU) one frame of it takes
     0.4-0.7 s at 1920 x 1080, which made every interaction and the browser tests crawl. Thin
-    line segments cost a few ms.
+    screen-pixel line segments cost a few ms.
     """
 
     name: str
@@ -341,6 +752,26 @@ class GroundGrid:
     def visible(self, v: bool) -> None:
         self.cells.visible = self.sections.visible = bool(v)
 
+    def set_height(self, z: float) -> None:
+        self.cells.position = self.sections.position = (0.0, 0.0, float(z))
+
+    def cover(self, box: tuple[float, float, float, float]) -> None:
+        """Redraw the grid over the ground box (x0, x1, y0, y1) [m], widened to whole 10 m
+        sections. Software WebGL pays for every metre of line, visible or not: an 80 m grid
+        under a plan that shows 35 m costs it 17 ms a frame, one just over the view 5 ms."""
+        self.cells.points = grid_box_segments(box, 1.0, skip=10.0)
+        self.sections.points = grid_box_segments(box, 10.0)
+
+    def extent(self) -> tuple[float, float, float, float]:
+        """(x0, x1, y0, y1) [m] of the ground the grid covers."""
+        p = np.asarray(self.sections.points, dtype=float)
+        return (
+            float(p[..., 0].min()),
+            float(p[..., 0].max()),
+            float(p[..., 1].min()),
+            float(p[..., 1].max()),
+        )
+
     def remove(self) -> None:
         self.cells.remove()
         self.sections.remove()
@@ -350,7 +781,7 @@ def grid_segments(
     centre: tuple[float, float],
     size: float,
     step: float,
-    z: float,
+    z: float = 0.0,
     *,
     skip: float = 0.0,
     snap: float = 10.0,
@@ -375,25 +806,79 @@ def grid_segments(
     return np.asarray(segs, dtype=np.float32).reshape(-1, 2, 3)
 
 
+def grid_box_segments(
+    box: tuple[float, float, float, float], step: float, *, skip: float = 0.0, snap: float = 10.0
+) -> np.ndarray:
+    """Segments (N, 2, 3) at z = 0 of the lines every ``step`` [m] across the box (x0, x1, y0,
+    y1) [m] widened to multiples of ``snap`` [m], leaving out the lines on multiples of
+    ``skip``."""
+    x0, x1, y0, y1 = (float(v) for v in box)
+    lo = (math.floor(x0 / snap) * snap, math.floor(y0 / snap) * snap)
+    hi = (math.ceil(x1 / snap) * snap, math.ceil(y1 / snap) * snap)
+    segs = []
+    for axis in (0, 1):
+        n = int(round((hi[axis] - lo[axis]) / step))
+        for k in range(n + 1):
+            a = lo[axis] + k * step
+            if skip and abs(a / skip - round(a / skip)) < 1e-9:
+                continue
+            if axis == 0:
+                segs.append([[a, lo[1], 0.0], [a, hi[1], 0.0]])
+            else:
+                segs.append([[lo[0], a, 0.0], [hi[0], a, 0.0]])
+    return np.asarray(segs, dtype=np.float32).reshape(-1, 2, 3)
+
+
+def add_lines(
+    scene: viser.SceneApi,
+    name: str,
+    points: np.ndarray,
+    colours,
+    px: float,
+    *,
+    z: float = 0.0,
+    visible: bool = True,
+) -> viser.LineSegmentsHandle:
+    """Line segments (N, 2, 3) ``px`` screen pixels wide, their node at height ``z`` [m]."""
+    return scene.add_line_segments(
+        name,
+        np.asarray(points, dtype=np.float32),
+        colours,
+        thickness=float(px),
+        thickness_units="screen",
+        position=(0.0, 0.0, float(z)),
+        visible=visible,
+    )
+
+
 def add_ground(
-    scene: viser.SceneApi, centre: tuple[float, float], size: float = 80.0
+    scene: viser.SceneApi,
+    centre: tuple[float, float],
+    size: float = 80.0,
+    *,
+    z: float = SOLID.grid,
+    name: str = "/ground",
 ) -> GroundGrid:
-    """Ground grid (1 m cells, 10 m sections) centred on the collision, drawn as lines (see
-    :class:`GroundGrid` for why not viser's grid)."""
-    z = -0.005
-    cells = scene.add_line_segments(
-        "/ground/cells",
-        grid_segments(centre, size, 1.0, z, skip=10.0),
+    """Ground grid (1 m cells, 10 m sections) of ``size`` [m] round ``centre``, its nodes at
+    height ``z`` [m], drawn as screen-pixel lines (see :class:`GroundGrid` for why not viser's
+    grid)."""
+    cells = add_lines(
+        scene,
+        f"{name}/cells",
+        grid_segments(centre, size, 1.0, skip=10.0),
         GRID_CELL_COLOUR,
-        thickness=0.02,
+        LINE_PX["grid_cell"],
+        z=z,
     )
-    sections = scene.add_line_segments(
-        "/ground/sections",
-        grid_segments(centre, size, 10.0, z),
+    sections = add_lines(
+        scene,
+        f"{name}/sections",
+        grid_segments(centre, size, 10.0),
         GRID_SECTION_COLOUR,
-        thickness=0.05,
+        LINE_PX["grid_section"],
+        z=z,
     )
-    return GroundGrid("/ground", cells, sections)
+    return GroundGrid(name, cells, sections)
 
 
 def oriented_rectangle(polygon) -> tuple[float, float, float, float, float]:
@@ -426,88 +911,184 @@ class _ParkedCar:
     cog_to_front: float
 
 
-def add_parked_car(scene: viser.SceneApi, name: str, polygon) -> viser.FrameHandle:
+def add_parked_car(scene: viser.SceneApi, name: str, polygon) -> Car:
     """A parked vehicle (occluder kind ``parked_vehicle``) as a grey car on its footprint."""
     x, y, h, length, width = oriented_rectangle(polygon)
     car = _ParkedCar((x, y), h, length, width, 0.5 * length)
     return add_car(scene, name, car, OCCLUDER_COLOURS["parked_vehicle"])
 
 
+@dataclass
+class Occluder:
+    """One drawn occluder: its node (a :class:`Car` for a parked vehicle, else a prism mesh),
+    its name label and its true height [m]."""
+
+    node: Any
+    label: viser.LabelHandle
+    height: float
+    centre: tuple[float, float]
+
+    @property
+    def visible(self) -> bool:
+        return bool(self.node.visible)
+
+    @visible.setter
+    def visible(self, v: bool) -> None:
+        self.node.visible = self.label.visible = bool(v)
+
+    def set_layers(self, layers: Layers) -> None:
+        if isinstance(self.node, Car):
+            self.node.set_layers(layers.occluder, layers.car_scale())
+        else:
+            self.node.position = (0.0, 0.0, float(layers.occluder))
+            self.node.scale = (1.0, 1.0, float(layers.occluder_scale(self.height)))
+        self.label.position = (*self.centre, float(layers.occluder_label(self.height)))
+
+    def remove(self) -> None:
+        self.node.remove()
+        self.label.remove()
+
+
 def add_occluders(
-    scene: viser.SceneApi, occluders, prefix: str = "/world/occluders"
-) -> list[viser.SceneNodeHandle]:
+    scene: viser.SceneApi,
+    occluders,
+    prefix: str = "/world/occluders",
+    layers: Layers = SOLID,
+) -> list[Occluder]:
     """Occluders with their names: parked vehicles as grey cars on their footprints, the rest
-    (buildings, walls, hedges) as extruded prisms. The explorer and the replay both draw the
-    occluders through this function."""
-    handles: list[viser.SceneNodeHandle] = []
+    (buildings, walls, hedges) as extruded prisms, on ``layers``. The explorer and the replay
+    both draw the occluders through this function."""
+    out: list[Occluder] = []
     for k, (name, kind, polygon) in enumerate(occluders):
         poly = np.asarray(polygon, dtype=float)
+        node: Any
         if kind in ("parked_vehicle", "vehicle"):
-            handles.append(add_parked_car(scene, f"{prefix}/{k}", poly))
-            height = 1.45
+            node = add_parked_car(scene, f"{prefix}/{k}", poly)
+            height = PARKED_HEIGHT
         else:
             height = OCCLUDER_HEIGHTS.get(kind, 4.0)
             v, f = _prism(poly, height)
-            handles.append(
-                scene.add_mesh_simple(
-                    f"{prefix}/{k}",
-                    vertices=v,
-                    faces=f,
-                    color=OCCLUDER_COLOURS.get(kind, (150, 150, 160)),
-                    opacity=0.85,
-                    flat_shading=True,
-                    side="double",
-                    cast_shadow=False,
-                    receive_shadow=False,
-                )
+            node = scene.add_mesh_simple(
+                f"{prefix}/{k}",
+                vertices=v,
+                faces=f,
+                color=OCCLUDER_COLOURS.get(kind, (150, 150, 160)),
+                flat_shading=True,
+                side="double",
+                cast_shadow=False,
+                receive_shadow=False,
             )
         c = poly.mean(axis=0)
-        handles.append(
-            scene.add_label(f"{prefix}/{k}_label", name, position=(c[0], c[1], height + 0.3))
+        label = scene.add_label(
+            f"{prefix}/{k}_label",
+            name,
+            position=(float(c[0]), float(c[1]), height + 0.3),
+            font_screen_scale=LABEL_SCALE,
         )
-    return handles
+        occ = Occluder(node, label, height, (float(c[0]), float(c[1])))
+        occ.set_layers(layers)
+        out.append(occ)
+    return out
 
 
-def add_road(
-    scene: viser.SceneApi, road, prefix: str = "/world/road"
-) -> list[viser.SceneNodeHandle]:
-    """Road geometry from the case, drawn as polylines and filled polygons when present.
+def road_nodes(
+    scene: viser.SceneApi, road, prefix: str = "/world/road", layers: Layers = SOLID
+) -> tuple[viser.MeshHandle | None, viser.LineSegmentsHandle | None]:
+    """Road geometry from the case: every filled polygon in one mesh and every marking in one
+    line node (one draw call each), or None where the case has none.
 
     The case schema keeps ``road`` as optional drawing geometry; this accepts a mapping or object
     with ``polygons`` (filled asphalt) and ``lines`` (markings), each a list of ``[[x, y], ...]``,
     and ignores anything it does not recognise.
     """
-    handles: list[viser.SceneNodeHandle] = []
     if road is None:
-        return handles
+        return None, None
     get = road.get if isinstance(road, dict) else (lambda k, d=None: getattr(road, k, d))
-    for k, poly in enumerate(get("polygons", None) or ()):
+    verts: list[np.ndarray] = []
+    faces: list[np.ndarray] = []
+    for poly in get("polygons", None) or ():
         pts = _points_of(poly)
         if pts is None or len(pts) < 3:
             continue
-        v = np.column_stack([pts, np.full(len(pts), 0.002)])
-        faces = np.array([(0, i, i + 1) for i in range(1, len(pts) - 1)], dtype=np.uint32)
-        handles.append(
-            scene.add_mesh_simple(
-                f"{prefix}/area{k}",
-                vertices=v,
-                faces=faces,
-                color=(185, 185, 185),
-                side="double",
-                cast_shadow=False,
-                receive_shadow=False,
-            )
+        base = sum(len(v) for v in verts)
+        verts.append(np.column_stack([pts, np.zeros(len(pts))]))
+        faces.append(
+            base + np.array([(0, i, i + 1) for i in range(1, len(pts) - 1)], dtype=np.uint32)
         )
-    for k, line in enumerate(get("lines", None) or ()):
+    area = None
+    if verts:
+        area = scene.add_mesh_simple(
+            f"{prefix}/area",
+            vertices=np.concatenate(verts).astype(np.float32),
+            faces=np.concatenate(faces).astype(np.uint32),
+            color=ROAD_COLOUR,
+            side="double",
+            cast_shadow=False,
+            receive_shadow=False,
+            position=(0.0, 0.0, layers.road),
+        )
+    segs = []
+    for line in get("lines", None) or ():
         pts = _points_of(line)
         if pts is None or len(pts) < 2:
             continue
-        seg = np.stack([pts[:-1], pts[1:]], axis=1)
-        seg3 = np.concatenate([seg, np.full((*seg.shape[:2], 1), 0.01)], axis=2)
-        handles.append(
-            scene.add_line_segments(f"{prefix}/line{k}", seg3, (250, 250, 250), thickness=0.15)
+        segs.append(np.stack([pts[:-1], pts[1:]], axis=1))
+    lines = None
+    if segs:
+        seg = np.concatenate(segs)
+        seg3 = np.concatenate([seg, np.zeros((*seg.shape[:2], 1))], axis=2)
+        lines = add_lines(
+            scene,
+            f"{prefix}/lines",
+            seg3,
+            ROAD_LINE_COLOUR,
+            LINE_PX["road_line"],
+            z=layers.road_lines,
         )
-    return handles
+    return area, lines
+
+
+def add_road(
+    scene: viser.SceneApi, road, prefix: str = "/world/road", layers: Layers = SOLID
+) -> list[viser.SceneNodeHandle]:
+    """The road's nodes (:func:`road_nodes`) as a list (empty without road geometry)."""
+    return [h for h in road_nodes(scene, road, prefix, layers) if h is not None]
+
+
+@dataclass
+class Site:
+    """What stands on the ground of a case: the grid, the road and the occluders."""
+
+    ground: GroundGrid
+    road_area: viser.MeshHandle | None
+    road_lines: viser.LineSegmentsHandle | None
+    occluders: list[Occluder]
+
+    @classmethod
+    def build(
+        cls, scene: viser.SceneApi, scenario, centre: tuple[float, float], layers: Layers
+    ) -> Site:
+        ground = add_ground(scene, centre, z=layers.grid)
+        area, lines = road_nodes(scene, scenario.road, layers=layers)
+        return cls(ground, area, lines, add_occluders(scene, scenario.occluders, layers=layers))
+
+    def handles(self) -> list[Any]:
+        """Every node: the grid, the road's nodes, and each occluder's node and label."""
+        road = [h for h in (self.road_area, self.road_lines) if h is not None]
+        return [self.ground, *road, *(h for o in self.occluders for h in (o.node, o.label))]
+
+    def set_layers(self, layers: Layers) -> None:
+        self.ground.set_height(layers.grid)
+        if self.road_area is not None:
+            self.road_area.position = (0.0, 0.0, layers.road)
+        if self.road_lines is not None:
+            self.road_lines.position = (0.0, 0.0, layers.road_lines)
+        for o in self.occluders:
+            o.set_layers(layers)
+
+    def remove(self) -> None:
+        for h in self.handles():
+            h.remove()
 
 
 def _points_of(obj) -> np.ndarray | None:
@@ -635,12 +1216,13 @@ _ARROW_FACES = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6]], dtype=np.uint32)
 
 
 class FlatArrows:
-    """Arrows drawn as flat double-sided meshes, one mesh per arrow.
+    """Arrows drawn as flat double-sided meshes, one mesh per arrow, in the plane of their node
+    (at height ``z`` [m]).
 
     viser's ``add_arrows`` (instanced 3D cones and cylinders) costs software WebGL ~5x the frame
     time of the whole rest of the scene; flat arrows read as well from the usual top view and
     keep headless browsers (and the browser tests) responsive. ``points`` takes the same
-    (N, 2, 3) start/end array as ``add_arrows``.
+    (N, 2, 3) start/end array as ``add_arrows`` (its z is the arrow's height over the node).
     """
 
     def __init__(
@@ -652,6 +1234,7 @@ class FlatArrows:
         shaft: float,
         head: float,
         head_length: float,
+        z: float = 0.0,
     ):
         self.shape = (shaft, head, head_length)
         zero = np.zeros((7, 3))
@@ -665,6 +1248,7 @@ class FlatArrows:
                 side="double",
                 cast_shadow=False,
                 receive_shadow=False,
+                position=(0.0, 0.0, float(z)),
             )
             for k, col in enumerate(colours)
         ]
@@ -678,6 +1262,10 @@ class FlatArrows:
         shaft, head, hl = self.shape
         for h, (a, b) in zip(self.handles, np.asarray(pts, dtype=float), strict=True):
             h.vertices = flat_arrow(a, b, shaft=shaft, head=head, head_length=hl).astype(np.float32)
+
+    def set_height(self, z: float) -> None:
+        for h in self.handles:
+            h.position = (0.0, 0.0, float(z))
 
     @property
     def visible(self) -> bool:
@@ -693,67 +1281,105 @@ class FlatArrows:
             h.remove()
 
 
+def _lift(handle, z: float) -> None:
+    """Put a node whose geometry lies at z = 0 at height ``z`` [m]."""
+    handle.position = (0.0, 0.0, float(z))
+
+
+def _move_z(handle, z: float) -> None:
+    """Keep a node's (x, y), change its height to ``z`` [m]."""
+    x, y = (float(c) for c in handle.position[:2])
+    handle.position = (x, y, float(z))
+
+
 @dataclass
 class ExplorerScene:
-    """Handles of the explorer's scene for one case; :meth:`update` redraws from a state."""
+    """Handles of the explorer's scene for one case; :meth:`update` redraws from a state,
+    :meth:`set_view` switches between the plan (:data:`PLAN`) and the 3D view (:data:`SOLID`)."""
 
     scene: viser.SceneApi
-    cars: list[viser.FrameHandle]
+    site: Site
+    cars: list[Car]
     labels: list[viser.LabelHandle]
+    outlines: list[viser.LineSegmentsHandle]
     arrows_pre: FlatArrows
+    arrows_rim: FlatArrows
     arrows_post: FlatArrows
     impulse: FlatArrows
     plane: viser.LineSegmentsHandle
-    overlap: viser.LineSegmentsHandle | None
+    overlap: viser.LineSegmentsHandle
+    paths: list[viser.LineSegmentsHandle]
+    rest_outlines: list[viser.LineSegmentsHandle]
+    recorded_outlines: list[viser.LineSegmentsHandle]
+    secondary: viser.LineSegmentsHandle
     gizmo: viser.TransformControlsHandle
-    world: list[viser.SceneNodeHandle]
+    layers: Layers = PLAN
     map_image: viser.ImageHandle | None = None
-    paths: list[viser.LineSegmentsHandle] | None = None
-    rest_outlines: list[viser.LineSegmentsHandle] | None = None
-    recorded_outlines: list[viser.LineSegmentsHandle] | None = None
-    secondary: viser.LineSegmentsHandle | None = None
-    arrows_rim: FlatArrows | None = None
-    outlines: list[viser.LineSegmentsHandle] | None = None
     contours: viser.LineSegmentsHandle | None = None
     scale_bar: viser.LineSegmentsHandle | None = None
     scale_label: viser.LabelHandle | None = None
+    prefix: str = "/explorer"
+
+    @property
+    def world(self) -> list[Any]:
+        """The site's nodes (grid, road, occluders and their labels)."""
+        return self.site.handles()
 
     @classmethod
     def build(
-        cls, scene: viser.SceneApi, state: AppState, *, prefix: str = "/explorer"
+        cls,
+        scene: viser.SceneApi,
+        state: AppState,
+        *,
+        prefix: str = "/explorer",
+        layers: Layers = PLAN,
     ) -> ExplorerScene:
         sc = state.scenario
         assert sc is not None
-        centre = state.poi
-        world: list[Any] = [add_ground(scene, centre)]  # scene nodes and the GroundGrid
-        world += add_road(scene, sc.road)
-        world += add_occluders(scene, sc.occluders)
+        L = layers
+        set_lighting(scene, L.flat)
+        site = Site.build(scene, sc, state.poi, L)
         cars = [
-            add_car(scene, f"{prefix}/car{i + 1}", v, VEHICLE_COLOURS[i], opacity=0.6)
+            add_car(
+                scene,
+                f"{prefix}/car{i + 1}",
+                v,
+                VEHICLE_COLOURS[i],
+                opacity=0.6,
+                base=L.car,
+                scale=L.car_scale(),
+            )
             for i, v in enumerate(sc.vehicles)
         ]
         labels = [
             scene.add_label(
                 f"{prefix}/label{i + 1}",
                 f"{i + 1}: {v.name}",
-                position=label_position(state, i),
+                position=(*label_position(state, i), L.label),
                 anchor="bottom-center",
+                font_screen_scale=LABEL_SCALE,
             )
             for i, v in enumerate(sc.vehicles)
         ]
         outlines = [
-            scene.add_line_segments(
+            add_lines(
+                scene,
                 f"{prefix}/outline{i + 1}",
-                _segments3(v.outline(), OUTLINE_Z, closed=True),
+                _segments3(v.outline(), 0.0, closed=True),
                 VEHICLE_COLOURS[i],
-                thickness=0.06,
+                LINE_PX["outline"],
+                z=L.outline,
             )
             for i, v in enumerate(sc.vehicles)
         ]
-        colours_pre = np.array(PRE_COLOURS, dtype=np.uint8)
-        colours_post = np.array(POST_COLOURS, dtype=np.uint8)
         arrows_pre = FlatArrows(
-            scene, f"{prefix}/velocity_pre", colours_pre, shaft=0.12, head=0.45, head_length=0.5
+            scene,
+            f"{prefix}/velocity_pre",
+            np.array(PRE_COLOURS, dtype=np.uint8),
+            shaft=0.12,
+            head=0.45,
+            head_length=0.5,
+            z=L.arrow_pre,
         )
         arrows_rim = FlatArrows(
             scene,
@@ -762,101 +1388,110 @@ class ExplorerScene:
             shaft=0.16,
             head=0.5,
             head_length=0.52,
+            z=L.arrow_rim,
         )
         arrows_post = FlatArrows(
-            scene, f"{prefix}/velocity_post", colours_post, shaft=0.08, head=0.35, head_length=0.4
+            scene,
+            f"{prefix}/velocity_post",
+            np.array(POST_COLOURS, dtype=np.uint8),
+            shaft=0.08,
+            head=0.35,
+            head_length=0.4,
+            z=L.arrow_post,
         )
         impulse = FlatArrows(
-            scene, f"{prefix}/impulse", [IMPULSE_COLOUR], shaft=0.14, head=0.5, head_length=0.5
+            scene,
+            f"{prefix}/impulse",
+            [IMPULSE_COLOUR],
+            shaft=0.14,
+            head=0.5,
+            head_length=0.5,
+            z=L.impulse,
         )
-        plane = scene.add_line_segments(
-            f"{prefix}/contact_plane", np.zeros((1, 2, 3), np.float32), PLANE_COLOUR, thickness=0.05
-        )
-        overlap = scene.add_line_segments(
-            f"{prefix}/overlap",
-            _segments3(np.zeros((0, 2)), ARROW_Z),
-            OVERLAP_COLOUR,
-            thickness=0.04,
-        )
-        dummy = _segments3(np.zeros((0, 2)), PATH_Z)
-        paths = [
-            scene.add_line_segments(
-                f"{prefix}/path{i + 1}", dummy, VEHICLE_COLOURS[i], thickness=0.08
-            )
+        dummy = _segments3(np.zeros((0, 2)), 0.0)
+
+        def lines(name: str, colour, key: str, z: float) -> viser.LineSegmentsHandle:
+            return add_lines(scene, f"{prefix}/{name}", dummy, colour, LINE_PX[key], z=z)
+
+        plane = lines("contact_plane", PLANE_COLOUR, "plane", L.plane)
+        overlap = lines("overlap", OVERLAP_COLOUR, "overlap", L.overlap)
+        paths = [lines(f"path{i + 1}", VEHICLE_COLOURS[i], "path", L.path) for i in range(2)]
+        rest = [lines(f"rest{i + 1}", VEHICLE_COLOURS[i], "rest", L.rest) for i in range(2)]
+        recorded = [
+            lines(f"recorded_rest{i + 1}", RECORDED_COLOUR, "recorded", L.recorded)
             for i in range(2)
         ]
-        rest_outlines = [
-            scene.add_line_segments(
-                f"{prefix}/rest{i + 1}", dummy, VEHICLE_COLOURS[i], thickness=0.1
-            )
-            for i in range(2)
-        ]
-        recorded_outlines = [
-            scene.add_line_segments(
-                f"{prefix}/recorded_rest{i + 1}", dummy, RECORDED_COLOUR, thickness=0.1
-            )
-            for i in range(2)
-        ]
-        secondary = scene.add_line_segments(
-            f"{prefix}/secondary_impacts", dummy, SECONDARY_COLOUR, thickness=0.1
-        )
+        secondary = lines("secondary_impacts", SECONDARY_COLOUR, "secondary", L.secondary)
         gizmo = scene.add_transform_controls(
             f"{prefix}/poi",
             scale=GIZMO_SCALE,
             active_axes=(True, True, False),
             depth_test=False,
-            position=(*state.poi, ARROW_Z),
+            position=(*state.poi, L.gizmo),
             wxyz=yaw_wxyz(state.contact_plane_angle),
         )
         out = cls(
             scene,
+            site,
             cars,
             labels,
+            outlines,
             arrows_pre,
+            arrows_rim,
             arrows_post,
             impulse,
             plane,
             overlap,
+            paths,
+            rest,
+            recorded,
+            secondary,
             gizmo,
-            world,
-            paths=paths,
-            rest_outlines=rest_outlines,
-            recorded_outlines=recorded_outlines,
-            secondary=secondary,
-            arrows_rim=arrows_rim,
-            outlines=outlines,
+            layers=L,
+            prefix=prefix,
         )
         out.update(state)
         return out
 
     def update(self, state: AppState, *, move_gizmo: bool = True) -> None:
-        """Redraw arrows, impulse and contact plane from ``state`` (and the gizmo, unless the
-        change came from the gizmo itself)."""
+        """Redraw arrows, impulse, contact plane, outlines, paths and rest outlines from
+        ``state``, and the gizmo unless the change came from the gizmo itself.
+
+        ``move_gizmo=False`` is a gizmo drag: the gizmo moves in the browser on its own, and the
+        rest follows at most every :data:`DRAG_SCENE_INTERVAL` (a scene update slows a
+        software-rendered page's handling of the next mouse move more than anything else the
+        server sends); the caller redraws once more when the drag has settled (the GUI's settle
+        refresh, :mod:`crashviz.app.settle`, calls this with ``move_gizmo=True``).
+        """
         sc = state.scenario
         if sc is None:
             return
+        now = time.monotonic()
+        if not move_gizmo and now - self._drawn_at < DRAG_SCENE_INTERVAL:
+            self.skipped += 1
+            return
+        self._drawn_at = now
         r = state.result
         cog = np.array([v.position for v in sc.vehicles])
         v_pre = np.array([v.velocity for v in sc.vehicles])
-        self.arrows_pre.points = _arrows3(cog, cog + ARROW_TIME * v_pre, ARROW_Z)
+        self.arrows_pre.points = _arrows3(cog, cog + ARROW_TIME * v_pre, 0.0)
         poi = np.asarray(state.poi, dtype=float)
         if r is not None:
             v_post = np.asarray(r.velocity_post, dtype=float)
-            post = _arrows3(cog, cog + ARROW_TIME * v_post, ARROW_Z + 0.1)
+            post = _arrows3(cog, cog + ARROW_TIME * v_post, 0.0)
             self.arrows_post.points = post
-            if self.arrows_rim is not None:
-                self.arrows_rim.points = rim_points(post, 0.08)
+            self.arrows_rim.points = rim_points(post)
             dv1 = np.asarray(r.impulse, dtype=float) / sc.vehicles[0].mass
-            self.impulse.points = _arrows3(
-                poi[None], poi[None] + ARROW_TIME * dv1[None], ARROW_Z + 0.2
-            )
+            self.impulse.points = _arrows3(poi[None], poi[None] + ARROW_TIME * dv1[None], 0.0)
         t = np.array(state.tangent())
-        half = PLANE_HALF
-        self.plane.points = np.array(
-            [[[*(poi - half * t), ARROW_Z], [*(poi + half * t), ARROW_Z]]], dtype=np.float32
+        ends = np.array([poi - PLANE_HALF * t, poi + PLANE_HALF * t])
+        self.plane.points = _segments3(ends, 0.0)
+        self._drawn["plane"] = ends
+        self._drawn["poi"] = poi[None] + GIZMO_SCALE * np.array(
+            [[-0.7, -0.7], [0.7, -0.7], [0.7, 0.7], [-0.7, 0.7]]
         )
         if move_gizmo:
-            self.gizmo.position = (float(poi[0]), float(poi[1]), ARROW_Z)
+            self.gizmo.position = (float(poi[0]), float(poi[1]), self.layers.gizmo)
             self.gizmo.wxyz = yaw_wxyz(state.contact_plane_angle)
         self._update_configuration(state)
         self._update_post_crash(state)
@@ -869,16 +1504,15 @@ class ExplorerScene:
             pose = (float(v.position[0]), float(v.position[1]), float(v.heading))
             if self._poses[i] != pose:
                 self._poses[i] = pose
-                self.cars[i].position = (pose[0], pose[1], 0.0)
-                self.cars[i].wxyz = yaw_wxyz(pose[2])
-                if self.outlines is not None:
-                    self.outlines[i].points = _segments3(v.outline(), OUTLINE_Z, closed=True)
-        poi = (float(state.poi[0]), float(state.poi[1]))
+                self.cars[i].set_pose(*pose)
+                corners = np.asarray(v.outline(), dtype=float)
+                self.outlines[i].points = _segments3(corners, 0.0, closed=True)
+                self._drawn[f"outline{i}"] = corners
         for i in range(2):
-            key = (self._poses[i], poi)
+            key = (self._poses[i], self._poses[1 - i])
             if self._label_at[i] != key:
                 self._label_at[i] = key
-                self.labels[i].position = label_position(state, i)
+                self.labels[i].position = (*label_position(state, i), self.layers.label)
         c = state.contact
         if c is not self._contact:
             self._contact = c
@@ -887,40 +1521,128 @@ class ExplorerScene:
                 ring = np.asarray(c.overlap, dtype=float)
             ok = ring is not None and ring.ndim == 2 and len(ring) >= 3
             if ok:
-                assert self.overlap is not None and ring is not None
-                self.overlap.points = _segments3(ring, ARROW_Z - 0.05, closed=True)
+                assert ring is not None
+                self.overlap.points = _segments3(ring, 0.0, closed=True)
             self._shown["overlap"] = ok
 
     def _update_post_crash(self, state: AppState) -> None:
         """Paths to rest, rest outlines, recorded rest outlines and secondary impacts."""
-        assert self.paths is not None and self.rest_outlines is not None
-        assert self.recorded_outlines is not None and self.secondary is not None
         for i in range(2):
             path = state.path(i)
             self._shown[f"path{i}"] = len(path) >= 2
+            drawn = simplify_polyline(path) if len(path) >= 2 else np.zeros((0, 2))
+            self._drawn[f"path{i}"] = drawn
             if len(path) >= 2:
-                self.paths[i].points = _segments3(path, PATH_Z)
+                self.paths[i].points = _segments3(drawn, 0.0)
             ring = state.rest_outline(i)
             self._shown[f"rest{i}"] = ring is not None
+            self._drawn[f"rest{i}"] = np.zeros((0, 2)) if ring is None else np.asarray(ring)
             if ring is not None:
-                self.rest_outlines[i].points = _segments3(ring, PATH_Z + 0.01, closed=True)
+                self.rest_outlines[i].points = _segments3(ring, 0.0, closed=True)
             rec = state.recorded_outline(i)
             self._shown[f"recorded{i}"] = rec is not None
+            self._drawn[f"recorded{i}"] = np.zeros((0, 2)) if rec is None else np.asarray(rec)
             if rec is not None and self._recorded_drawn[i] is not state.recorded:
-                self.recorded_outlines[i].points = dashed_ring(rec, PATH_Z + 0.02)
+                self.recorded_outlines[i].points = dashed_ring(rec, 0.0)
                 self._recorded_drawn[i] = state.recorded
         hits = state.secondary_impacts()
         self._shown["secondary"] = bool(hits)
+        pts = np.array([p for _, p, _ in hits], dtype=float).reshape(-1, 2)
+        self._drawn["secondary"] = pts
         if hits:
-            self.secondary.points = crosses([p for _, p, _ in hits], PATH_Z + 0.03)
+            self.secondary.points = crosses(pts, 0.0)
 
-    def _explorer_nodes(self) -> list[FlatArrows | viser.SceneNodeHandle]:
+    # ------------------------------------------------------------------ views
+    def set_view(self, frame: TopDownFrame | None) -> None:
+        """The Top-down view (``frame``: its framing; the plan layers and a scale bar for that
+        framing) or the 3D view (None: solid layers, no scale bar, since one length cannot fit
+        every depth)."""
+        layers = PLAN if frame is not None else SOLID
+        if layers is not self.layers:
+            self.set_layers(layers)
+        set_lighting(self.scene, layers.flat)  # the replay may have changed it
+        self.site.ground.cover(self.ground_box(frame))
+        self.set_scale_bar(frame)
+
+    def ground_box(self, frame: TopDownFrame | None) -> tuple[float, float, float, float]:
+        """The ground (x0, x1, y0, y1) [m] the grid covers: in the plan, what the whole canvas
+        shows with :data:`GRID_MARGIN` of it more on every side; in 3D, :data:`GRID_3D` round the
+        middle of what the explorer draws."""
+        if frame is not None:
+            (x, y), (hw, hh) = frame.look_at, frame.half_size
+            k = 1.0 + GRID_MARGIN
+            return (x - k * hw, x + k * hw, y - k * hh, y + k * hh)
+        pts = self.solid_points()
+        c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        half = 0.5 * GRID_3D
+        return (c[0] - half, c[0] + half, c[1] - half, c[1] + half)
+
+    def set_layers(self, layers: Layers) -> None:
+        """Put every node at its height in ``layers`` (node positions only: no geometry)."""
+        L = self.layers = layers
+        set_lighting(self.scene, L.flat)
+        self.site.set_layers(L)
+        for car in self.cars:
+            car.set_layers(L.car, L.car_scale())
+        for label in self.labels:
+            _move_z(label, L.label)
+        for h in self.outlines:
+            _lift(h, L.outline)
+        self.arrows_pre.set_height(L.arrow_pre)
+        self.arrows_rim.set_height(L.arrow_rim)
+        self.arrows_post.set_height(L.arrow_post)
+        self.impulse.set_height(L.impulse)
+        _lift(self.plane, L.plane)
+        _lift(self.overlap, L.overlap)
+        for i in range(2):
+            _lift(self.paths[i], L.path)
+            _lift(self.rest_outlines[i], L.rest)
+            _lift(self.recorded_outlines[i], L.recorded)
+        _lift(self.secondary, L.secondary)
+        _move_z(self.gizmo, L.gizmo)
+        if self.map_image is not None:
+            _move_z(self.map_image, L.map)
+        if self.contours is not None:
+            _lift(self.contours, L.contours)
+        if self.scale_bar is not None and self.scale_label is not None:
+            _lift(self.scale_bar, L.scale_bar)
+            _move_z(self.scale_label, L.label)
+
+    def solid_points(self) -> np.ndarray:
+        """Every point (N, 3) [m] the 3D view must show: both cars (footprint and roof), the
+        outlines, the paths to rest, the simulated and recorded rest outlines, the secondary
+        impacts, the contact plane and the gizmo, at their 3D heights."""
+        S = SOLID
+        heights = {
+            "outline": S.outline,
+            "path": S.path,
+            "rest": S.rest,
+            "recorded": S.recorded,
+            "secondary": S.secondary,
+            "plane": S.plane,
+            "poi": S.gizmo,
+        }
+        out = []
+        for key, pts in self._drawn.items():
+            pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+            kind = key.rstrip("01")
+            if len(pts) == 0 or (kind != "outline" and not self._shown.get(key, True)):
+                continue
+            zs = (0.0, CAR_HEIGHT, S.outline) if kind == "outline" else (heights[kind],)
+            out += [np.column_stack([pts, np.full(len(pts), z)]) for z in zs]
+        return np.concatenate(out) if out else np.zeros((1, 3))
+
+    def oblique(self, image_size: tuple[int, int], fov: float) -> ObliqueFrame:
+        """The 3D view's camera framing :meth:`solid_points` in the free part of the canvas."""
+        return oblique_frame(self.solid_points(), image_size=image_size, fov=fov)
+
+    def _explorer_nodes(self) -> list[Car | FlatArrows | viser.SceneNodeHandle]:
         """The nodes drawn for the explorer (one list for showing, hiding and removing)."""
         return [
             *self.cars,
             *self.labels,
-            *(self.outlines or []),
-            *([self.arrows_rim] if self.arrows_rim is not None else []),
+            *self.outlines,
+            self.arrows_rim,
             self.arrows_pre,
             self.arrows_post,
             self.impulse,
@@ -930,17 +1652,14 @@ class ExplorerScene:
 
     def _post_crash_nodes(self) -> list[tuple[str, viser.SceneNodeHandle]]:
         """Nodes whose visibility also depends on their content (key in :attr:`_shown`)."""
-        out: list[tuple[str, viser.SceneNodeHandle]] = []
-        if self.overlap is not None:
-            out.append(("overlap", self.overlap))
+        out: list[tuple[str, viser.SceneNodeHandle]] = [("overlap", self.overlap)]
         for i in range(2):
             out += [
-                (f"path{i}", (self.paths or [])[i]),
-                (f"rest{i}", (self.rest_outlines or [])[i]),
-                (f"recorded{i}", (self.recorded_outlines or [])[i]),
+                (f"path{i}", self.paths[i]),
+                (f"rest{i}", self.rest_outlines[i]),
+                (f"recorded{i}", self.recorded_outlines[i]),
             ]
-        if self.secondary is not None:
-            out.append(("secondary", self.secondary))
+        out.append(("secondary", self.secondary))
         return out
 
     def set_visible(self, visible: bool) -> None:
@@ -957,7 +1676,7 @@ class ExplorerScene:
         if self.scale_bar is not None and self.scale_label is not None:
             self.scale_bar.visible = self.scale_label.visible = visible and self._bar_on
 
-    def set_scale_bar(self, frame: TopDownFrame | None, *, prefix: str = "/explorer") -> None:
+    def set_scale_bar(self, frame: TopDownFrame | None) -> None:
         """Draw the scale bar for a top-down ``frame`` (lower left of the ground it shows), or
         hide it (``None``: the 3D view, where one length cannot fit every depth)."""
         self._bar_on = frame is not None
@@ -967,21 +1686,34 @@ class ExplorerScene:
             return
         seg, length, at = scale_bar_segments(frame)
         text = f"{length:g} m"
+        label_at = (*at, self.layers.label)
         if self.scale_bar is None or self.scale_label is None:
-            self.scale_bar = self.scene.add_line_segments(
-                f"{prefix}/scale_bar", seg, SCALE_BAR_COLOUR, thickness=0.12
+            self.scale_bar = add_lines(
+                self.scene,
+                f"{self.prefix}/scale_bar",
+                seg,
+                SCALE_BAR_COLOUR,
+                LINE_PX["scale_bar"],
+                z=self.layers.scale_bar,
             )
             self.scale_label = self.scene.add_label(
-                f"{prefix}/scale_bar_label", text, position=at, anchor="bottom-center"
+                f"{self.prefix}/scale_bar_label",
+                text,
+                position=label_at,
+                anchor="bottom-center",
+                font_screen_scale=LABEL_SCALE,
             )
         else:
             self.scale_bar.points = seg
             self.scale_label.text = text
-            self.scale_label.position = at
+            self.scale_label.position = label_at
             self.scale_bar.visible = self.scale_label.visible = True
         self.scale_length = length
 
     scale_length: float = 0.0
+    skipped: int = 0
+    """Drag updates not drawn (:meth:`update`)."""
+    _drawn_at: float = -math.inf
     _bar_on: bool = False
     _contours_shown: bool = False
     _contour_src: object = None
@@ -990,14 +1722,13 @@ class ExplorerScene:
     _poses: list = dataclasses.field(default_factory=lambda: [None, None])
     _contact: object = None
     _shown: dict = dataclasses.field(default_factory=dict)
+    _drawn: dict = dataclasses.field(default_factory=dict)
     _recorded_drawn: list = dataclasses.field(default_factory=lambda: [None, None])
 
-    def show_map(
-        self, m: SensitivityMap | None, visible: bool, *, prefix: str = "/explorer"
-    ) -> None:
-        """Draw (or hide) the sensitivity map as a translucent image just above the roofs
-        (:data:`MAP_Z`), with the cars' outlines over it and iso-lines of the delta-v (redone
-        only when the grid changes, not when only the reference moves)."""
+    def show_map(self, m: SensitivityMap | None, visible: bool) -> None:
+        """Draw (or hide) the sensitivity map as a translucent image on the ground, under the
+        paths, the cars and their outlines (:attr:`Layers.map`), with iso-lines of the delta-v
+        (redone only when the grid changes, not when only the reference moves)."""
         self._map_on = visible and m is not None
         if m is None or not visible:
             if self.map_image is not None:
@@ -1005,7 +1736,7 @@ class ExplorerScene:
             if self.contours is not None:
                 self.contours.visible = False
             return
-        self._update_contours(m, prefix)
+        self._update_contours(m)
         img = map_image_rgba(m)
         x0, x1, y0, y1 = m.extent
         n = len(m.xs)
@@ -1013,10 +1744,10 @@ class ExplorerScene:
         cell = (x1 - x0) / max(n - 1, 1)
         w = x1 - x0 + cell
         h = y1 - y0 + cell
-        centre = (0.5 * (x0 + x1), 0.5 * (y0 + y1), MAP_Z)
+        centre = (0.5 * (x0 + x1), 0.5 * (y0 + y1), self.layers.map)
         if self.map_image is None:
             self.map_image = self.scene.add_image(
-                f"{prefix}/sensitivity_map",
+                f"{self.prefix}/sensitivity_map",
                 img,
                 render_width=w,
                 render_height=h,
@@ -1032,7 +1763,7 @@ class ExplorerScene:
             self.map_image.position = centre
             self.map_image.visible = True
 
-    def _update_contours(self, m: SensitivityMap, prefix: str) -> None:
+    def _update_contours(self, m: SensitivityMap) -> None:
         if m.delta_v_kmh is None or m.delta_v_kmh is self._contour_src:
             if self.contours is not None:
                 self.contours.visible = self._contours_shown
@@ -1043,16 +1774,20 @@ class ExplorerScene:
         seg2 = np.zeros((0, 2, 2))
         if finite.size:
             levels, self.contour_step = contour_levels(float(finite.min()), float(finite.max()))
-            seg2 = contour_segments(m.xs, m.ys, dv, levels)
+            seg2 = simplify_segments(contour_segments(m.xs, m.ys, dv, levels))
         self._contours_shown = len(seg2) > 0
         if not self._contours_shown:
             seg2 = np.zeros((1, 2, 2))
             seg2[0, 1, 0] = 1e-4
-        seg = np.concatenate([seg2, np.full((*seg2.shape[:2], 1), MAP_Z + 0.01)], axis=2)
-        seg = seg.astype(np.float32)
+        seg = np.concatenate([seg2, np.zeros((*seg2.shape[:2], 1))], axis=2).astype(np.float32)
         if self.contours is None:
-            self.contours = self.scene.add_line_segments(
-                f"{prefix}/map_contours", seg, CONTOUR_COLOUR, thickness=0.03
+            self.contours = add_lines(
+                self.scene,
+                f"{self.prefix}/map_contours",
+                seg,
+                CONTOUR_COLOUR,
+                LINE_PX["contour"],
+                z=self.layers.contours,
             )
         else:
             self.contours.points = seg
@@ -1061,7 +1796,8 @@ class ExplorerScene:
     contour_step: float = 0.0
 
     def remove(self) -> None:
-        for h in [*self.world, *self._explorer_nodes()]:
+        self.site.remove()
+        for h in self._explorer_nodes():
             h.remove()
         for _, node in self._post_crash_nodes():
             node.remove()
@@ -1070,34 +1806,29 @@ class ExplorerScene:
                 extra.remove()
 
 
-OUTLINE_Z = MAP_Z + 0.03
-"""Height [m] of the cars' outlines: just over the sensitivity map, so the cars show through
-it."""
-
-
-def label_position(state: AppState, i: int) -> tuple[float, float, float]:
-    """Where vehicle ``i``'s name label goes: beyond its CoG on the side away from the POI
-    (half a car length out), so labels never sit over the contact zone."""
+def label_position(state: AppState, i: int) -> tuple[float, float]:
+    """Where vehicle ``i``'s name label goes (x, y) [m]: beyond its CoG on the side away from
+    the other vehicle (half a car length out), so labels never sit over the contact zone between
+    them; it does not move while the POI is dragged."""
     sc = state.scenario
     assert sc is not None
     v = sc.vehicles[i]
     c = np.asarray(v.position, dtype=float)
-    d = c - np.asarray(state.poi, dtype=float)
+    d = c - np.asarray(sc.vehicles[1 - i].position, dtype=float)
     n = float(np.hypot(*d))
     u = d / n if n > 1e-6 else np.array([math.cos(v.heading), math.sin(v.heading)])
     p = c + 0.5 * v.length * u
-    return (float(p[0]), float(p[1]), ARROW_Z + 0.4)
+    return (float(p[0]), float(p[1]))
 
 
-def rim_points(arrows: np.ndarray, lift: float) -> np.ndarray:
+def rim_points(arrows: np.ndarray) -> np.ndarray:
     """Start/end points (N, 2, 3) of the rims under ``arrows``: the same arrows a little longer
-    at both ends and ``lift`` lower, so a dark border shows round each."""
+    at both ends (drawn a layer below them), so a dark border shows round each."""
     a = np.asarray(arrows, dtype=float).copy()
     d = a[:, 1, :2] - a[:, 0, :2]
     n = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
     a[:, 0, :2] -= 0.06 * d / n
     a[:, 1, :2] += 0.1 * d / n
-    a[:, :, 2] -= lift
     return a
 
 
@@ -1161,7 +1892,7 @@ def legend_html(m: SensitivityMap | None, vehicle_name: str, *, contour_step: fl
         f"{0.5 * (m.ys[0] + m.ys[-1]):.2f}) m (it stays there when the POI moves: "
         "<i>Re-centre map</i> moves it to the POI)"
         + (
-            f"; dark lines: delta-v of {esc(vehicle_name)} every {contour_step:g} km/h"
+            f"; olive lines: delta-v of {esc(vehicle_name)} every {contour_step:g} km/h"
             if contour_step > 0
             else ""
         )
@@ -1210,7 +1941,7 @@ def legend_entries() -> list[tuple[str, str]]:
     """(sample SVG, meaning) of every colour and arrow the explorer draws, in drawing order."""
     v1, v2 = VEHICLE_COLOURS
     return [
-        (_swatch(v1), "vehicle 1 (outline over the map)"),
+        (_swatch(v1), "vehicle 1 (outline over the sensitivity map)"),
         (_swatch(v2), "vehicle 2"),
         (_swatch(PRE_COLOURS[0], "arrow"), "pre-crash velocity, vehicle 1"),
         (_swatch(PRE_COLOURS[1], "arrow"), "pre-crash velocity, vehicle 2"),
@@ -1230,7 +1961,10 @@ def legend_entries() -> list[tuple[str, str]]:
         (_swatch(SECONDARY_COLOUR, "cross"), "secondary impact (post-crash)"),
         (_swatch(OCCLUDER_COLOURS["parked_vehicle"]), "parked vehicle / occluder"),
         (_swatch((0, 0, 0), "ramp"), "sensitivity map: delta-v lower (blue) / higher (red)"),
-        (_swatch(CONTOUR_COLOUR, "thin"), "map iso-lines of delta-v (step in the map legend)"),
+        (
+            _swatch(CONTOUR_COLOUR, "thin"),
+            "map iso-lines of delta-v, olive (step in the map legend)",
+        ),
         (_swatch(SCALE_BAR_COLOUR, "line"), "scale bar (top-down view)"),
     ]
 

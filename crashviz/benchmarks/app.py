@@ -12,14 +12,32 @@ A :class:`crashviz.app.gui.Session` is bound to a real viser server's broadcast 
 - ``sensitivity_map_ms``: the 100 x 100 POI grid through ``impact_batch``, colouring, PNG encoding
   and the image update; target < 100 ms.
 - ``sensitivity_batch_ms``: the model part of that alone.
-- ``replay_frame_ms``: one replay frame (cars, ghost, rays, readouts) while playing.
+- ``replay_frame_ms``: one replay frame with the whole panel (cars, ghost, rays, readouts, plot):
+  a time-slider move.
+- ``drag_update_ms``: one POI gizmo update as a drag delivers it (``Session._on_gizmo``) with the
+  sensitivity map on: impact model, run-out, readouts and fields; the scene at most once a second
+  and the map once the drag has settled (:mod:`crashviz.app.settle`), so this is what the server
+  spends per update while the gizmo moves. The browser's side (readouts per second, the replay's
+  frames per second in headless Chromium with software WebGL) needs a browser:
+  ``tests/browser/test_plan_view_browser.py`` measures and reports those.
+- ``drag_settle_ms``: the refresh that follows when the drag settles (scene, map recomputed and
+  redrawn).
+- ``replay_tick_ms``: the mean server cost of one playback tick over 3 s of playing at
+  :data:`crashviz.app.replay.FRAME_INTERVAL` (cars, rays, labels and camera every tick, the panel
+  every :data:`crashviz.app.replay.PANEL_INTERVAL`).
 """
 
 from __future__ import annotations
 
 import itertools
+import math
+import statistics
+import time
+from types import SimpleNamespace
 
 from crashviz.app.gui import AppConfig, Session
+from crashviz.app.replay import FRAME_INTERVAL, PANEL_INTERVAL
+from crashviz.app.scene import yaw_wxyz
 from crashviz.app.viserhost import stop_server, viser_server
 from crashviz.benchmarks import BenchError, median_time
 
@@ -55,6 +73,15 @@ def run(quick: bool = False) -> dict[str, float]:
             state.poi = (x0 + dx, y0 + dy)
             session.refresh_map()
 
+        def timed_map() -> float:
+            with session.lock:
+                session.map_show.value = True  # off by default; a user ticking *Show map*
+            try:
+                return 1000.0 * median_time(map_update, repeats=repeats)
+            finally:
+                with session.lock:
+                    session.map_show.value = False
+
         def batch_only() -> None:
             state.sensitivity_map()
 
@@ -63,9 +90,10 @@ def run(quick: bool = False) -> dict[str, float]:
         out = {
             "explorer_update_ms": 1000.0 * median_time(explorer_update, repeats=repeats),
             "explorer_speed_edit_ms": 1000.0 * median_time(speed_edit, repeats=repeats),
-            "sensitivity_map_ms": 1000.0 * median_time(map_update, repeats=repeats),
+            "sensitivity_map_ms": timed_map(),
             "sensitivity_batch_ms": 1000.0 * median_time(batch_only, repeats=repeats),
         }
+        out.update(_drag(session, repeats))
         session.set_mode("Replay")
         if not state.replay_runs:
             raise BenchError("app: the replay has no simulated runs to play")
@@ -79,7 +107,61 @@ def run(quick: bool = False) -> dict[str, float]:
                 session.refresh()
 
         out["replay_frame_ms"] = 1000.0 * median_time(replay_frame, repeats=repeats)
+        out["replay_tick_ms"] = _replay_ticks(session)
         session.close()
         return out
     finally:
         stop_server(server)
+
+
+def _drag(session: Session, repeats: int) -> dict[str, float]:
+    """``drag_update_ms`` and ``drag_settle_ms``: a drag of the POI gizmo along the contact
+    plane's normal with the sensitivity map on, one update per call as viser delivers them."""
+    state = session.state
+    with session.lock:
+        session.map_show.value = True  # a user ticking *Show map* (the callback redraws)
+    if session.explorer is None or session.explorer.map_image is None:
+        raise BenchError("app: the sensitivity map did not draw")
+    x0, y0 = state.poi
+    angle = state.contact_plane_angle
+    steps = itertools.cycle(
+        [0.02 * k for k in range(-10, 11)] + [0.02 * k for k in range(9, -10, -1)]
+    )
+    nx, ny = -math.sin(angle), math.cos(angle)
+
+    def drag_update() -> None:
+        s = next(steps)
+        handle = SimpleNamespace(position=(x0 + s * nx, y0 + s * ny, 0.0), wxyz=yaw_wxyz(angle))
+        session._on_gizmo(handle)
+
+    def settle() -> None:
+        drag_update()
+        session._run(lambda: None)  # what the settle refresh runs
+
+    out = {
+        "drag_update_ms": 1000.0 * median_time(drag_update, repeats=max(repeats, 41)),
+        "drag_settle_ms": 1000.0 * median_time(settle, repeats=repeats),
+    }
+    session.map_settle.close()
+    with session.lock:
+        session.map_show.value = False
+    return out
+
+
+def _replay_ticks(session: Session, seconds: float = 3.0) -> float:
+    """Mean server cost [ms] of a playback tick (``ReplayPanel._frame``) over ``seconds`` of
+    replay time from the replay's start, the panel every PANEL_INTERVAL as while playing."""
+    panel = session.replay
+    state = session.state
+    state.set_time(state.replay_start())
+    state.replay.playing = True
+    every = max(1, round(PANEL_INTERVAL / FRAME_INTERVAL))
+    times = []
+    for k in range(int(seconds / FRAME_INTERVAL)):
+        t0 = time.perf_counter()
+        go_on = panel._frame(FRAME_INTERVAL, k % every == 0)
+        times.append(time.perf_counter() - t0)
+        if not go_on:
+            break
+    state.replay.playing = False
+    return 1000.0 * statistics.fmean(times)

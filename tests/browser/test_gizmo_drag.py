@@ -14,7 +14,6 @@ import math
 import numpy as np
 import pytest
 
-from crashviz.app.scene import ARROW_Z
 from tests.browser.conftest import field_input, quat_matrix, wait_until
 
 pytestmark = pytest.mark.browser
@@ -84,10 +83,11 @@ def test_dragging_the_gizmo_moves_the_poi_and_the_delta_v(app, browser_context, 
         rot = quat_matrix(cam.wxyz)
         pos = np.asarray(cam.position, dtype=float)
         focal = 0.5 * box["height"] / math.tan(0.5 * cam.fov)
+        gizmo_z = float(session.explorer.gizmo.position[2])  # on the ground in the plan view
 
         def screen(s: float) -> tuple[float, float]:
             """Page pixel of the point ``s`` metres along the gizmo's normal axis."""
-            p = np.array([poi0[0] + s * normal[0], poi0[1] + s * normal[1], ARROW_Z])
+            p = np.array([poi0[0] + s * normal[0], poi0[1] + s * normal[1], gizmo_z])
             c = rot.T @ (p - pos)  # camera frame: x right, y down, z forward
             return (
                 box["x"] + 0.5 * box["width"] + focal * c[0] / c[2],
