@@ -1193,6 +1193,8 @@ def test_the_unit_switch_covers_every_speed_in_the_panel_and_the_map_legend(serv
     from crashviz.app.gui import AppConfig, Session
 
     session = Session(server.gui, server.scene, AppConfig())
+    session.map_show.value = True  # the map is off by default; its legend is empty until shown
+    session._user(lambda: None)
     assert "km/h" in session.map_legend.content
     session._user(lambda: session.set_speed_unit("m/s"))
     texts = {

@@ -90,7 +90,7 @@ def read_rows(path: Path, *, repair: bool = False) -> dict[str, Row]:
 
 
 def current_umask() -> int:
-    """The process's umask, from Linux's /proc/self/status where there is one; elsewhere by
+    """The process's umask, from Linux's ``status`` file of the process (procfs) where there is one; elsewhere by
     setting it and setting it back, which races with threads creating files meanwhile."""
     try:
         with open("/proc/self/status", encoding="ascii") as f:
