@@ -35,6 +35,7 @@ COMMANDS = (
     "view",
     "validation",
     "export",
+    "compile",
 )
 
 

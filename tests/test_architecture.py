@@ -41,6 +41,7 @@ LAYERS: dict[str, int] = {
     # 3 study and case tools
     "crashviz.casetools": 3,
     "crashviz.casegen": 3,
+    "crashviz.kernels": 3,  # whether the kernels are compiled; compiling or interpreting them
     "crashviz.study": 3,
     "crashviz.reconstruct": 3,
     "crashviz.validation": 3,

@@ -13,7 +13,9 @@ import statistics
 import time
 from collections.abc import Callable
 
-MODULES = ("impact", "contact", "simulate", "app", "study")
+MODULES = ("startup", "impact", "contact", "simulate", "app", "study")
+"""In run order: the start-up figures first, while no kernel of this process is compiled yet
+and the machine is not busy with the other benchmarks."""
 
 
 class BenchError(RuntimeError):

@@ -27,3 +27,18 @@ def load_case_file(path: Path) -> Case:
         return load_case(path)
     except CaseError as exc:
         raise UsageError(one_line(exc.messages)) from None
+
+
+def kernels_for(command: str) -> str:
+    """Ready the numerical kernels for ``command`` (:func:`crashviz.kernels.prepare`: on a cold
+    numba cache a quick command runs them interpreted while they compile in the background, a
+    batch command compiles first and says so on stderr). Commands call this after checking their
+    input, so a mistake is reported at once, not after a compile. A bad ``CRASHVIZ_KERNELS`` is
+    a :class:`crashviz.cli.UsageError`."""
+    from crashviz import kernels
+    from crashviz.cli import UsageError
+
+    try:
+        return kernels.prepare(command)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None

@@ -28,6 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from crashviz.benchmarks import MODULES, BenchError
     from crashviz.cli import UsageError
+    from crashviz.commands import kernels_for
 
     wanted = [m for m in (args.only.split(",") if args.only else MODULES) if m]
     out: dict[str, object] = {
@@ -36,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     unknown = [m for m in wanted if m not in MODULES]
     if unknown:
         raise UsageError(f"--only: unknown benchmark {unknown[0]!r} (known: {', '.join(MODULES)})")
+    kernels_for("bench")
     for name in wanted:
         module = importlib.import_module(f"crashviz.benchmarks.{name}")
         try:

@@ -148,6 +148,7 @@ def _complete(args: argparse.Namespace) -> int:
     from crashviz.case import dumps_case, save_case
     from crashviz.casetools import complete_case
     from crashviz.cli import UsageError, input_file, one_line, output_file
+    from crashviz.commands import kernels_for
     from crashviz.errors import InputError
     from crashviz.formats import read_table
     from crashviz.openscenario import import_scenario
@@ -158,6 +159,7 @@ def _complete(args: argparse.Namespace) -> int:
         output_file(args.out, "--out")
         if Path(args.out).suffix.lower() not in (".toml", ".json"):
             raise UsageError(f"--out {args.out}: use a .toml or .json file name")
+    kernels_for("cases")
     try:
         if args.complete:
             case = complete_case(read_table(src, what="case"), name=str(src))

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from crashviz.commands import add_case_argument, load_case_file
+from crashviz.commands import add_case_argument, kernels_for, load_case_file
 
 NAME = "export"
 HELP = "write a case as ASAM OpenSCENARIO 1.2 (.xosc) with its road as OpenDRIVE 1.7 (.xodr)"
@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--spacing {args.spacing}: must be > 0")
     case = load_case_file(path)
     out = output_dir(args.out, files=[f"{case.id}.xosc", f"{case.id}.xodr"])
+    kernels_for("export")
     try:
         files = export_case(case, out, spacing=args.spacing)
     except OSError as exc:

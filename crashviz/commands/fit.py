@@ -41,7 +41,7 @@ import sys
 from typing import Any
 
 from crashviz.cli import UsageError, case_argument, input_file
-from crashviz.commands import add_case_argument, load_case_file
+from crashviz.commands import add_case_argument, kernels_for, load_case_file
 
 NAME = "fit"
 HELP = "fit impact speeds (and more) to the recorded rest positions by least squares"
@@ -207,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{p}: collision.vehicles[].rest: no recorded rest position (add one to the "
                 "case or give --rest FILE)"
             )
+    kernels_for("fit")
     try:
         result = fit(
             from_case(case),

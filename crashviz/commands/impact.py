@@ -229,6 +229,8 @@ def evaluate(req: dict) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from crashviz.commands import kernels_for
+
     name = "<stdin>" if args.file == "-" else args.file
     if args.file != "-":
         input_file(args.file, "FILE")
@@ -249,6 +251,7 @@ def run(args: argparse.Namespace) -> int:
         reqs = [parse_request(o, "" if single else f"[{i}].") for i, o in enumerate(items)]
     except _Bad as exc:
         raise UsageError("\n".join(str(p.in_file(name)) for p in exc.problems)) from None
+    kernels_for("impact")
     results = [evaluate(r) for r in reqs]
     if single and results[0].get("contact") is False:
         raise UsageError(

@@ -36,8 +36,14 @@ from typing import Any
 import msgspec
 
 from crashviz import params as params_schema
-from crashviz.cli import UsageError, case_argument, input_file, output_file, write_error
-from crashviz.commands import add_case_argument, load_case_file
+from crashviz.cli import (
+    UsageError,
+    case_argument,
+    input_file,
+    output_file,
+    write_error,
+)
+from crashviz.commands import add_case_argument, kernels_for, load_case_file
 from crashviz.systems import names as system_names
 
 NAME = "simulate"
@@ -108,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     params = msgspec.structs.replace(params, record=bool(args.trajectory or args.openscenario))
+    kernels_for("simulate")
     result = simulate_scenario(scenario(case), args.system, params)
     if args.trajectory:
         _write_trajectory(args.trajectory, result)

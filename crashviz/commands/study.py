@@ -138,6 +138,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from crashviz.cli import UsageError, case_argument, input_file, output_dir
+    from crashviz.commands import kernels_for
     from crashviz.report import write_report
     from crashviz.resources import library_dir
     from crashviz.study import StudyError, run_study
@@ -176,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
         files=["summary.json", "report.html"] + ["runs.csv"] * args.csv + ["runs.jsonl"] * jsonl,
         folders=["figures"] + ["runs.parquet"] * (args.store == "parquet"),
     )
+    kernels_for("study")
     try:
         summary = run_study(
             paths,

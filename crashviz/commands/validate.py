@@ -32,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
 
     from crashviz.casetools import validate_paths
     from crashviz.cli import UsageError, case_argument
+    from crashviz.commands import kernels_for
 
     paths: list[str] = []
     missing: list[str] = []
@@ -48,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
             missing.append(f"{arg}: no such file or folder")
     if missing:
         raise UsageError("; ".join(missing))
+    kernels_for("validate")
     results = validate_paths(paths)
     if not results:
         raise UsageError("no case files (.toml / .json) found in " + ", ".join(args.paths))

@@ -59,9 +59,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     # the parser imports every command module for --help: the validation loads with the command
     from crashviz.cli import UsageError, one_line
+    from crashviz.commands import kernels_for
     from crashviz.errors import InputError
     from crashviz.validation import (
         PREDICTION_FRICTION,
@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     friction = PREDICTION_FRICTION if args.friction is None else args.friction
     if not friction >= 0.0:
         raise UsageError(f"--friction {args.friction:g}: must be >= 0 (inf = no limit)")
+    kernels_for("validation")
     try:
         rows = run_validation(friction=friction)
     except InputError as exc:

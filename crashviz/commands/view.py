@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from crashviz.app.server import serve
     from crashviz.casetools import validate_file
     from crashviz.cli import UsageError, case_argument, one_line
+    from crashviz.commands import kernels_for
 
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port: must be between 0 and 65535 (got {args.port})")
@@ -52,14 +53,23 @@ def run(args: argparse.Namespace) -> int:
         problems = validate_file(case)
         if problems:
             raise UsageError(one_line(problems))
+    from crashviz import kernels
     from crashviz.simulate import warm_up
 
-    # compile the numerical kernels before serving (tens of seconds on a fresh install, once;
-    # then numba's cache makes it a fraction of a second) so no click waits for the compiler
-    print(
-        "crashviz view: preparing the numerical kernels (slow only on the first start)", flush=True
-    )
-    warm_up()
+    if kernels_for("view") == "interpreted":
+        # a cold cache: serve now with the interpreted kernels; when the background compile
+        # has filled numba's cache, switch to the compiled ones and load them here, off the
+        # user's path
+        def ready() -> None:
+            warm_up()
+            print("crashviz view: compiled kernels in use", file=sys.stderr, flush=True)
+
+        if kernels.mode() == "auto":
+            kernels.watch_background_compile(ready)
+    else:
+        # load the compiled kernels from numba's cache before serving (a fraction of a
+        # second), so no click waits for them
+        warm_up()
     try:
         app = serve(case, host=args.host, port=args.port)
     except OSError as exc:
