@@ -200,6 +200,10 @@ def test_not_taken_notes_clear_after_reconstruction(tab):
 
 def test_the_unit_switch_covers_every_speed_on_the_page_with_the_map_legend(tab):
     page, _ = tab(1400, 900)
+    box = page.get_by_label("Show map")  # off by default: its legend is drawn once it is shown
+    box.wait_for(state="attached")
+    box.scroll_into_view_if_needed()
+    box.check(force=True)
     wait_text(page, "delta-v of")  # the map legend is drawn
     assert "km/h" in page.inner_text("body")
     box = page.get_by_label("Speed unit", exact=True)
@@ -254,3 +258,45 @@ def test_case_file_shows_no_machine_path(open_tab):
     page.get_by_role("button", name="Open case file").click()  # opens that case again
     wait_text(page, "again from disk")
     assert field_input(page, "Case file").input_value() == value
+
+
+# ------------------------------------------------------------------------------ screenshots
+def test_screenshots_at_1920x1080_of_the_explorer_the_fit_panel_and_the_replay(tab, img_dir):
+    """The three pictures of the panel at 1920 x 1080 (docs/img/*-1920.png with
+    ``CRASHVIZ_UPDATE_SCREENSHOTS=1``): the explorer as it opens (readouts first), the fit panel
+    after *Fit to rest positions* on a library case with recorded rest positions, and the replay
+    of the default case."""
+    from tests.browser.conftest import dismiss_notices
+
+    page, session = tab(1920, 1080)
+    page.wait_for_timeout(2000)  # let the scene settle
+    dismiss_notices(page)
+    page.wait_for_timeout(300)
+    assert page.get_by_text("Delta-v", exact=True).first.is_visible()
+    page.screenshot(path=str(img_dir / "explorer-1920.png"))
+
+    rest_case = Path(session.state.case_path).parent / "04_tap_slide_geometric.toml"
+    box = field_input(page, "Case file")
+    box.fill(str(rest_case))
+    box.press("Tab")
+    page.get_by_role("button", name="Open case file").click()
+    wait_text(page, "Rest error")
+    button = page.get_by_role("button", name="Fit to rest positions")
+    button.scroll_into_view_if_needed()
+    button.click()
+    assert wait_until(lambda: session.state.fit_result is not None, timeout=120.0)
+    page.get_by_text("Rest error", exact=True).first.scroll_into_view_if_needed()
+    page.wait_for_timeout(2000)
+    dismiss_notices(page)
+    page.wait_for_timeout(300)
+    page.screenshot(path=str(img_dir / "fit-1920.png"))
+
+    page, _ = tab(1920, 1080)  # the replay of the default case (its building occludes)
+    dismiss_notices(page)
+    page.get_by_role("button", name="Replay", exact=True).click(timeout=60_000)
+    page.get_by_label("System", exact=True).wait_for()
+    wait_text(page, "Impact ahead", timeout=60_000)
+    page.wait_for_timeout(2500)
+    dismiss_notices(page)
+    page.wait_for_timeout(300)
+    page.screenshot(path=str(img_dir / "replay-1920.png"))
