@@ -523,16 +523,22 @@ def impact_batch(
     inertia mark an immovable obstacle. Inputs are not validated here (this is the hot path);
     :mod:`crashviz.commands.impact` validates user input.
     """
-    mass = np.asarray(mass, dtype=float)
+
+    # contiguous, writable float64 copies of broadcast inputs: one kernel signature whatever
+    # the caller passes, so the compile (crashviz.kernels.compile_all) covers every caller
+    def full(x, shape):
+        return np.require(np.broadcast_to(np.asarray(x, dtype=float), shape), None, "CW")
+
+    mass = np.require(np.asarray(mass, dtype=float), None, "CW")
     b = mass.shape[0]
-    inertia = np.broadcast_to(np.asarray(yaw_inertia, dtype=float), (b, 2))
-    position = np.broadcast_to(np.asarray(position, dtype=float), (b, 2, 2))
-    velocity = np.broadcast_to(np.asarray(velocity, dtype=float), (b, 2, 2))
-    yaw_rate = np.broadcast_to(np.asarray(yaw_rate, dtype=float), (b, 2))
-    poi = np.broadcast_to(np.asarray(poi, dtype=float), (b, 2))
-    theta = np.broadcast_to(np.asarray(contact_plane_angle, dtype=float), (b,))
-    e = np.broadcast_to(np.asarray(restitution, dtype=float), (b,))
-    mu = np.broadcast_to(np.asarray(friction, dtype=float), (b,))
+    inertia = full(yaw_inertia, (b, 2))
+    position = full(position, (b, 2, 2))
+    velocity = full(velocity, (b, 2, 2))
+    yaw_rate = full(yaw_rate, (b, 2))
+    poi = full(poi, (b, 2))
+    theta = full(contact_plane_angle, (b,))
+    e = full(restitution, (b,))
+    mu = full(friction, (b,))
     main = np.empty((b, len(_MAIN)))
     flags = np.empty((b, 2), dtype=np.bool_)
     detail = np.empty((b if details else 0, _NOUT))

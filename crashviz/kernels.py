@@ -94,21 +94,29 @@ def dispatchers() -> Iterator[tuple[str, Any]]:
                 yield f"{mod.__name__}.{name}", _swapped[(mod.__name__, name)]
 
 
-def cold_kernels() -> list[str]:
-    """The kernels numba's cache has no machine code for (for this source and numba version).
+def _indexed(d: Any) -> bool:
+    """Whether numba's cache index of ``d`` holds machine code for the current source (numba
+    reads an index written for an older source as empty)."""
+    return bool(d._cache._cache_file._load_index())
 
-    This reads numba's cache index the way numba does: an index written for an older version
-    of the source counts as empty. If numba's cache layout cannot be read, this returns [] and
-    numba decides at the first call, as in the ``compiled`` mode."""
-    cold = []
-    for name, d in dispatchers():
-        try:
-            index = d._cache._cache_file._load_index()
-        except Exception:  # noqa: BLE001 - numba internals changed: let numba decide
-            return []
-        if not index:
-            cold.append(name)
-    return cold
+
+def cold_kernels() -> list[str]:
+    """The kernels the cache lacks: of those :func:`compile_all` compiled last time (listed in
+    the cache folder's ``crashviz-compile.json``), the ones numba's cache index has no machine
+    code for now (for this source and numba version); every kernel without an index when
+    nothing has been compiled. Kernels that only other kernels call (inlined, or compiled into
+    their caller) have no index of their own and are not listed.
+
+    If numba's cache layout cannot be read, this returns [] and numba decides at the first
+    call, as in the ``compiled`` mode."""
+    try:
+        known = dict(dispatchers())
+        record = _read_record()
+        if record is None:
+            return [name for name, d in known.items() if not _indexed(d)] or ["(no record)"]
+        return [n for n in record.get("kernels", []) if n not in known or not _indexed(known[n])]
+    except Exception:  # noqa: BLE001 - numba internals changed: let numba decide
+        return []
 
 
 def cache_dir() -> Path:
@@ -172,21 +180,32 @@ def compile_all() -> float:
     return time.perf_counter() - t0
 
 
-def _timing_file() -> Path:
+def _record_file() -> Path:
     return cache_dir() / "crashviz-compile.json"
+
+
+def _read_record() -> dict[str, Any] | None:
+    try:
+        record = json.loads(_record_file().read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
 
 
 def last_compile_s() -> float:
     """How long the last full compile took on this machine, or :data:`COMPILE_ESTIMATE_S`."""
     try:
-        return float(json.loads(_timing_file().read_text())["seconds"])
-    except (OSError, ValueError, KeyError, TypeError):
+        return float((_read_record() or {})["seconds"])
+    except (KeyError, TypeError, ValueError):
         return COMPILE_ESTIMATE_S
 
 
 def _record(seconds: float) -> None:
+    """Write what a compile did: its time and the kernels it put in the cache (the ones the
+    commands call from Python; :func:`cold_kernels` checks these)."""
+    entries = sorted(name for name, d in dispatchers() if _indexed(d))
     try:
-        _timing_file().write_text(json.dumps({"seconds": round(seconds, 1)}))
+        _record_file().write_text(json.dumps({"seconds": round(seconds, 1), "kernels": entries}))
     except OSError:
         pass
 

@@ -76,10 +76,43 @@ def test_the_kernel_module_list_names_every_module_that_defines_a_kernel():
     assert found == set(kernels.KERNEL_MODULES)
 
 
-def test_compile_all_compiles_every_kernel_so_a_warm_cache_means_all_of_them(compiled):
-    uncompiled = [name for name, d in kernels.dispatchers() if not d.signatures]
-    assert uncompiled == []
-    assert kernels.cold_kernels() == []  # every one is in the on-disk cache too
+WORKLOADS = """
+import sys
+from crashviz import kernels
+from crashviz.app.state import AppState
+from crashviz.casetools import load_case
+from crashviz.reconstruct import fit, from_case, recorded_rest
+from crashviz.resources import library_dir
+from crashviz.simulate import SimParams, scenario, simulate_scenario
+from crashviz.study.simulation import simulate_rows
+from crashviz.validation import run_validation
+
+for name in ("04_tap_slide_geometric", "15_scp_farside_obstructed_slide_manual",
+             "21_scp_nearside_full_manual"):
+    case = load_case(library_dir() / f"{name}.toml")
+    for system in ("baseline", "cms-1", "cms-2", "fcw-1"):
+        simulate_scenario(scenario(case), system, SimParams())
+    simulate_rows(case, [("cms-1", {"latency": 0.2, "speed_scale": 0.9}), ("cms-2", {})])
+case = load_case(library_dir() / "04_tap_slide_geometric.toml")
+fit(from_case(case), recorded_rest(case), vary=("speed1", "speed2"))
+state = AppState.from_path(None)
+state.sensitivity_map(centre=state.map_centre)
+run_validation()
+misses = sorted(n for n, d in kernels.dispatchers() if sum(d.stats.cache_misses.values()))
+print("\\n".join(misses))
+"""
+
+
+def test_compile_all_leaves_nothing_for_the_commands_to_compile(compiled):
+    """After :func:`crashviz.kernels.compile_all`, what the commands run (simulations of every
+    system, a batch, a fit, the app's state and map, the validation) compiles nothing: every
+    kernel they call comes from the cache, so a warm cache is warm for all of them."""
+    kernels.compile_locked(wait=True)
+    r = subprocess.run([sys.executable, "-c", WORKLOADS], capture_output=True, text=True,
+                       timeout=600, cwd=REPO, env={**os.environ, kernels.ENV: "compiled"})  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == []
+    assert kernels.cold_kernels() == []
 
 
 def test_interpret_swaps_every_kernel_everywhere_and_use_compiled_puts_them_back(compiled):

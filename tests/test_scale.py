@@ -79,7 +79,7 @@ def test_sigkilled_study_resumes_on_the_parquet_store(case_dir, tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)  # the study and its pool workers, no chance to clean up
     proc.wait()
     before = {r["key"]: r for r in _stored(runs)}
-    parts_before = {p.name: p.read_bytes() for p in runs.glob("part-*.parquet")}
+    assert len(list(runs.glob("part-*.parquet"))) >= 2
     assert 30 <= len(before) < total and not (out / "summary.json").exists()
     done = subprocess.run(cmd, cwd=REPO, env=_env(), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
@@ -92,9 +92,12 @@ def test_sigkilled_study_resumes_on_the_parquet_store(case_dir, tmp_path):
     def values(r: dict) -> dict:  # a column absent from the parts read then is null
         return {k: v for k, v in r.items() if v is not None}
 
-    # finished runs were not redone: their parts are untouched and their keys written once
+    # finished runs were not redone: the rerun ran only the missing ones, and the stored rows
+    # are unchanged; the finished study compacted its parts into one file
+    todo = total - len(before)
+    assert f"crashviz study: {todo} of {todo} runs in" in done.stderr
     assert all(values(after[k]) == values(v) for k, v in before.items())
-    assert all((runs / n).read_bytes() == b for n, b in parts_before.items())
+    assert len(list(runs.glob("part-*.parquet"))) == 1
     assert not list(runs.glob(".*.tmp"))
     # the summary computed from the store equals the one computed from the rows in memory
     cases = load_study_cases([case_dir])
@@ -192,3 +195,63 @@ variants = [NOMINAL, *parse_sweep({"mode": "random", "samples": 30, "seed": 2, "
 execute(make_specs(cases, variants), {c.id: c for c in cases}, sys.argv[2], runner=run_spec,
         batch=run_specs, scheduler=sys.argv[3], progress=False, collect=False)
 """
+
+
+def _rows(n: int, start: int = 0, extra: bool = False) -> list[dict]:
+    out = []
+    for i in range(start, start + n):
+        r = {"key": f"k{i:06d}", "variant": f"v{i % 7}", "dv": 0.5 * i, "hit": i % 2 == 0}
+        if extra:
+            r["p_latency"] = 0.01 * i  # a column only some parts have
+        out.append(r)
+    return out
+
+
+def test_compaction_keeps_every_row_in_order_in_few_files(tmp_path):
+    path = tmp_path / "runs.parquet"
+    store = ParquetStore(path, flush_rows=100, flush_seconds=1e9)
+    store.open()
+    for start in range(0, 950, 100):  # a part per append of 100 rows or more
+        store.append(_rows(min(100, 950 - start), start))
+    store.append(_rows(430, 950, extra=True))
+    store.append(_rows(5, 100))  # keys written twice (a resumed run): the first one wins
+    store.close()
+    assert len(store.parts()) == 11
+    before = store.rows()
+    assert store.compact(rows_per_file=500) == 3  # 1385 rows
+    names = sorted(p.name for p in path.iterdir())
+    assert len(names) == 3 and all(n.startswith("part-c") for n in names)
+    after = ParquetStore(path).rows()
+    assert after == before
+    assert [r["key"] for r in after] == [f"k{i:06d}" for i in range(1380)]
+    assert after[0]["p_latency"] is None and after[1000]["p_latency"] == 10.0
+    assert ParquetStore(path).compact() == 1  # compacting again merges the three into one
+    assert ParquetStore(path).rows() == before
+
+
+def test_compaction_killed_before_the_old_parts_go_reads_the_same(tmp_path, monkeypatch):
+    """Killed between writing the new files and deleting the old parts: both are there, the
+    store reads the same rows, and the next compaction cleans up."""
+    path = tmp_path / "runs.parquet"
+    store = ParquetStore(path, flush_rows=100, flush_seconds=1e9)
+    store.open()
+    for start in range(0, 450, 150):
+        store.append(_rows(150, start))
+    store.close()
+    assert len(store.parts()) == 3
+    before = store.rows()
+    real_unlink = Path.unlink
+
+    def die(self, missing_ok=False):
+        if self.name.startswith("part-") and not self.name.startswith("part-c"):
+            raise KeyboardInterrupt  # the kill, at the first old part
+        return real_unlink(self, missing_ok=missing_ok)
+
+    monkeypatch.setattr(Path, "unlink", die)
+    with pytest.raises(KeyboardInterrupt):
+        store.compact(rows_per_file=1000)
+    monkeypatch.setattr(Path, "unlink", real_unlink)
+    assert ParquetStore(path).rows() == before
+    assert ParquetStore(path).compact() == 1
+    assert ParquetStore(path).rows() == before
+    assert not list(path.glob(".*.tmp"))

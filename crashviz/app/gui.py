@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from crashviz import kernels
 from crashviz.app.replay import ReplayPanel
 from crashviz.app.scene import (
     IMPULSE_COLOUR,
@@ -329,6 +330,18 @@ def show_title(client, title: str) -> None:
     client.gui.set_panel_label(title)
     client.gui._websock_interface.queue_message(
         RunJavascriptMessage(source=f"document.title = {json.dumps(title)};")
+    )
+
+
+def kernel_note(interpreted: bool) -> str:
+    """What the readouts add while the kernels run interpreted (a cold numba cache on the first
+    start, :mod:`crashviz.kernels`): the numbers are the same, each update takes longer."""
+    if not interpreted:
+        return ""
+    return (
+        "\n\n_First start: the simulation kernels are compiling in the background (about a "
+        "minute, once). Until then each update runs them interpreted: the same numbers, "
+        "slower._"
     )
 
 
@@ -1275,7 +1288,7 @@ class Session:
                 ticked = name in s.fit_vary
                 if check.value != ticked:
                     check.value = ticked
-            self.readouts_md.content = readouts_markdown(s)
+            self.readouts_md.content = readouts_markdown(s) + kernel_note(kernels.interpreted())
             self.facts_md.content = facts_markdown(s)
             self.postcrash_md.content = postcrash_markdown(s)
             self.explain_md.content = explain_markdown(s)

@@ -56,17 +56,8 @@ def run(args: argparse.Namespace) -> int:
     from crashviz import kernels
     from crashviz.simulate import warm_up
 
-    if kernels_for("view") == "interpreted":
-        # a cold cache: serve now with the interpreted kernels; when the background compile
-        # has filled numba's cache, switch to the compiled ones and load them here, off the
-        # user's path
-        def ready() -> None:
-            warm_up()
-            print("crashviz view: compiled kernels in use", file=sys.stderr, flush=True)
-
-        if kernels.mode() == "auto":
-            kernels.watch_background_compile(ready)
-    else:
+    interpreted = kernels_for("view") == "interpreted"
+    if not interpreted:
         # load the compiled kernels from numba's cache before serving (a fraction of a
         # second), so no click waits for them
         warm_up()
@@ -74,6 +65,18 @@ def run(args: argparse.Namespace) -> int:
         app = serve(case, host=args.host, port=args.port)
     except OSError as exc:
         raise UsageError(f"--port {args.port}: cannot listen on {args.host}: {exc}") from exc
+    if interpreted and kernels.mode() == "auto":
+        # a cold cache: the page is served with the interpreted kernels; once the background
+        # compile has filled numba's cache the compiled ones take over and load here, off the
+        # user's path, and the open pages drop their "first start" note
+        def ready() -> None:
+            warm_up()
+            for session in list(app.sessions.values()):
+                with session.lock:
+                    session.refresh(with_map=False)
+            print("crashviz view: compiled kernels in use", file=sys.stderr, flush=True)
+
+        kernels.watch_background_compile(ready)
     # the URL stays the first token after "serving at" (tests/browser/conftest.py reads it)
     print(f"crashviz view: serving at {app.url} (press Ctrl+C to stop)", flush=True)
     if args.case is not None:

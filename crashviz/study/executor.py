@@ -266,6 +266,9 @@ def execute(
             finally:
                 store.close()
                 bar.close()
+        compact = getattr(store, "compact", None)
+        if compact is not None:  # every run is stored: few large files open fast
+            compact()
     finally:
         store.close()
     if not collect:

@@ -139,6 +139,10 @@ FLUSH_SECONDS = 2.0
 variable ``CRASHVIZ_STORE_FLUSH_SECONDS`` overrides it, for tests that kill a study)."""
 
 
+COMPACT_ROWS = 262_144
+"""Rows per file after :meth:`ParquetStore.compact` (a million-run store is 4 files)."""
+COMPACT_GROUP_ROWS = 65_536
+"""Rows per row group in a compacted file (what a filtered scan reads or skips at once)."""
 _TEXT = ("key", "variant", "case_id", "family", "system", "error")
 
 
@@ -245,6 +249,76 @@ class ParquetStore:
 
     def close(self) -> None:
         self.flush()
+
+    def compact(self, rows_per_file: int = COMPACT_ROWS) -> int:
+        """Rewrite the parts as few files of ``rows_per_file`` rows (row groups of
+        :data:`COMPACT_GROUP_ROWS`), in part order, under the unified schema; returns the number
+        of files now. A study writes a part every few seconds, so a long one leaves hundreds,
+        and opening the store reads every part's schema; compacted, a million-run store opens
+        in a fraction of a second.
+
+        Crash-safe like the parts: each new file is written to a temporary name, fsynced and
+        renamed, and the old parts are deleted only after every new file is in place. A kill in
+        between leaves old and new files side by side: the same rows twice, which readers take
+        once (the first occurrence of a key wins, and the rows are equal)."""
+        import pyarrow.dataset as ds
+        import pyarrow.parquet as pq
+
+        self.flush()
+        parts = self.parts()
+        if len(parts) <= 1:
+            return len(parts)
+        d = self.dataset()
+        assert d is not None
+        schema = d.schema
+        session = f"c{time.time_ns():x}-{os.getpid()}"
+        written: list[Path] = []
+        writer = None
+        tmp: Path | None = None
+        in_file = 0
+
+        def finish() -> None:
+            nonlocal writer, tmp
+            if writer is None or tmp is None:
+                return
+            writer.close()
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
+            final = self.path / tmp.name[1:-4]  # ".part-....parquet.tmp" -> "part-....parquet"
+            os.replace(tmp, final)
+            written.append(final)
+            writer, tmp = None, None
+
+        try:
+            for part in parts:  # in part order, so the first occurrence of a key stays first
+                table = ds.dataset([str(part)], schema=schema, format="parquet").to_table()
+                start = 0
+                while start < table.num_rows:
+                    if writer is None:
+                        tmp = self.path / f".part-{session}-{len(written):05d}.parquet.tmp"
+                        writer = pq.ParquetWriter(tmp, schema)
+                        in_file = 0
+                    take = min(table.num_rows - start, rows_per_file - in_file)
+                    writer.write_table(table.slice(start, take), row_group_size=COMPACT_GROUP_ROWS)
+                    start += take
+                    in_file += take
+                    if in_file >= rows_per_file:
+                        finish()
+            finish()
+        except BaseException:
+            if writer is not None:
+                writer.close()
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
+            raise
+        dfd = os.open(self.path, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+        for part in parts:
+            part.unlink(missing_ok=True)
+        return len(written)
 
     # -- reading -------------------------------------------------------------------------------
 
