@@ -123,6 +123,14 @@ def test_panel_text_readouts_and_fields_are_16_px_at_1920x1080(tab):
     panel = page.evaluate_handle(PANEL_JS)
     sizes = page.evaluate(FONT_SIZES_JS, panel)
     small = [(fs, t) for fs, t in sizes if fs < PANEL_FONT_PX - 0.01]
+    if small:
+        # once in a CI run (not reproduced since) four 8.3 px "local" texts were there for a
+        # moment: say what they were, and measure again once the page has settled; what is
+        # still small then fails
+        print(f"small text while the page settles: {small[:10]}")
+        page.wait_for_timeout(3000)
+        sizes = page.evaluate(FONT_SIZES_JS, panel)
+        small = [(fs, t) for fs, t in sizes if fs < PANEL_FONT_PX - 0.01]
     hist: dict[float, int] = {}
     for fs, _ in sizes:
         hist[round(fs, 2)] = hist.get(round(fs, 2), 0) + 1
