@@ -204,6 +204,40 @@ def type_number(page, label: str, text) -> None:
     box.press("Enter")
 
 
+@pytest.fixture(scope="module")
+def app():
+    """The real app served in this process (``crashviz.app.server.serve``) on a free port, one
+    per test module, so a test can read the session its tab drives."""
+    from crashviz.app.server import serve
+
+    a = serve(port=0)
+    yield a
+    a.stop()
+
+
+def open_session(app, page):
+    """Load the in-process ``app`` in ``page``, wait until the explorer is built, and return the
+    session the tab opened (the one new in ``app.sessions``)."""
+    before = set(app.sessions)
+    page.goto(app.url)
+    page.wait_for_function("() => !document.body.innerText.includes('Connecting...')")
+    field_input(page, "POI x [m]").wait_for(timeout=60_000)
+    wait_text(page, "Delta-v")
+    assert wait_until(lambda: set(app.sessions) - before), "no session for the tab"
+    (cid,) = set(app.sessions) - before
+    return app.sessions[cid]
+
+
+def wait_text(page, text: str, timeout: float = 30_000) -> None:
+    """Wait until the page's text contains ``text`` [timeout in ms]."""
+    page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, timeout=timeout)
+
+
+def wait_gone(page, text: str, timeout: float = 30_000) -> None:
+    """Wait until the page's text no longer contains ``text`` [timeout in ms]."""
+    page.wait_for_function("t => !document.body.innerText.includes(t)", arg=text, timeout=timeout)
+
+
 def wait_until(cond, timeout: float = 30.0, *, retry_errors: bool = True) -> bool:
     """Poll ``cond`` until it holds (True) or ``timeout`` [s] passes (False). An exception of
     ``cond`` is a state in flux, tried again, unless ``retry_errors`` is False (then it raises)."""

@@ -10,13 +10,9 @@ import pytest
 
 from crashviz.case import default_case_path
 from crashviz.casetools import load_case, resolve_contact
-from tests.browser.conftest import field_input, type_number
+from tests.browser.conftest import field_input, type_number, wait_text
 
 pytestmark = pytest.mark.browser
-
-
-def wait_text(page, text: str, timeout: float = 15_000) -> None:
-    page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, timeout=timeout)
 
 
 def open_case_file(page, path) -> None:

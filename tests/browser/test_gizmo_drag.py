@@ -29,15 +29,6 @@ DRAG = 0.8
 """How far [m] the POI is dragged along the contact-plane normal."""
 
 
-@pytest.fixture
-def app():
-    from crashviz.app.server import serve
-
-    a = serve(port=0)
-    yield a
-    a.stop()
-
-
 def _wait(cond, timeout: float = 15.0) -> bool:
     """Poll ``cond`` until it holds (True) or ``timeout`` [s] passes (False); an error raises."""
     return wait_until(cond, timeout, retry_errors=False)

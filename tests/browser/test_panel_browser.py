@@ -24,7 +24,10 @@ from tests.browser.conftest import (
     expected_delta_v_row,
     field_input,
     label_locator,
+    open_session,
     type_number,
+    wait_gone,
+    wait_text,
     wait_until,
 )
 
@@ -58,23 +61,6 @@ FONT_SIZES_JS = """(panel) => {
 }"""
 
 
-@pytest.fixture(scope="module")
-def app():
-    from crashviz.app.server import serve
-
-    a = serve(port=0)
-    yield a
-    a.stop()
-
-
-def wait_text(page, text: str, timeout: float = 30_000) -> None:
-    page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, timeout=timeout)
-
-
-def wait_gone(page, text: str, timeout: float = 30_000) -> None:
-    page.wait_for_function("t => !document.body.innerText.includes(t)", arg=text, timeout=timeout)
-
-
 @pytest.fixture
 def tab(app, browser):
     """``tab(width, height, scale) -> (page, session)``: a tab on the app in a fresh browser
@@ -88,15 +74,8 @@ def tab(app, browser):
         )
         ctx.set_default_timeout(30_000)
         contexts.append(ctx)
-        before = set(app.sessions)
         page = ctx.new_page()
-        page.goto(app.url)
-        page.wait_for_function("() => !document.body.innerText.includes('Connecting...')")
-        field_input(page, "POI x [m]").wait_for(timeout=60_000)
-        wait_text(page, "Delta-v")
-        assert wait_until(lambda: set(app.sessions) - before), "no session for the tab"
-        (cid,) = set(app.sessions) - before
-        return page, app.sessions[cid]
+        return page, open_session(app, page)
 
     yield factory
     for ctx in contexts:

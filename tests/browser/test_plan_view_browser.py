@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from crashviz.app.scene import GIZMO_SCALE, PANEL_PX, PLAN_TOP
-from tests.browser.conftest import dismiss_notices, field_input, wait_until
+from tests.browser.conftest import dismiss_notices, open_session, wait_until
 
 pytestmark = pytest.mark.browser
 
@@ -121,32 +121,16 @@ def ground_at(cam, px) -> np.ndarray:
     return np.asarray(out)
 
 
-@pytest.fixture(scope="module")
-def app():
-    from crashviz.app.server import serve
-
-    a = serve(port=0)
-    yield a
-    a.stop()
-
-
 @pytest.fixture
 def tab(app, browser_context):
     """A new 1920 x 1080 tab on the app with the explorer built and framed: (page, session)."""
     pages = []
 
     def factory():
-        before = set(app.sessions)
         page = browser_context.new_page()
         pages.append(page)
         page.set_viewport_size({"width": W, "height": H})
-        page.goto(app.url)
-        page.wait_for_function("() => !document.body.innerText.includes('Connecting...')")
-        field_input(page, "POI x [m]").wait_for(timeout=60_000)
-        page.wait_for_function("() => document.body.innerText.includes('Delta-v')")
-        assert wait_until(lambda: set(app.sessions) - before), "no session for the tab"
-        (cid,) = set(app.sessions) - before
-        session = app.sessions[cid]
+        session = open_session(app, page)
         cam = session.client.camera
         assert wait_until(lambda: session._camera_known and cam.image_width == W)
         assert wait_until(lambda: np.allclose(cam.position, session.frame.position, atol=1e-3))

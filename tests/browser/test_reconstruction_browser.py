@@ -19,14 +19,10 @@ from crashviz.case import default_case_path
 from crashviz.casetools import impact_states, load_case, resolve_contact
 from crashviz.impact import VehicleState
 from crashviz.units import kmh_to_ms, ms_to_kmh
-from tests.browser.conftest import expected_delta_v_row, field_input, type_number
+from tests.browser.conftest import expected_delta_v_row, field_input, type_number, wait_text
 from tests.helpers import write_rest_case
 
 pytestmark = pytest.mark.browser
-
-
-def wait_text(page, text: str, timeout: float = 15_000) -> None:
-    page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, timeout=timeout)
 
 
 def set_number(page, label: str, value: float) -> None:

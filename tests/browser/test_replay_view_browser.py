@@ -17,6 +17,7 @@ from crashviz.casetools import impact_states, load_case, resolve_contact
 from crashviz.impact import impact
 from crashviz.simulate import simulate
 from crashviz.units import ms_to_kmh
+from tests.browser.conftest import wait_text
 
 pytestmark = pytest.mark.browser
 
@@ -36,10 +37,6 @@ CAMERA_JS = """() => {
           car1: get('/replay/car1'), car2: get('/replay/car2'),
           canvas: [c.left, c.top, c.width, c.height]};
 }"""
-
-
-def wait_text(page, text: str, timeout: float = 30_000) -> None:
-    page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, timeout=timeout)
 
 
 def kmh(v: float) -> str:

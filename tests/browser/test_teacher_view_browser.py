@@ -22,8 +22,10 @@ from tests.browser.conftest import (
     expected_delta_v_row,
     field_input,
     label_locator,
+    open_session,
     quat_matrix,
     type_number,
+    wait_text,
     wait_until,
 )
 
@@ -33,36 +35,16 @@ OTHER_CASE = "19_scp_nearside_obstructed_slide_geometric.toml"
 """A library case with parked vehicles, other than the default."""
 
 
-@pytest.fixture(scope="module")
-def app():
-    from crashviz.app.server import serve
-
-    a = serve(port=0)
-    yield a
-    a.stop()
-
-
-def wait_text(page, text: str, timeout: float = 30_000) -> None:
-    page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, timeout=timeout)
-
-
 @pytest.fixture
 def tab(app, browser_context):
     """``tab(width, height) -> (page, session)``: a new tab on the app, explorer built."""
     pages = []
 
     def factory(width: int = 1400, height: int = 900):
-        before = set(app.sessions)
         page = browser_context.new_page()
         pages.append(page)
         page.set_viewport_size({"width": width, "height": height})
-        page.goto(app.url)
-        page.wait_for_function("() => !document.body.innerText.includes('Connecting...')")
-        field_input(page, "POI x [m]").wait_for(timeout=60_000)
-        wait_text(page, "Delta-v")
-        assert wait_until(lambda: set(app.sessions) - before), "no session for the tab"
-        (cid,) = set(app.sessions) - before
-        return page, app.sessions[cid]
+        return page, open_session(app, page)
 
     yield factory
     for page in pages:
@@ -316,6 +298,9 @@ def test_a_broken_case_keeps_the_open_one_and_shows_the_error_once(tab, tmp_path
     assert session.state.scenario.case_id == case.id
     wait_text(page, case.title)
     # back on the case in force, shown relative to the working folder (no machine path)
-    assert wait_until(lambda: Path(box.input_value()).resolve() == default_case_path().resolve())
+    assert wait_until(lambda: Path(box.input_value()).resolve() == default_case_path().resolve()), (
+        box.input_value(),
+        str(default_case_path()),
+    )
     assert not Path(box.input_value()).is_absolute()
     assert "Delta-v" in page.inner_text("body")
