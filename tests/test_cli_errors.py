@@ -12,21 +12,18 @@ from pathlib import Path
 import pytest
 
 from crashviz import resources
-from crashviz.cli import main
 from crashviz.resources import library_dir
+from tests import helpers
 
 DEFAULT = "15_scp_farside_obstructed_slide_manual"
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exc:  # argparse reports its errors by exiting
-        code = int(exc.code or 0)
-    captured = capsys.readouterr()
-    assert "Traceback" not in captured.err
-    run_cli.stdout = captured.out  # type: ignore[attr-defined]
-    return code, captured.err
+    """:func:`tests.helpers.run_cli` returning (exit code, stderr); stdout is kept in
+    ``run_cli.stdout`` for the few tests that read it."""
+    code, out, err = helpers.run_cli(capsys, *argv)
+    run_cli.stdout = out  # type: ignore[attr-defined]
+    return code, err
 
 
 def one_line(err: str) -> str:
