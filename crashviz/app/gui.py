@@ -1019,7 +1019,14 @@ class Session:
 
         return cb
 
-    def _user(self, action: Callable[[], object], *, source: _NotedField | None = None) -> None:
+    def _user(
+        self,
+        action: Callable[[], object],
+        *,
+        source: _NotedField | None = None,
+        move_gizmo: bool = True,
+        with_map: bool = True,
+    ) -> None:
         """A user action: the notes answering an earlier one are stale now (their cause is
         gone), except the note of the field typed in (``source``); then :meth:`_run`."""
         with self.lock:
@@ -1031,7 +1038,7 @@ class Session:
             finally:
                 self._syncing = False
             self.open_note = ""
-            self._run(action)
+            self._run(action, move_gizmo=move_gizmo, with_map=with_map)
 
     def _run(
         self, action: Callable[[], object], *, move_gizmo: bool = True, with_map: bool = True
@@ -1049,18 +1056,9 @@ class Session:
             return
         x, y = float(handle.position[0]), float(handle.position[1])
         angle = wxyz_yaw(handle.wxyz)
-        with self.lock:
-            self._syncing = True
-            try:
-                for f in self.noted_fields():
-                    if f.note.visible or f.rejected is not None:
-                        f.settle()
-            finally:
-                self._syncing = False
-            self.open_note = ""
-            # the map follows once the gizmo is still (crashviz.app.settle), not on every update
-            self._run(lambda: self.state.set_pose(x, y, angle), move_gizmo=False, with_map=False)
-            self.map_settle.poke()
+        # the map follows once the gizmo is still (crashviz.app.settle), not on every update
+        self._user(lambda: self.state.set_pose(x, y, angle), move_gizmo=False, with_map=False)
+        self.map_settle.poke()
 
     def _on_camera(self, _camera) -> None:
         """The browser's first camera report brings the canvas size and field of view: frame
