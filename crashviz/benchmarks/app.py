@@ -68,9 +68,16 @@ def run(quick: bool = False) -> dict[str, float]:
                 state.set_speed_kmh(0, next(speeds))
                 session.refresh(with_map=False)
 
+        # The map stays centred where it was drawn while the POI moves (and is cached on its
+        # inputs), so a POI move alone would time a cache hit: each repeat turns the contact
+        # plane by a new small angle, which the map's cache key holds, so it is recomputed.
+        plane0 = state.contact_plane_angle
+        turns = itertools.cycle([1e-4 * k for k in range(1, 22)])
+
         def map_update() -> None:
             dx, dy = next(offsets)
             state.poi = (x0 + dx, y0 + dy)
+            state.contact_plane_angle = plane0 + next(turns)
             session.refresh_map()
 
         def timed_map() -> float:
@@ -83,6 +90,7 @@ def run(quick: bool = False) -> dict[str, float]:
                     session.map_show.value = False
 
         def batch_only() -> None:
+            state.contact_plane_angle = plane0 + next(turns)
             state.sensitivity_map()
 
         if state.post is None:
@@ -93,6 +101,7 @@ def run(quick: bool = False) -> dict[str, float]:
             "sensitivity_map_ms": timed_map(),
             "sensitivity_batch_ms": 1000.0 * median_time(batch_only, repeats=repeats),
         }
+        state.contact_plane_angle = plane0
         out.update(_drag(session, repeats))
         session.set_mode("Replay")
         if not state.replay_runs:
