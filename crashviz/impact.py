@@ -527,9 +527,9 @@ def impact_batch(
     # contiguous, writable float64 copies of broadcast inputs: one kernel signature whatever
     # the caller passes, so the compile (crashviz.kernels.compile_all) covers every caller
     def full(x, shape):
-        return np.require(np.broadcast_to(np.asarray(x, dtype=float), shape), None, "CW")
+        return np.require(np.broadcast_to(np.asarray(x, dtype=float), shape), None, ("C", "W"))
 
-    mass = np.require(np.asarray(mass, dtype=float), None, "CW")
+    mass = np.require(np.asarray(mass, dtype=float), None, ("C", "W"))
     b = mass.shape[0]
     inertia = full(yaw_inertia, (b, 2))
     position = full(position, (b, 2, 2))

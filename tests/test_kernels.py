@@ -36,7 +36,11 @@ def _close(a, b, path="", rel=1e-9, abs_=1e-9) -> list[str]:
     if isinstance(a, list | tuple) and isinstance(b, list | tuple):
         if len(a) != len(b):
             return [f"{path}: length {len(a)} != {len(b)}"]
-        return [d for i, (u, v) in enumerate(zip(a, b)) for d in _close(u, v, f"{path}[{i}]", rel, abs_)]
+        return [
+            d
+            for i, (u, v) in enumerate(zip(a, b, strict=True))
+            for d in _close(u, v, f"{path}[{i}]", rel, abs_)
+        ]
     if isinstance(a, float) and isinstance(b, float):
         if math.isnan(a) and math.isnan(b):
             return []

@@ -27,7 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--background",
         action="store_true",
-        help=argparse.SUPPRESS,  # the detached compile a quick command starts: quiet, no wait
+        help="compile quietly and return at once if another compile runs (what a quick command "
+        "starts in the background)",
     )
 
 
