@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from crashviz.app.server import serve
     from crashviz.casetools import validate_file
     from crashviz.cli import UsageError, case_argument, one_line
+    from crashviz.commands import kernels_for
 
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port: must be between 0 and 65535 (got {args.port})")
@@ -52,18 +53,30 @@ def run(args: argparse.Namespace) -> int:
         problems = validate_file(case)
         if problems:
             raise UsageError(one_line(problems))
+    from crashviz import kernels
     from crashviz.simulate import warm_up
 
-    # compile the numerical kernels before serving (tens of seconds on a fresh install, once;
-    # then numba's cache makes it a fraction of a second) so no click waits for the compiler
-    print(
-        "crashviz view: preparing the numerical kernels (slow only on the first start)", flush=True
-    )
-    warm_up()
+    interpreted = kernels_for("view") == "interpreted"
+    if not interpreted:
+        # load the compiled kernels from numba's cache before serving (a fraction of a
+        # second), so no click waits for them
+        warm_up()
     try:
         app = serve(case, host=args.host, port=args.port)
     except OSError as exc:
         raise UsageError(f"--port {args.port}: cannot listen on {args.host}: {exc}") from exc
+    if interpreted and kernels.mode() == "auto":
+        # a cold cache: the page is served with the interpreted kernels; once the background
+        # compile has filled numba's cache the compiled ones take over and load here, off the
+        # user's path, and the open pages drop their "first start" note
+        def ready() -> None:
+            warm_up()
+            for session in list(app.sessions.values()):
+                with session.lock:
+                    session.refresh(with_map=False)
+            print("crashviz view: compiled kernels in use", file=sys.stderr, flush=True)
+
+        kernels.watch_background_compile(ready)
     # the URL stays the first token after "serving at" (tests/browser/conftest.py reads it)
     print(f"crashviz view: serving at {app.url} (press Ctrl+C to stop)", flush=True)
     if args.case is not None:
