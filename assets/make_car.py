@@ -12,7 +12,7 @@ from pathlib import Path
 import trimesh
 
 from crashviz.app.carmesh import build_car_parts
-from crashviz.resources import require_source_tree
+from crashviz.core.resources import require_source_tree
 
 COLOURS = {
     "body": (170, 170, 180, 255),

@@ -34,7 +34,7 @@ import sys
 import time
 from pathlib import Path
 
-from crashviz.study.store import ParquetStore
+from crashviz.analysis.study.store import ParquetStore
 
 
 def _hwm_mib(pid: int) -> float | None:

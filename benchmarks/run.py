@@ -7,7 +7,7 @@ Benchmarks report figures (medians over repeats in one process); they never fail
 
 import sys
 
-from crashviz.cli import main
+from crashviz.cli.main import main
 
 if __name__ == "__main__":
     sys.exit(main(["bench", *sys.argv[1:]]))

@@ -1,5 +1,5 @@
 import sys
 
-from crashviz.cli import main
+from crashviz.cli.main import main
 
 sys.exit(main())

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import msgspec
 
-from crashviz import reconstruct
-from crashviz.case import RestPose, default_case_path, save_case
-from crashviz.casetools import load_case
-from crashviz.cli import main
+from crashviz.analysis import reconstruct
+from crashviz.case.schema import RestPose, default_case_path, save_case
+from crashviz.case.tools import load_case
+from crashviz.cli.main import main
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:

@@ -17,11 +17,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from crashviz.app.state import SYSTEMS, AppState
-from crashviz.case import default_case_path, library_dir
-from crashviz.casetools import collision_outlines, load_case, resolve_contact
-from crashviz.contact import geometric_contact
-from crashviz.impact import VehicleState, impact
-from crashviz.units import ms_to_kmh, rad
+from crashviz.case.schema import default_case_path, library_dir
+from crashviz.case.tools import collision_outlines, load_case, resolve_contact
+from crashviz.core.units import ms_to_kmh, rad
+from crashviz.model.contact import geometric_contact
+from crashviz.model.impact import VehicleState, impact
 from tests.helpers import write_rest_case
 
 
@@ -277,7 +277,7 @@ def replay_state() -> AppState:
 
 
 def test_replay_runs_are_the_forward_simulation(replay_state):
-    from crashviz.simulate import simulate
+    from crashviz.sim.simulate import simulate
 
     case = load_case(replay_state.case_path)
     for system in SYSTEMS:
@@ -424,7 +424,7 @@ def test_gui_shows_a_broken_case_instead_of_stopping(server, tmp_path):
 
 
 def test_view_defaults_to_loopback_and_rejects_a_bad_port():
-    from crashviz.cli import build_parser, main
+    from crashviz.cli.main import build_parser, main
 
     args = build_parser().parse_args(["view"])
     assert args.host == "127.0.0.1" and args.case is None
@@ -525,7 +525,7 @@ def test_case_text_in_the_app_panels_is_escaped(tmp_path):
 
     from crashviz.app.gui import page_title, readouts_markdown
     from crashviz.app.state import AppState
-    from crashviz.case import default_case_path, load_case, save_case
+    from crashviz.case.schema import default_case_path, load_case, save_case
 
     bad = "<img src=x onerror=alert(2)>"
     case = load_case(default_case_path())
@@ -570,7 +570,7 @@ def impact_with(state: AppState, *, speed=None, direction=None, mass=None, inert
 
 
 def test_speed_edit_changes_delta_v_to_the_impact_models_value():
-    from crashviz.units import kmh_to_ms
+    from crashviz.core.units import kmh_to_ms
 
     s = fresh()
     before = s.readouts["delta_v_1"]
@@ -587,7 +587,7 @@ def test_speed_edit_changes_delta_v_to_the_impact_models_value():
 
 
 def test_direction_mass_inertia_and_pose_edits_reach_the_impact_and_the_run_out():
-    from crashviz import reconstruct
+    from crashviz.analysis import reconstruct
 
     s = fresh()
     case = load_case(s.case_path)
@@ -625,7 +625,7 @@ def test_direction_mass_inertia_and_pose_edits_reach_the_impact_and_the_run_out(
 
 
 def test_post_crash_paths_rest_and_secondary_impacts_are_the_run_outs():
-    from crashviz import reconstruct
+    from crashviz.analysis import reconstruct
 
     # the library case whose run-out has the most secondary impacts
     path = library_dir() / "09_tap_full_geometric.toml"
@@ -652,7 +652,7 @@ def test_post_crash_paths_rest_and_secondary_impacts_are_the_run_outs():
 
 
 def test_rest_error_readout_for_a_case_with_recorded_rest(tmp_path):
-    from crashviz import reconstruct
+    from crashviz.analysis import reconstruct
 
     path = write_rest_case(tmp_path)
     s = AppState.from_path(path)
@@ -701,7 +701,7 @@ def test_fit_without_recorded_rest_says_so():
 
 
 def test_save_writes_a_valid_case_next_to_the_opened_one_and_never_overwrites(tmp_path):
-    from crashviz.casetools import validate_file
+    from crashviz.case.tools import validate_file
 
     path = write_rest_case(tmp_path)
     s = AppState.from_path(path)
@@ -750,7 +750,7 @@ def test_reconstruction_button_undoes_every_edit_and_fit(tmp_path):
 
 def test_gui_configuration_fields_edit_the_reconstruction_and_refuse_bad_values(server, tmp_path):
     from crashviz.app.gui import AppConfig, Session, postcrash_markdown
-    from crashviz.casetools import validate_file
+    from crashviz.case.tools import validate_file
 
     session = Session(server.gui, server.scene, AppConfig(initial_case=write_rest_case(tmp_path)))
     s = session.state
@@ -1035,7 +1035,7 @@ def test_a_fit_saved_from_the_app_reopens_to_the_rest_poses_shown(tmp_path):
 
 
 def test_rest_poses_typed_in_the_app_are_the_fits_target_and_are_saved(tmp_path):
-    from crashviz import reconstruct
+    from crashviz.analysis import reconstruct
 
     s = AppState.from_path(write_rest_case(tmp_path))
     target = s.recorded.copy()

@@ -11,66 +11,24 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "crashviz"
 
-# Layer of each module (longest matching prefix). An import may go to the same or a lower layer,
-# never a higher one.
+# Layer of each package (longest matching prefix): the folders are the layers. An import may go to
+# the same package or a lower layer, never a higher one, and never sideways to another package
+# of its own layer.
 LAYERS: dict[str, int] = {
-    # 0 base: units, errors and file formats, the vehicle, motion/path geometry, parameters
-    "crashviz": 0,
-    "crashviz.units": 0,
-    "crashviz.errors": 0,
-    "crashviz.formats": 0,
-    "crashviz.vehicle": 0,
-    "crashviz.motion": 0,
-    "crashviz.params": 0,
-    "crashviz.resources": 0,
-    "crashviz.htmltext": 0,
-    # 1 schema (data and validation, no physics) and model (the physics of one moment)
-    "crashviz.case": 1,
-    "crashviz.impact": 1,
-    "crashviz.contact": 1,
-    "crashviz.sensor": 1,
-    "crashviz.cms": 1,
-    "crashviz.runout": 1,
-    "crashviz.injury": 1,
-    "crashviz.brake": 1,
-    "crashviz.kinematics": 1,
-    # 2 simulation
-    "crashviz.simulate": 2,
-    "crashviz.batch": 2,
-    "crashviz.systems": 2,
-    # 3 study and case tools
-    "crashviz.casetools": 3,
-    "crashviz.casegen": 3,
-    "crashviz.kernels": 3,  # whether the kernels are compiled; compiling or interpreting them
-    "crashviz.study": 3,
-    "crashviz.reconstruct": 3,
-    "crashviz.validation": 3,
-    "crashviz.openscenario": 3,
-    # 4 front ends: app, report, CLI, benchmarks
-    "crashviz.app": 4,
-    "crashviz.report": 4,
-    "crashviz.cli": 4,
-    "crashviz.__main__": 4,
-    "crashviz.commands": 4,
-    "crashviz.benchmarks": 4,
-    # package data: the case library (no code) and the assets (the mesh generator uses the app)
-    "crashviz.library": 0,
-    "crashviz.assets": 4,
+    "crashviz": 0,  # the package face (version) and the entry point below
+    "crashviz.core": 0,  # units, errors, file formats, the parameter schema, package resources
+    "crashviz.library": 0,  # package data: the case library (no code)
+    "crashviz.model": 1,  # the physics of one moment: vehicle, impact, contact rule, injury
+    "crashviz.sim": 2,  # forward simulation: motion, brake, sensor, TTC, systems, run-out, batch
+    "crashviz.case": 3,  # the case: schema and loading, case tools, the library generator
+    "crashviz.analysis": 4,  # studies, reconstruction, validation, reports, the kernels' compile
+    "crashviz.io": 4,  # OpenSCENARIO and OpenDRIVE
+    "crashviz.app": 5,  # the viser app
+    "crashviz.benchmarks": 6,  # crashviz bench (times the app too)
+    "crashviz.assets": 6,  # package data, and the car-mesh generator (uses the app's mesh code)
+    "crashviz.cli": 7,  # the command line
+    "crashviz.__main__": 8,  # python -m crashviz: runs the CLI
 }
-
-# Layer 1 holds two sides that must not import each other: the schema does no physics, and the
-# model does not know the case file.
-SCHEMA = ("crashviz.case",)
-MODEL = (
-    "crashviz.impact",
-    "crashviz.contact",
-    "crashviz.sensor",
-    "crashviz.cms",
-    "crashviz.runout",
-    "crashviz.injury",
-    "crashviz.brake",
-    "crashviz.kinematics",
-)
 
 # Imports allowed inside functions: optional or heavy third-party packages that only some paths
 # need (the study's cluster and progress bar, the report's figures, the app's server and meshes,
@@ -89,7 +47,7 @@ LAZY_OK = {
 }
 # The CLI builds its parser by importing every command module (importlib), so a command module
 # imports what its command needs inside run(); that keeps `crashviz --help` fast.
-LAZY_MODULES = ("crashviz.commands",)
+LAZY_MODULES = ("crashviz.cli.commands",)
 # Function-level imports of crashviz modules still waiting to move to module level: none.
 PENDING: set[tuple[str, str]] = set()
 
@@ -165,6 +123,11 @@ def _layer(module: str) -> int | None:
             if best is None or len(prefix) > len(best[0]):
                 best = (prefix, layer)
     return None if best is None else best[1]
+
+
+def _package(module: str) -> str:
+    """The layer-table entry ``module`` belongs to."""
+    return max((p for p in LAYERS if module == p or module.startswith(p + ".")), key=len)
 
 
 def _in(module: str, group: tuple[str, ...]) -> bool:
@@ -264,10 +227,8 @@ def layer_problems(root: Path = PACKAGE) -> list[str]:
                 out.append(f"{where}: {target} is not in the layer table")
             elif lt > lm:
                 out.append(f"{where}: {mod} (layer {lm}) imports {target} (layer {lt})")
-            elif (_in(mod, SCHEMA) and _in(target, MODEL)) or (
-                _in(mod, MODEL) and _in(target, SCHEMA)
-            ):
-                out.append(f"{where}: {mod} imports {target} (schema and model are separate)")
+            elif lt == lm and _package(mod) != _package(target) and lm > 0:
+                out.append(f"{where}: {mod} imports {target}, a sibling package of its layer")
     return out
 
 

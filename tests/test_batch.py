@@ -1,4 +1,4 @@
-"""The batched simulation (crashviz.batch, through the study's batch runner) gives the rows the
+"""The batched simulation (crashviz.sim.batch, through the study's batch runner) gives the rows the
 one-at-a-time path gives: every column of the study row, for every library case, over a sweep
 that varies the CMS, FCW and sensor parameters and the case (speed scale, position jitter)."""
 
@@ -9,15 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from crashviz.batch import _Batch, _Grid, simulate_batch
-from crashviz.case import library_dir
-from crashviz.params import SensorParams
-from crashviz.simulate import SimParams, scenario, simulate_scenario
-from crashviz.study import load_study_cases
-from crashviz.study.runs import make_specs, run_spec, run_specs
-from crashviz.study.sweep import NOMINAL, parse_sweep
-from crashviz.systems import SenseInput
-from crashviz.systems.base import ray_sensor
+from crashviz.analysis.study import load_study_cases
+from crashviz.analysis.study.runs import make_specs, run_spec, run_specs
+from crashviz.analysis.study.sweep import NOMINAL, parse_sweep
+from crashviz.case.schema import library_dir
+from crashviz.core.params import SensorParams
+from crashviz.sim.batch import _Batch, _Grid, simulate_batch
+from crashviz.sim.simulate import SimParams, scenario, simulate_scenario
+from crashviz.sim.systems import SenseInput
+from crashviz.sim.systems.base import ray_sensor
 
 SYSTEMS = ("baseline", "cms-1", "cms-2", "fcw-1", "fcw-2")
 

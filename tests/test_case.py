@@ -14,7 +14,7 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.case import (
+from crashviz.case.schema import (
     DEFAULT_CASE_ID,
     CaseError,
     default_case_path,
@@ -22,7 +22,7 @@ from crashviz.case import (
     library_dir,
     save_case,
 )
-from crashviz.casetools import (
+from crashviz.case.tools import (
     case_impact,
     collision_outlines,
     complete_case,
@@ -32,7 +32,7 @@ from crashviz.casetools import (
     validate_case,
     validate_file,
 )
-from crashviz.units import deg, wrap_angle
+from crashviz.core.units import deg, wrap_angle
 
 BROKEN = Path(__file__).parent / "data" / "broken_cases"
 ROOT = Path(__file__).resolve().parent.parent
@@ -96,7 +96,7 @@ def test_first_contact_is_the_first_touch_checked_with_shapely(library):
 
 
 def test_library_mix_is_table_one_like_and_computed(library):
-    from crashviz.contact import geometric_contact
+    from crashviz.model.contact import geometric_contact
 
     counts = {}
     for case in library:
@@ -183,7 +183,7 @@ def test_broken_files_give_the_expected_messages():
 
 
 def test_independent_problems_are_all_listed(tmp_path):
-    from crashviz.case import toml_dumps
+    from crashviz.case.schema import toml_dumps
 
     d = msgspec.to_builtins(load_case(default_case_path()))
     d["vehicles"][0]["foo"] = 1
@@ -238,7 +238,13 @@ def test_cases_summary_command_prints_the_computed_mix(library):
 
 
 def test_generator_is_deterministic_and_matches_the_committed_files():
-    from crashviz.casegen import build_case, generate, library_slots, same_file, vehicle_catalogue
+    from crashviz.case.generate import (
+        build_case,
+        generate,
+        library_slots,
+        same_file,
+        vehicle_catalogue,
+    )
 
     files = generate()
     for name, text in files.items():
@@ -285,7 +291,7 @@ def test_the_hand_written_example_in_the_docs_completes_and_validates(tmp_path):
 
 
 def test_library_comparison_tolerates_last_digit_noise_and_nothing_else():
-    from crashviz.casegen import same_file
+    from crashviz.case.generate import same_file
 
     name = "15_scp_farside_obstructed_slide_manual.toml"
     text = (library_dir() / name).read_text(encoding="utf-8")
@@ -300,7 +306,7 @@ def test_library_comparison_tolerates_last_digit_noise_and_nothing_else():
 
 def _with_occluder(tmp_path: Path, polygon, index: int = 0) -> Path:
     """The obstructed library case with occluder ``index`` replaced by ``polygon``."""
-    from crashviz.case import toml_dumps
+    from crashviz.case.schema import toml_dumps
 
     d = msgspec.to_builtins(
         load_case(library_dir() / "15_scp_farside_obstructed_slide_manual.toml")
@@ -351,7 +357,7 @@ def test_bad_occluders_are_refused_naming_file_and_field(tmp_path, polygon, mess
 
 def _with_segments(tmp_path: Path, edit) -> Path:
     """The default case with ``edit`` applied to vehicle 1's path segments (a list of dicts)."""
-    from crashviz.case import toml_dumps
+    from crashviz.case.schema import toml_dumps
 
     d = msgspec.to_builtins(load_case(default_case_path()))
     segs = d["precrash"][0]["path"]["segments"]

@@ -1,7 +1,7 @@
 """Every user mistake exits 2 with one line on stderr naming the file or flag and the rule.
 
 argparse's own errors (an unknown ``--system``) are one line too, ending with where the help is
-(crashviz.cli.ArgumentParser). No mistake here may reach the user as a traceback.
+(crashviz.cli.main.ArgumentParser). No mistake here may reach the user as a traceback.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from crashviz import resources
-from crashviz.resources import library_dir
+from crashviz.core import resources
+from crashviz.core.resources import library_dir
 from tests import helpers
 
 DEFAULT = "15_scp_farside_obstructed_slide_manual"
@@ -303,15 +303,15 @@ def test_a_file_where_a_study_folder_goes_is_one_line(capsys, tmp_path, folder):
 
 def test_a_write_that_fails_after_the_checks_is_one_line(capsys, tmp_path, monkeypatch):
     """What no check foresees (a full disk, a folder made read-only meanwhile) still names the
-    path and the reason on one line, exit 2 (crashviz.cli.main's last resort)."""
-    import crashviz.case
+    path and the reason on one line, exit 2 (crashviz.cli.main.main's last resort)."""
+    import crashviz.case.schema
 
     target = tmp_path / "c.toml"
 
     def full(case, path):
         raise OSError(28, "No space left on device", str(path))
 
-    monkeypatch.setattr(crashviz.case, "save_case", full)
+    monkeypatch.setattr(crashviz.case.schema, "save_case", full)
     code, err = run_cli(capsys, "cases", "--complete", CASE_FILE, "--out", str(target))
     assert code == 2 and err == f"crashviz cases: {target}: No space left on device\n"
 

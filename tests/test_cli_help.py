@@ -11,7 +11,7 @@ import re
 
 import pytest
 
-from crashviz.cli import COMMANDS, build_parser
+from crashviz.cli.main import COMMANDS, build_parser
 
 # reST that argparse would print literally: ``literal``, :role:`target`, a "::" literal-block
 # marker, *emphasis* / **strong** around a word, `interpreted text`_ links.

@@ -10,8 +10,8 @@ import sys
 
 import pytest
 
-from crashviz.cli import main
-from crashviz.impact import VehicleState, impact
+from crashviz.cli.main import main
+from crashviz.model.impact import VehicleState, impact
 
 BASE = {
     "vehicles": [
@@ -145,8 +145,8 @@ def geometric(dx):
 
 
 def test_geometric_poi_reports_the_rule_and_matches_the_contact_module(tmp_path, capsys):
-    from crashviz.contact import advance_pose, geometric_contact
-    from crashviz.vehicle import outline_world
+    from crashviz.model.contact import advance_pose, geometric_contact
+    from crashviz.model.vehicle import outline_world
 
     code, out, _ = run(tmp_path, capsys, geometric(0.0))
     assert code == 0

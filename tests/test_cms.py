@@ -10,15 +10,15 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.cms import (
+from crashviz.core.units import G
+from crashviz.model.vehicle import outline_world
+from crashviz.sim.cms import (
     CMSParams,
     brake_deceleration,
     contact_interval,
     first_trigger,
     time_to_collision,
 )
-from crashviz.units import G
-from crashviz.vehicle import outline_world
 
 
 def box(x, y, length=4.0, width=2.0, heading=0.0):

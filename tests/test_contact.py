@@ -1,4 +1,4 @@
-"""The geometric rule (crashviz.contact) against shapely, closed forms, symmetry and invariance.
+"""The geometric rule (crashviz.model.contact) against shapely, closed forms, symmetry and invariance.
 
 Every degenerate configuration listed in the module docstring has a test here, also after an
 arbitrary rigid motion of the scene (so the tolerances, not exact zeros, carry the decisions).
@@ -14,7 +14,7 @@ import shapely
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
-from crashviz.contact import (
+from crashviz.model.contact import (
     CASE_NAMES,
     PENETRATION_TIME,
     REL_TOL,
@@ -25,7 +25,7 @@ from crashviz.contact import (
     outlines_overlap,
     outlines_overlap_batch,
 )
-from crashviz.vehicle import outline_world
+from crashviz.model.vehicle import outline_world
 
 TOL = 1e-9  # the issue's acceptance tolerance [m]
 

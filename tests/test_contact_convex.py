@@ -1,4 +1,4 @@
-"""The geometric rule for convex polygons (crashviz.contact.contact_convex, overlap_convex).
+"""The geometric rule for convex polygons (crashviz.model.contact.contact_convex, overlap_convex).
 
 Independent checks: for two quadrilaterals the njit entry points equal the quadrilateral batch
 kernel bit for bit; against a vehicle outline, convex n-gons (3..16 vertices) give shapely's
@@ -17,7 +17,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from crashviz.contact import (
+from crashviz.model.contact import (
     CASE_NAMES,
     contact_convex,
     geometric_contact,
@@ -26,7 +26,7 @@ from crashviz.contact import (
     outlines_overlap_batch,
     overlap_convex,
 )
-from crashviz.vehicle import outline_world
+from crashviz.model.vehicle import outline_world
 
 
 @njit(cache=False)

@@ -1,4 +1,4 @@
-"""The geometric rule for a vehicle against any simple polygon (crashviz.contact.contact_polygon,
+"""The geometric rule for a vehicle against any simple polygon (crashviz.model.contact.contact_polygon,
 overlap_polygon): non-convex static obstacles such as an L- or U-shaped building.
 
 Independent checks: against L- and U-shaped polygons (either orbit direction, anywhere, any
@@ -19,7 +19,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 from numba import njit
 
-from crashviz.contact import (
+from crashviz.model.contact import (
     CASE_NAMES,
     _contact_general,
     _overlap_general,
@@ -29,7 +29,7 @@ from crashviz.contact import (
     overlap_convex,
     overlap_polygon,
 )
-from crashviz.vehicle import outline_world
+from crashviz.model.vehicle import outline_world
 
 L_SHAPE = np.array([[0, 0], [10, 0], [10, 4], [4, 4], [4, 10], [0, 10]], dtype=float)
 U_SHAPE = np.array([[0, 0], [9, 0], [9, 8], [6, 8], [6, 3], [3, 3], [3, 8], [0, 8]], dtype=float)
@@ -275,7 +275,7 @@ def test_overlap_polygon_equals_overlap_convex_for_convex(x, y, heading, n, r, p
 
 def test_contact_into_a_reused_workspace_equals_the_allocating_rule():
     """The run-out's preallocated path gives bit-identical results, call after call."""
-    from crashviz.contact import contact_convex, contact_convex_into, contact_workspace
+    from crashviz.model.contact import contact_convex, contact_convex_into, contact_workspace
 
     rng = np.random.default_rng(7)
     work = contact_workspace(4, 4)

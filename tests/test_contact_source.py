@@ -1,6 +1,6 @@
 """One impact source (issue 23, item 1): the forward simulation and the reconstruction's
 post-crash phase take the first impact's POI and contact plane from one decision
-(:func:`crashviz.simulate.choose_contact`), so at a case's own configuration they run the same
+(:func:`crashviz.sim.simulate.choose_contact`), so at a case's own configuration they run the same
 impact and the same run-out; ``--contact rule`` is the geometric rule; ``case`` carries the
 recorded contact rigidly with the vehicles."""
 
@@ -13,12 +13,13 @@ import msgspec
 import numpy as np
 import pytest
 
-from crashviz.casetools import case_impact, load_case
-from crashviz.cli import main
-from crashviz.contact import geometric_contact
-from crashviz.reconstruct import from_case, post_crash
-from crashviz.resources import library_dir
-from crashviz.simulate import (
+from crashviz.analysis.reconstruct import from_case, post_crash
+from crashviz.analysis.study.simulation import simulate_row
+from crashviz.case.tools import case_impact, load_case
+from crashviz.cli.main import main
+from crashviz.core.resources import library_dir
+from crashviz.model.contact import geometric_contact
+from crashviz.sim.simulate import (
     HEADING_TOL,
     POSE_TOL,
     SimParams,
@@ -26,7 +27,6 @@ from crashviz.simulate import (
     choose_contact,
     simulate,
 )
-from crashviz.study.simulation import simulate_row
 
 LIBRARY = sorted(library_dir().glob("*.toml"))
 MANUAL = [p for p in LIBRARY if load_case(p).collision.contact.rule == "manual"]

@@ -12,11 +12,11 @@ import msgspec
 import numpy as np
 import pytest
 
-from crashviz.case import RestPose, RunOutSetting, save_case
-from crashviz.casetools import load_case, validate_file
-from crashviz.cli import main
-from crashviz.reconstruct import fit, from_case, post_crash, recorded_rest
-from crashviz.resources import library_dir
+from crashviz.analysis.reconstruct import fit, from_case, post_crash, recorded_rest
+from crashviz.case.schema import RestPose, RunOutSetting, save_case
+from crashviz.case.tools import load_case, validate_file
+from crashviz.cli.main import main
+from crashviz.core.resources import library_dir
 
 DEFAULT = "15_scp_farside_obstructed_slide_manual"
 CONTRACT = {
@@ -226,7 +226,7 @@ def _library(case_id):
 
 def _simulated_rest(case, mode):
     """The rest poses of the forward simulation's baseline at the case's speeds."""
-    from crashviz.simulate import SimParams, simulate
+    from crashviz.sim.simulate import SimParams, simulate
 
     r = simulate(case, "baseline", SimParams(record=False, contact=mode))
     rest = r.rest.copy()

@@ -15,21 +15,25 @@ import shapely
 from hypothesis import given
 from hypothesis import strategies as st
 
-from crashviz.casetools import collision_outlines, load_case, load_cases
-from crashviz.contact import geometric_contact, outline_distance_batch
-from crashviz.resources import library_dir
-from crashviz.simulate import simulate
-from crashviz.study import build_summary
-from crashviz.study.metrics import (
+from crashviz.analysis.study import build_summary
+from crashviz.analysis.study.metrics import (
     Situation,
     bootstrap_ci95,
     effectivity,
     pair_situations,
     per_accident,
 )
-from crashviz.study.uncertainty import case_uncertainty, poi_uncertainty, uniform_in_polygon
-from crashviz.units import ms_to_kmh
-from crashviz.vehicle import outline_world
+from crashviz.analysis.study.uncertainty import (
+    case_uncertainty,
+    poi_uncertainty,
+    uniform_in_polygon,
+)
+from crashviz.case.tools import collision_outlines, load_case, load_cases
+from crashviz.core.resources import library_dir
+from crashviz.core.units import ms_to_kmh
+from crashviz.model.contact import geometric_contact, outline_distance_batch
+from crashviz.model.vehicle import outline_world
+from crashviz.sim.simulate import simulate
 
 # ----------------------------------------------------------------------------- closest approach
 
@@ -263,7 +267,7 @@ def test_every_manual_library_poi_is_labelled_synthetic():
 
 
 def test_no_document_compares_the_perturbed_pois_with_the_papers_fig6():
-    from crashviz.resources import source_tree
+    from crashviz.core.resources import source_tree
 
     root = source_tree()
     if root is None:
@@ -276,8 +280,8 @@ def test_no_document_compares_the_perturbed_pois_with_the_papers_fig6():
 def test_report_shows_intervals_uncertainty_clearance_and_validation(tmp_path):
     import re
 
-    from crashviz.report import write_report
-    from crashviz.validation import run_validation
+    from crashviz.analysis.report import write_report
+    from crashviz.analysis.validation import run_validation
 
     rows = _rows(0.3)
     cases = [_library_case("15_")]

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from crashviz.impact import VehicleState, impact, impact_batch, kinetic_energy, pdof_to_clock
+from crashviz.model.impact import VehicleState, impact, impact_batch, kinetic_energy, pdof_to_clock
 
 # ---------------------------------------------------------------- strategies
 

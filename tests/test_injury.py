@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from crashviz.injury import CURVES, classify_impact, expected_casualties
-from crashviz.units import MPH, kmh_to_ms
+from crashviz.core.units import MPH, kmh_to_ms
+from crashviz.model.injury import CURVES, classify_impact, expected_casualties
 
 
 def test_stated_50_kmh_risks_of_the_published_curves():

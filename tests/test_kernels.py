@@ -1,4 +1,4 @@
-"""The kernels' two forms (crashviz.kernels): the interpreted form computes what the compiled
+"""The kernels' two forms (crashviz.analysis.kernels): the interpreted form computes what the compiled
 one does, a cold cache never makes a quick command wait for the compiler, and the compile step
 covers every kernel."""
 
@@ -17,11 +17,11 @@ from pathlib import Path
 
 import pytest
 
-from crashviz import kernels
-from crashviz.casetools import load_case
-from crashviz.resources import library_dir
-from crashviz.simulate import SimParams, scenario, simulate_scenario
-from crashviz.study.simulation import simulate_rows
+from crashviz.analysis import kernels
+from crashviz.analysis.study.simulation import simulate_rows
+from crashviz.case.tools import load_case
+from crashviz.core.resources import library_dir
+from crashviz.sim.simulate import SimParams, scenario, simulate_scenario
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT = "15_scp_farside_obstructed_slide_manual"
@@ -82,14 +82,14 @@ def test_the_kernel_module_list_names_every_module_that_defines_a_kernel():
 
 WORKLOADS = """
 import sys
-from crashviz import kernels
+from crashviz.analysis import kernels
 from crashviz.app.state import AppState
-from crashviz.casetools import load_case
-from crashviz.reconstruct import fit, from_case, recorded_rest
-from crashviz.resources import library_dir
-from crashviz.simulate import SimParams, scenario, simulate_scenario
-from crashviz.study.simulation import simulate_rows
-from crashviz.validation import run_validation
+from crashviz.case.tools import load_case
+from crashviz.analysis.reconstruct import fit, from_case, recorded_rest
+from crashviz.core.resources import library_dir
+from crashviz.sim.simulate import SimParams, scenario, simulate_scenario
+from crashviz.analysis.study.simulation import simulate_rows
+from crashviz.analysis.validation import run_validation
 
 for name in ("04_tap_slide_geometric", "15_scp_farside_obstructed_slide_manual",
              "21_scp_nearside_full_manual"):
@@ -108,7 +108,7 @@ print("\\n".join(misses))
 
 
 def test_compile_all_leaves_nothing_for_the_commands_to_compile(compiled):
-    """After :func:`crashviz.kernels.compile_all`, what the commands run (simulations of every
+    """After :func:`crashviz.analysis.kernels.compile_all`, what the commands run (simulations of every
     system, a batch, a fit, the app's state and map, the validation) compiles nothing: every
     kernel they call comes from the cache, so a warm cache is warm for all of them."""
     kernels.compile_locked(wait=True)
@@ -122,8 +122,8 @@ def test_compile_all_leaves_nothing_for_the_commands_to_compile(compiled):
 def test_interpret_swaps_every_kernel_everywhere_and_use_compiled_puts_them_back(compiled):
     from numba.core.registry import CPUDispatcher
 
-    import crashviz.runout as runout
-    import crashviz.simulate as simulate
+    import crashviz.sim.runout as runout
+    import crashviz.sim.simulate as simulate
 
     before = {name: d for name, d in kernels.dispatchers()}
     kernels.interpret()
@@ -245,7 +245,7 @@ def test_a_cold_cache_answers_at_once_interpreted_and_compiles_in_the_background
 def test_compile_check_reports_a_cold_cache(tmp_path):
     r = _run(["compile", "--check"], env={"NUMBA_CACHE_DIR": str(tmp_path)})
     assert r.returncode == 1
-    assert "not compiled: crashviz.runout." in r.stdout
+    assert "not compiled: crashviz.sim.runout." in r.stdout
     assert "kernels not compiled" in r.stdout.splitlines()[-1]
 
 

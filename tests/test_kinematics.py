@@ -1,4 +1,4 @@
-"""The compiled motion (crashviz.kinematics) against the numpy evaluators it replaces in the
+"""The compiled motion (crashviz.sim.kinematics) against the numpy evaluators it replaces in the
 simulation's hot path, and its first-contact search against shapely."""
 
 from __future__ import annotations
@@ -11,11 +11,13 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz import kinematics
-from crashviz.brake import BrakedProfile
-from crashviz.case import library_dir
-from crashviz.contact import REL_TOL
-from crashviz.motion import (
+from crashviz.analysis.study import load_study_cases
+from crashviz.case.schema import library_dir
+from crashviz.model.contact import REL_TOL
+from crashviz.model.vehicle import Vehicle, outline_world
+from crashviz.sim import kinematics
+from crashviz.sim.brake import BrakedProfile
+from crashviz.sim.motion import (
     ArcSegment,
     ClothoidSegment,
     CornerSegment,
@@ -27,9 +29,7 @@ from crashviz.motion import (
     SpeedSpec,
     VehicleMotion,
 )
-from crashviz.simulate import _Motion
-from crashviz.study import load_study_cases
-from crashviz.vehicle import Vehicle, outline_world
+from crashviz.sim.simulate import _Motion
 
 
 def _numpy_states(m, t):
@@ -225,7 +225,7 @@ def test_refine_rejects_a_bracket_that_does_not_hold_a_contact():
 def _clearance_by_full_scan(sc, motions, t, sub=64):
     """The smallest gap by measuring every frame with contact.outline_distance_batch, then the
     sub-steps around the smallest (the procedure min_clearance documents), in numpy."""
-    from crashviz.contact import outline_distance_batch
+    from crashviz.model.contact import outline_distance_batch
 
     st = np.stack([np.stack(m.state_at(t)) for m in motions])
     o1, o2 = (sc.vehicles[i].outline(st[i, 0], st[i, 1], st[i, 2]) for i in range(2))
@@ -241,9 +241,9 @@ def _clearance_by_full_scan(sc, motions, t, sub=64):
 
 
 def test_smallest_gap_equals_the_full_scan_on_avoided_library_runs(library):
-    from crashviz import systems
-    from crashviz.params import SimParams
-    from crashviz.simulate import scenario, simulate_scenario
+    from crashviz.core.params import SimParams
+    from crashviz.sim import systems
+    from crashviz.sim.simulate import scenario, simulate_scenario
 
     checked = 0
     for case in library[::3]:

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.motion import (
+from crashviz.sim.motion import (
     ArcSegment,
     ClothoidSegment,
     CornerSegment,

@@ -1,8 +1,8 @@
 """The run-out against a non-convex obstacle (issue 23, item 6): a car driving into the inner
 corner of an L-shaped building must hit it, not drive through it.
 
-These tests need ``crashviz.runout`` to use :func:`crashviz.contact.overlap_polygon` and
-:func:`crashviz.contact.contact_polygon` for vehicle-obstacle pairs; with the convex functions
+These tests need ``crashviz.sim.runout`` to use :func:`crashviz.model.contact.overlap_polygon` and
+:func:`crashviz.model.contact.contact_polygon` for vehicle-obstacle pairs; with the convex functions
 (separating axes, and clipping by the obstacle's edges as if it were convex) the overlap of the
 car and the L finds no contact and the car ends up inside the building. The reference for the
 overlap is shapely.
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import shapely
 
-from crashviz.runout import WheelSetting, run_out
-from crashviz.vehicle import Vehicle
+from crashviz.model.vehicle import Vehicle
+from crashviz.sim.runout import WheelSetting, run_out
 
 L_SHAPE = np.array([[0, 0], [10, 0], [10, 4], [4, 4], [4, 10], [0, 10]], dtype=float)
 FAR = np.array([1e4, 1e4, 0.0, 0.0, 0.0, 0.0])  # a second vehicle far away, at rest

@@ -1,4 +1,4 @@
-"""The OpenDRIVE reader (crashviz.openscenario.opendrive) against computation independent of it.
+"""The OpenDRIVE reader (crashviz.io.openscenario.opendrive) against computation independent of it.
 
 Roads are written by scenariogeneration's OpenDRIVE writer (what it writes is read back with
 xml.etree and checked first) or by hand as ASAM OpenDRIVE 1.7 defines them (checked against the
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize, special
 
-from crashviz.errors import InputError
-from crashviz.openscenario.opendrive import (
+from crashviz.core.errors import InputError
+from crashviz.io.openscenario.opendrive import (
     PARAM_LENGTH_TOLERANCE,
     S_TOLERANCE,
     OpenDriveError,

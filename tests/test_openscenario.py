@@ -15,10 +15,10 @@ import msgspec
 import numpy as np
 import pytest
 
-from crashviz.case import Precrash, library_dir
-from crashviz.casegen import vehicle_ratios
-from crashviz.casetools import complete_case, load_case, load_cases
-from crashviz.openscenario import (
+from crashviz.case.generate import vehicle_ratios
+from crashviz.case.schema import Precrash, library_dir
+from crashviz.case.tools import complete_case, load_case, load_cases
+from crashviz.io.openscenario import (
     export_case,
     export_run,
     import_scenario,
@@ -27,7 +27,7 @@ from crashviz.openscenario import (
     schema_file,
     validate_file,
 )
-from crashviz.simulate import SimParams, simulate
+from crashviz.sim.simulate import SimParams, simulate
 from tests.helpers import run_cli
 
 xosc = pytest.importorskip("scenariogeneration.xosc")

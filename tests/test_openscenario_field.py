@@ -20,10 +20,10 @@ import pytest
 import shapely
 from scipy import special
 
-from crashviz.casegen import vehicle_ratios
-from crashviz.openscenario import import_scenario, scenario_data, validate_file
-from crashviz.openscenario.expressions import ExpressionError, Scope, evaluate, resolve
-from crashviz.simulate import simulate
+from crashviz.case.generate import vehicle_ratios
+from crashviz.io.openscenario import import_scenario, scenario_data, validate_file
+from crashviz.io.openscenario.expressions import ExpressionError, Scope, evaluate, resolve
+from crashviz.sim.simulate import simulate
 from tests.helpers import run_cli
 
 xosc = pytest.importorskip("scenariogeneration.xosc")

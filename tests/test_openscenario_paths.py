@@ -1,4 +1,4 @@
-"""Trajectory polylines to crashviz motion (crashviz.openscenario.paths), against geometry and
+"""Trajectory polylines to crashviz motion (crashviz.io.openscenario.paths), against geometry and
 known ground truths: straight legs with corners, timed legs and stops, a 100 Hz crash trajectory
 rounded to 1 cm, crashviz's own exports, and degenerate input."""
 
@@ -11,9 +11,11 @@ import msgspec
 import numpy as np
 import pytest
 
-from crashviz.case import _path_problems, _speed_problems, library_dir
-from crashviz.casetools import load_case
-from crashviz.motion import (
+from crashviz.case.schema import _path_problems, _speed_problems, library_dir
+from crashviz.case.tools import load_case
+from crashviz.io.openscenario import case_times
+from crashviz.io.openscenario.paths import MAX_CURVATURE, SAMPLED_TOLERANCE, polyline_motion
+from crashviz.sim.motion import (
     ArcSegment,
     ClothoidSegment,
     CornerSegment,
@@ -25,8 +27,6 @@ from crashviz.motion import (
     SpeedSpec,
     VehicleMotion,
 )
-from crashviz.openscenario import case_times
-from crashviz.openscenario.paths import MAX_CURVATURE, SAMPLED_TOLERANCE, polyline_motion
 
 # the reported polyline: 5 vertices, legs of 49 m in all, corners of 45, 90 and 45 deg (left)
 LEGS = np.array([10.0, 12.0, 15.0, 12.0])
@@ -37,7 +37,7 @@ S_VERTEX = np.concatenate([[0.0], np.cumsum(LEGS)])
 
 
 def _motion(r) -> VehicleMotion:
-    """The result's dicts decoded and validated the way crashviz.case does it."""
+    """The result's dicts decoded and validated the way crashviz.case.schema does it."""
     path = msgspec.convert(r.path, PathSpec)
     problems: list = []
     assert _path_problems(path, "path", problems), problems

@@ -34,10 +34,10 @@ def test_package_data_covers_the_library_and_the_mesh():
 
 
 def test_package_data_covers_the_validation_set():
-    # crashviz.validation reads crash_tests.toml through importlib.resources: a wheel without it
+    # crashviz.analysis.validation reads crash_tests.toml through importlib.resources: a wheel without it
     # would fail `crashviz validation`
     cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    patterns = cfg["package-data"]["crashviz.validation"]
+    patterns = cfg["package-data"]["crashviz.analysis.validation"]
     folder = ROOT / "crashviz" / "validation"
     data = [f for f in folder.rglob("*") if f.is_file() and f.suffix not in (".py", ".pyc")]
     assert any(f.name == "crash_tests.toml" for f in data)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-import crashviz.systems  # noqa: F401  (registers the systems' own parameter components)
-from crashviz import params
-from crashviz.params import CMSParams, SensorParams, SimParams
+import crashviz.sim.systems  # noqa: F401  (registers the systems' own parameter components)
+from crashviz.core import params
+from crashviz.core.params import CMSParams, SensorParams, SimParams
 
 
 def test_every_component_default_is_valid_and_every_limit_is_enforced_on_construction():

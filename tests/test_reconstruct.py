@@ -9,9 +9,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from crashviz.case import RestPose
-from crashviz.casetools import load_case, validate_file
-from crashviz.reconstruct import (
+from crashviz.analysis.reconstruct import (
     case_data,
     fit,
     from_case,
@@ -20,7 +18,9 @@ from crashviz.reconstruct import (
     rest_error,
     save_case,
 )
-from crashviz.resources import library_dir
+from crashviz.case.schema import RestPose
+from crashviz.case.tools import load_case, validate_file
+from crashviz.core.resources import library_dir
 
 DEFAULT = "15_scp_farside_obstructed_slide_manual"
 GEOMETRIC_TAP = "01_tap_slide_geometric"  # vehicle 1 turns (yaw rate at first contact)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from crashviz.cli import build_parser
+from crashviz.cli.main import build_parser
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -200,7 +200,7 @@ def all_parsers() -> dict[str, argparse.ArgumentParser]:
 
 
 def test_every_command_has_a_parser():
-    from crashviz.cli import COMMANDS
+    from crashviz.cli.main import COMMANDS
 
     assert set(all_parsers()) == {"crashviz"} | {f"crashviz {c}" for c in COMMANDS}
 

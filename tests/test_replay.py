@@ -29,10 +29,10 @@ from crashviz.app.replay import (
 )
 from crashviz.app.speedunit import speed_text
 from crashviz.app.state import AppState
-from crashviz.casetools import impact_states, load_case, resolve_contact
-from crashviz.cms import time_to_collision
-from crashviz.contact import geometric_contact
-from crashviz.impact import impact
+from crashviz.case.tools import impact_states, load_case, resolve_contact
+from crashviz.model.contact import geometric_contact
+from crashviz.model.impact import impact
+from crashviz.sim.cms import time_to_collision
 
 PAPER_SYSTEMS = ("baseline", "cms-1", "cms-2")
 

@@ -7,7 +7,7 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
-from crashviz.report import (
+from crashviz.analysis.report import (
     assumptions,
     figure_avoided_by_family,
     figure_delta_v_cdf,
@@ -16,9 +16,14 @@ from crashviz.report import (
     render_html,
     save_figure,
 )
-from crashviz.study.metrics import SensitivityPoint, effectivity, pair_situations, sensitivity
-from crashviz.study.simulation import nominal_parameters
-from crashviz.units import KMH
+from crashviz.analysis.study.metrics import (
+    SensitivityPoint,
+    effectivity,
+    pair_situations,
+    sensitivity,
+)
+from crashviz.analysis.study.simulation import nominal_parameters
+from crashviz.core.units import KMH
 
 POINTS = [
     SensitivityPoint("a", 1, "full", 0.2, 10.0, 9.0, False),
@@ -170,9 +175,9 @@ def test_case_text_reaches_the_report_only_as_text(tmp_path):
     report.html holds them as text (escaped), never as elements."""
     import msgspec
 
-    from crashviz.case import default_case_path, load_case, save_case
-    from crashviz.report import write_report
-    from crashviz.study import run_study
+    from crashviz.analysis.report import write_report
+    from crashviz.analysis.study import run_study
+    from crashviz.case.schema import default_case_path, load_case, save_case
 
     case = load_case(default_case_path())
     hostile = msgspec.structs.replace(
@@ -202,7 +207,7 @@ STUDY_CASE = "15_scp_farside_obstructed_slide_manual"
 def _study_report(out, *systems_arg: str) -> tuple[str, dict]:
     import json
 
-    from crashviz.cli import main
+    from crashviz.cli.main import main
 
     code = main(["study", STUDY_CASE, "--out", str(out), "--workers", "1", "--no-progress",
                  *systems_arg])  # fmt: skip
@@ -290,11 +295,11 @@ def test_the_doubled_word_check_finds_doubled_words():
 def test_the_report_text_has_no_doubled_words():
     """Every section a study can have (POI uncertainty over a full and a sliding case, clearance,
     sweep, validation, assumptions): no word doubled in what the reader sees."""
-    from crashviz.case import load_case
-    from crashviz.report import render_html
-    from crashviz.resources import library_dir
-    from crashviz.study.uncertainty import poi_uncertainty
-    from crashviz.validation import run_validation
+    from crashviz.analysis.report import render_html
+    from crashviz.analysis.study.uncertainty import poi_uncertainty
+    from crashviz.analysis.validation import run_validation
+    from crashviz.case.schema import load_case
+    from crashviz.core.resources import library_dir
 
     cases = [
         load_case(library_dir() / f"{c}.toml")
@@ -341,9 +346,9 @@ def test_study_outputs_follow_the_umask(tmp_path, umask):
     0o600), and the folders 0o777 less it."""
     import stat
 
-    from crashviz.case import default_case_path
-    from crashviz.report import write_report
-    from crashviz.study import run_study
+    from crashviz.analysis.report import write_report
+    from crashviz.analysis.study import run_study
+    from crashviz.case.schema import default_case_path
 
     umask(0o022)
     out = tmp_path / "out"
@@ -364,7 +369,7 @@ def test_study_outputs_follow_the_umask(tmp_path, umask):
 def test_atomic_writes_follow_the_umask(tmp_path, umask, mask):
     import stat
 
-    from crashviz.study.store import current_umask, write_atomic
+    from crashviz.analysis.study.store import current_umask, write_atomic
 
     umask(mask)
     assert current_umask() == mask

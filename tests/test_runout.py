@@ -14,14 +14,14 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.case import library_dir
-from crashviz.casetools import load_case, validate_file
-from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
-from crashviz.params import RunOutParams
-from crashviz.runout import WheelSetting, run_out, wheel_layout
-from crashviz.simulate import SYSTEMS, Scenario, SimParams, scenario, simulate
-from crashviz.units import G
-from crashviz.vehicle import Vehicle
+from crashviz.case.schema import library_dir
+from crashviz.case.tools import load_case, validate_file
+from crashviz.core.params import RunOutParams
+from crashviz.core.units import G
+from crashviz.model.vehicle import Vehicle
+from crashviz.sim.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
+from crashviz.sim.runout import WheelSetting, run_out, wheel_layout
+from crashviz.sim.simulate import SYSTEMS, Scenario, SimParams, scenario, simulate
 
 LIBRARY = sorted(library_dir().glob("*.toml"))
 

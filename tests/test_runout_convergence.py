@@ -9,19 +9,19 @@ import msgspec
 import numpy as np
 import pytest
 
-from crashviz.casetools import load_cases
-from crashviz.params import RunOutParams
-from crashviz.runout import MERGE_WINDOW, WheelSetting, run_out
-from crashviz.simulate import SimParams, simulate
-from crashviz.units import G
-from crashviz.vehicle import Vehicle
+from crashviz.case.tools import load_cases
+from crashviz.core.params import RunOutParams
+from crashviz.core.units import G
+from crashviz.model.vehicle import Vehicle
+from crashviz.sim.runout import MERGE_WINDOW, WheelSetting, run_out
+from crashviz.sim.simulate import SimParams, simulate
 
 SYSTEMS = ("baseline", "cms-1", "cms-2")
 CASES = load_cases()
 
 
 def _params(case, **runout) -> SimParams:
-    from crashviz.simulate import params_from_mapping
+    from crashviz.sim.simulate import params_from_mapping
 
     base = params_from_mapping(case.simulation, where=case.id)
     if runout:

@@ -17,13 +17,13 @@ import pyarrow.dataset as ds
 import pytest
 from test_study import tbone_case  # noqa: E402  (the study tests' synthetic cases)
 
-from crashviz.case import save_case  # noqa: E402
-from crashviz.simulate import warm_up
-from crashviz.study import build_summary, load_study_cases, summary_from_store
-from crashviz.study.executor import execute
-from crashviz.study.runs import make_specs, run_spec, run_specs
-from crashviz.study.store import ParquetStore
-from crashviz.study.sweep import NOMINAL, load_sweep, parse_sweep
+from crashviz.analysis.study import build_summary, load_study_cases, summary_from_store
+from crashviz.analysis.study.executor import execute
+from crashviz.analysis.study.runs import make_specs, run_spec, run_specs
+from crashviz.analysis.study.store import ParquetStore
+from crashviz.analysis.study.sweep import NOMINAL, load_sweep, parse_sweep
+from crashviz.case.schema import save_case  # noqa: E402
+from crashviz.sim.simulate import warm_up
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -184,10 +184,10 @@ def test_dask_sweep_survives_a_killed_worker(case_dir, tmp_path):
 
 _DRIVER = """
 import sys
-from crashviz.study import load_study_cases
-from crashviz.study.executor import execute
-from crashviz.study.runs import make_specs, run_spec, run_specs
-from crashviz.study.sweep import NOMINAL, parse_sweep
+from crashviz.analysis.study import load_study_cases
+from crashviz.analysis.study.executor import execute
+from crashviz.analysis.study.runs import make_specs, run_spec, run_specs
+from crashviz.analysis.study.sweep import NOMINAL, parse_sweep
 cases = load_study_cases([sys.argv[1]])
 variants = [NOMINAL, *parse_sweep({"mode": "random", "samples": 30, "seed": 2, "parameters": {
     "ttc_threshold": {"min": 1.0, "max": 2.5}, "deceleration": {"min": 4.0, "max": 10.0},

@@ -9,9 +9,9 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.sensor import SensorParams, cast_rays, mount_point_world, scan_vehicle
-from crashviz.units import deg, rad
-from crashviz.vehicle import outline_world
+from crashviz.core.units import deg, rad
+from crashviz.model.vehicle import outline_world
+from crashviz.sim.sensor import SensorParams, cast_rays, mount_point_world, scan_vehicle
 
 
 def _shapely_closest(origin, angle, polygons, max_range):
@@ -221,10 +221,10 @@ def test_rays_into_the_notch_of_an_l():
 
 
 def test_batched_detection_with_non_convex_occluders_equals_the_full_scan():
-    """crashviz.batch's detection kernel (the other vehicle seen first by >= 1 ray) against the
+    """crashviz.sim.batch's detection kernel (the other vehicle seen first by >= 1 ray) against the
     full scan, with an L and a U as occluders and origins and targets around and inside their
     notches."""
-    from crashviz.batch import _detect_kernel
+    from crashviz.sim.batch import _detect_kernel
 
     rng = np.random.default_rng(3)
     occ = [L_SHAPE, U_SHAPE + [20.0, 0.0]]

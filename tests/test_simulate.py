@@ -13,12 +13,14 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.case import library_dir
-from crashviz.casetools import case_impact, load_case
-from crashviz.cms import CMSParams, time_to_collision
-from crashviz.motion import LineSegment, PathSpec, SpeedProfile, SpeedSpec, VehicleMotion
-from crashviz.sensor import SensorParams
-from crashviz.simulate import (
+from crashviz.case.schema import library_dir
+from crashviz.case.tools import case_impact, load_case
+from crashviz.core.units import G
+from crashviz.model.vehicle import Vehicle
+from crashviz.sim.cms import CMSParams, time_to_collision
+from crashviz.sim.motion import LineSegment, PathSpec, SpeedProfile, SpeedSpec, VehicleMotion
+from crashviz.sim.sensor import SensorParams
+from crashviz.sim.simulate import (
     EVENT_KINDS,
     SYSTEMS,
     BrakedProfile,
@@ -29,8 +31,6 @@ from crashviz.simulate import (
     simulate_many,
     trajectory_arrays,
 )
-from crashviz.units import G
-from crashviz.vehicle import Vehicle
 
 LIBRARY = sorted(library_dir().glob("*.toml"))
 FAST = SimParams(record=False)
@@ -83,7 +83,7 @@ def test_baseline_crossing_first_contact_is_closed_form():
 def test_contact_shorter_than_a_frame_is_found():
     # vehicle 1's front-left corner clips vehicle 2's rear-right corner for about 3 ms, strictly
     # between two 10 ms frames; the swept-TTC guard must find it, at the closed-form time
-    from crashviz.cms import contact_interval
+    from crashviz.sim.cms import contact_interval
 
     y2 = -65.47475
     sc = crossing(y2=y2)
@@ -445,7 +445,7 @@ def test_settings_table_overlay_and_errors():
 
 
 def test_cli_json_contract_and_trajectory(tmp_path, capsys):
-    from crashviz.cli import main
+    from crashviz.cli.main import main
 
     if not LIBRARY:
         pytest.skip("no library")
@@ -467,7 +467,7 @@ def test_cli_json_contract_and_trajectory(tmp_path, capsys):
 
 
 def test_cli_bad_input_exits_2(tmp_path, capsys):
-    from crashviz.cli import main
+    from crashviz.cli.main import main
 
     assert main(["simulate", str(tmp_path / "nope.toml")]) == 2
     assert "nope.toml" in capsys.readouterr().err
@@ -514,7 +514,7 @@ def _moved(sc: Scenario, phi: float, dx: float, dy: float) -> Scenario:
     for m in sc.motions:
         spec = m.path.spec
         path = msgspec.structs.replace(spec, start=pt(spec.start), heading=spec.heading + phi)
-        from crashviz.motion import Path
+        from crashviz.sim.motion import Path
 
         motions.append(VehicleMotion(Path(path), m.profile))
     occ = tuple(np.array([pt(p) for p in o]) for o in sc.occluders)
@@ -526,7 +526,7 @@ SAMPLE = LIBRARY[1::6]
 
 @pytest.mark.parametrize("path", SAMPLE, ids=[p.stem for p in SAMPLE])
 def test_swapping_the_vehicles_swaps_the_results(path):
-    from crashviz.simulate import scenario
+    from crashviz.sim.simulate import scenario
 
     sc = scenario(load_case(path))
     for system, mirror in (("baseline", "baseline"), ("cms-1", "cms-2"), ("cms-2", "cms-1")):

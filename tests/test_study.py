@@ -6,15 +6,15 @@ import re
 
 import pytest
 
-from crashviz.injury import CURVES
-from crashviz.study.metrics import (
+from crashviz.analysis.study.metrics import (
     delta_v_cdfs,
     effectivity,
     pair_situations,
     sensitivity,
     sensitivity_points,
 )
-from crashviz.units import KMH
+from crashviz.core.units import KMH
+from crashviz.model.injury import CURVES
 
 
 def _row(
@@ -143,8 +143,8 @@ def test_empty_sensitivity_split_is_nan_not_an_error():
 
 # --- sweeps ----------------------------------------------------------------------------------------
 
-from crashviz.study.executor import StudyError  # noqa: E402
-from crashviz.study.sweep import load_sweep, parse_sweep  # noqa: E402
+from crashviz.analysis.study.executor import StudyError  # noqa: E402
+from crashviz.analysis.study.sweep import load_sweep, parse_sweep  # noqa: E402
 
 
 def test_grid_sweep_is_the_cartesian_product():
@@ -191,8 +191,8 @@ def test_old_sweep_spellings_are_accepted_with_a_warning_and_stored_as_the_one_n
 
 def test_sweep_axes_are_the_case_keys_and_the_flags():
     # one spelling per parameter: every sweep axis is a [simulation] key and a simulate flag
-    from crashviz import params
-    from crashviz.cli import build_parser
+    from crashviz.cli.main import build_parser
+    from crashviz.core import params
 
     sim = build_parser()._subparsers._group_actions[0].choices["simulate"]  # type: ignore[union-attr]
     flags = {o for a in sim._actions for o in a.option_strings}
@@ -261,13 +261,13 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from crashviz.case import save_case  # noqa: E402
-from crashviz.casetools import case_impact, loads_case  # noqa: E402
-from crashviz.study import build_summary, load_study_cases  # noqa: E402
-from crashviz.study.executor import execute, read_rows, row_line  # noqa: E402
-from crashviz.study.runs import make_specs, run_spec  # noqa: E402
-from crashviz.study.simulation import jitter_draw, vary_case  # noqa: E402
-from crashviz.study.sweep import NOMINAL  # noqa: E402
+from crashviz.analysis.study import build_summary, load_study_cases  # noqa: E402
+from crashviz.analysis.study.executor import execute, read_rows, row_line  # noqa: E402
+from crashviz.analysis.study.runs import make_specs, run_spec  # noqa: E402
+from crashviz.analysis.study.simulation import jitter_draw, vary_case  # noqa: E402
+from crashviz.analysis.study.sweep import NOMINAL  # noqa: E402
+from crashviz.case.schema import save_case  # noqa: E402
+from crashviz.case.tools import case_impact, loads_case  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -347,7 +347,7 @@ def case_dir(tmp_path_factory):
 
 
 def test_library_style_study_writes_the_contract(case_dir, tmp_path):
-    from crashviz.cli import main
+    from crashviz.cli.main import main
 
     out = tmp_path / "out"
     assert main(["study", str(case_dir), "--out", str(out), "--workers", "1", "--no-progress",
@@ -367,7 +367,7 @@ def test_library_style_study_writes_the_contract(case_dir, tmp_path):
         }
     # the baseline reproduces each case's collision with the case's own contact (contact mode
     # auto: the baseline's poses are the case's configuration; independent path: the case's
-    # own collision configuration through crashviz.casetools.case_impact)
+    # own collision configuration through crashviz.case.tools.case_impact)
     cases = load_study_cases([case_dir])
     expect = np.mean([np.mean(case_impact(c).delta_v_abs) for c in cases])
     assert e["mean_delta_v_kmh"]["baseline"] == pytest.approx(expect / KMH, rel=1e-6)
@@ -431,7 +431,7 @@ def test_speed_scale_and_position_jitter_move_the_vehicles_along_their_paths():
 def test_dask_cluster_gives_the_same_table_as_local_processes(case_dir, tmp_path):
     from distributed import LocalCluster
 
-    from crashviz.study.sweep import parse_sweep
+    from crashviz.analysis.study.sweep import parse_sweep
 
     cases = load_study_cases([case_dir])
     variants = [
@@ -548,7 +548,7 @@ def test_killed_sweep_resumes_without_losing_or_duplicating_runs(case_dir, tmp_p
     assert all(after[k] == v for k, v in before.items())  # finished runs were not redone
     # resumed rows are right: recompute a few directly
     cases = {c.id: c for c in load_study_cases([case_dir])}
-    from crashviz.study.sweep import load_sweep
+    from crashviz.analysis.study.sweep import load_sweep
 
     specs = {s.key: s for s in make_specs(list(cases.values()), [NOMINAL, *load_sweep(sweep)])}
     for k in sorted(set(after) - set(before))[:: max(1, (total - n_before) // 5)]:
@@ -576,7 +576,7 @@ def test_killed_sweep_resumes_without_losing_or_duplicating_runs(case_dir, tmp_p
 def test_a_graze_without_overlap_after_penetration_counts_as_a_contact_with_zero_delta_v():
     from types import SimpleNamespace
 
-    from crashviz.study.simulation import result_row
+    from crashviz.analysis.study.simulation import result_row
 
     graze = SimpleNamespace(collision=True, time=7.0, first_contact_time=6.97, trigger_time=5.5, events=(),
                             impact=None, contact=None, impact_speeds=(6.0, 7.0), secondary=(),
@@ -597,7 +597,7 @@ def test_a_graze_without_overlap_after_penetration_counts_as_a_contact_with_zero
 
 
 def test_a_failing_run_becomes_one_readable_error_row():
-    from crashviz.study.executor import run_chunk
+    from crashviz.analysis.study.executor import run_chunk
 
     def boom(spec, case):
         raise ValueError("\x1b[1mbad\x1b[0m value\nlong traceback-ish detail")

@@ -5,13 +5,13 @@ from __future__ import annotations
 import msgspec
 import pytest
 
-from crashviz import systems
-from crashviz.casetools import load_case
-from crashviz.cli import main
-from crashviz.params import SimParams, with_part
-from crashviz.resources import library_dir
-from crashviz.simulate import simulate
-from crashviz.systems.fcw import FCWParams
+from crashviz.case.tools import load_case
+from crashviz.cli.main import main
+from crashviz.core.params import SimParams, with_part
+from crashviz.core.resources import library_dir
+from crashviz.sim import systems
+from crashviz.sim.simulate import simulate
+from crashviz.sim.systems.fcw import FCWParams
 
 DEFAULT = "15_scp_farside_obstructed_slide_manual"
 
@@ -109,11 +109,11 @@ def test_app_replay_offers_and_plays_the_fcw():
 PLUGIN = """
 from typing import Annotated, ClassVar
 from msgspec import Meta
-from crashviz.brake import BrakedProfile
-from crashviz.params import Component, register_component
-from crashviz.systems import register_per_vehicle
-from crashviz.systems.base import ray_sensor, ttc_below
-from crashviz.units import G
+from crashviz.sim.brake import BrakedProfile
+from crashviz.core.params import Component, register_component
+from crashviz.sim.systems import register_per_vehicle
+from crashviz.sim.systems.base import ray_sensor, ttc_below
+from crashviz.core.units import G
 
 class LateParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True):
     component: ClassVar[str] = "late"
@@ -129,7 +129,7 @@ register_per_vehicle("late", "Late brake", trigger_event="triggered", sense=ray_
                      decide=ttc_below(lambda p: p.cms.ttc_threshold), intervene=brake)
 
 import sys
-from crashviz.cli import main
+from crashviz.cli.main import main
 sys.exit(main(["simulate", "%s", "--system", "late-1", "--late-delay", "0.7", "--json"]))
 """
 

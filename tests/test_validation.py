@@ -1,4 +1,4 @@
-"""The validation set of real crash tests (crashviz.validation, crashviz validation).
+"""The validation set of real crash tests (crashviz.analysis.validation, crashviz validation).
 
 The data: all 25 tests, a source for every table and row, the unit conversion against independent
 constants, bad input named by file and field. The physics by laws: impulse and momentum of the
@@ -19,12 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from crashviz import units
-from crashviz.cli import main
-from crashviz.errors import InputError
-from crashviz.impact import impact
-from crashviz.openscenario import IMPORT_DEFAULTS
-from crashviz.validation import (
+from crashviz.analysis.validation import (
     PREDICTION_FRICTION,
     ROWS,
     _barrier_states,
@@ -40,7 +35,12 @@ from crashviz.validation import (
     sign_convention_check,
     validation_summary,
 )
-from crashviz.vehicle import outline_world
+from crashviz.cli.main import main
+from crashviz.core import units
+from crashviz.core.errors import InputError
+from crashviz.io.openscenario import IMPORT_DEFAULTS
+from crashviz.model.impact import impact
+from crashviz.model.vehicle import outline_world
 
 # The 25 tests as listed in the two papers (typed here, not read from the data file).
 IIHS = {

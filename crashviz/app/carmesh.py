@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crashviz import resources
+from crashviz.core import resources
 
 PART_NAMES = ("body", "wheels", "headlights", "taillights")
 """Geometry names inside ``car.glb``; the app draws each part with its own colour."""
@@ -113,7 +113,7 @@ def build_car_parts():
 def load_car_parts(path: Path | None = None):
     """Read the car parts from ``car.glb`` (:func:`asset_path` unless ``path`` is given).
 
-    Raises :class:`crashviz.resources.MissingResource` when the file is absent; a file without
+    Raises :class:`crashviz.core.resources.MissingResource` when the file is absent; a file without
     every part in :data:`PART_NAMES` warns and builds the mesh in memory instead.
     """
     import trimesh

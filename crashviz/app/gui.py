@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from crashviz import kernels
+from crashviz.analysis import kernels
 from crashviz.app.replay import ReplayPanel
 from crashviz.app.scene import (
     IMPULSE_COLOUR,
@@ -42,10 +42,10 @@ from crashviz.app.scene import (
 from crashviz.app.settle import MAP_SETTLE_S, Settle
 from crashviz.app.speedunit import SPEED_UNITS, speed_value
 from crashviz.app.state import FIT_NAMES, LIMITS, AppState, shown_path
-from crashviz.case import case_files, library_dir
-from crashviz.htmltext import esc
-from crashviz.resources import MissingResource
-from crashviz.units import deg, wrap_angle
+from crashviz.case.schema import case_files, library_dir
+from crashviz.core.htmltext import esc
+from crashviz.core.resources import MissingResource
+from crashviz.core.units import deg, wrap_angle
 
 READOUT_ROWS = (
     ("Delta-v", "delta_v"),
@@ -335,7 +335,7 @@ def show_title(client, title: str) -> None:
 
 def kernel_note(interpreted: bool) -> str:
     """What the readouts add while the kernels run interpreted (a cold numba cache on the first
-    start, :mod:`crashviz.kernels`): the numbers are the same, each update takes longer."""
+    start, :mod:`crashviz.analysis.kernels`): the numbers are the same, each update takes longer."""
     if not interpreted:
         return ""
     return (
@@ -349,7 +349,7 @@ def readouts_markdown(state: AppState) -> str:
     """The explorer readouts as one markdown block (what the page shows, word for word).
 
     viser renders markdown with raw HTML enabled, so text from the case (vehicle names, titles,
-    validation messages quoting the file) goes through :func:`crashviz.htmltext.esc`.
+    validation messages quoting the file) goes through :func:`crashviz.core.htmltext.esc`.
     """
     r = state.readouts
     if not state.loaded:

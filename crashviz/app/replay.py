@@ -1,6 +1,6 @@
 """Replay: baseline versus CMS runs of the forward simulation, in the scene and as offline HTML.
 
-The runs come from :func:`crashviz.simulate.simulate` through :meth:`AppState.ensure_replay`; this
+The runs come from :func:`crashviz.sim.simulate.simulate` through :meth:`AppState.ensure_replay`; this
 module only draws them. :class:`ReplayScene` draws one frame (vehicles, ghost, sensor rays) into
 any viser ``SceneApi``; :class:`ReplayPanel` is the GUI of one session; :func:`export_html`
 records the replay with viser's scene serializer into one self-contained HTML file.
@@ -29,7 +29,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import shapely
 
-from crashviz import systems
 from crashviz.app.scene import (
     LABEL_SCALE,
     VEHICLE_COLOURS,
@@ -46,7 +45,8 @@ from crashviz.app.scene import (
 from crashviz.app.speedunit import speed_value
 from crashviz.app.state import SYSTEM_LABELS, SYSTEMS, AppState
 from crashviz.app.viserhost import stop_server, viser_server
-from crashviz.htmltext import esc
+from crashviz.core.htmltext import esc
+from crashviz.sim import systems
 
 if TYPE_CHECKING:
     import viser

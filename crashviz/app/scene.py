@@ -39,8 +39,8 @@ import shapely
 from crashviz.app.carmesh import CAR_HEIGHT, PART_NAMES, car_vertices, load_car_parts
 from crashviz.app.speedunit import speed_value
 from crashviz.app.state import AppState, SensitivityMap
-from crashviz.htmltext import esc
-from crashviz.units import kmh_to_ms
+from crashviz.core.htmltext import esc
+from crashviz.core.units import kmh_to_ms
 
 if TYPE_CHECKING:  # viser is imported by the app at run time; the scene only needs its types
     import viser
@@ -90,7 +90,7 @@ OCCLUDER_COLOURS = {
     "parked_vehicle": (150, 150, 150),
     "other": (150, 150, 160),
 }
-"""Occluder colours by the case schema's kinds (``crashviz.case.Occluder.kind``); parked
+"""Occluder colours by the case schema's kinds (``crashviz.case.schema.Occluder.kind``); parked
 vehicles are drawn as cars (:func:`add_parked_car`) in this neutral grey."""
 
 OCCLUDER_HEIGHTS = {"vegetation": 1.6, "wall": 2.0}

@@ -7,7 +7,7 @@ so one switch changes every speed on screen.
 
 from __future__ import annotations
 
-from crashviz.units import ms_to_kmh
+from crashviz.core.units import ms_to_kmh
 
 SPEED_UNITS = ("km/h", "m/s")
 """The units a speed readout can be shown in; the first is the default."""

@@ -3,12 +3,12 @@
 :class:`AppState` is plain Python with no viser in it. The GUI (:mod:`crashviz.app.gui`) binds its
 widgets to one ``AppState`` per browser tab and calls its methods on every user action; the tests
 drive the same methods without a browser. Every number shown comes from a core function
-(:func:`crashviz.impact.impact`, :func:`crashviz.impact.impact_batch`,
-:func:`crashviz.contact.geometric_contact`, the forward simulation).
+(:func:`crashviz.model.impact.impact`, :func:`crashviz.model.impact.impact_batch`,
+:func:`crashviz.model.contact.geometric_contact`, the forward simulation).
 
-The collision configuration is a :class:`crashviz.reconstruct.Reconstruction` (speeds, directions,
+The collision configuration is a :class:`crashviz.analysis.reconstruct.Reconstruction` (speeds, directions,
 masses, yaw inertias, poses, POI, plane, e, mu); every change reruns the impact and the post-crash
-phase (:func:`crashviz.reconstruct.post_crash`): paths to rest, rest poses, secondary impacts and,
+phase (:func:`crashviz.analysis.reconstruct.post_crash`): paths to rest, rest poses, secondary impacts and,
 where the case records rest poses, the rest-position error.
 
 User actions never raise: bad input or a failing core call becomes :attr:`AppState.message` and
@@ -25,18 +25,19 @@ from typing import Any, Literal
 
 import numpy as np
 
-from crashviz import reconstruct, systems
+from crashviz.analysis import reconstruct
 from crashviz.app.speedunit import SPEED_UNITS, speed_text, speed_value
-from crashviz.case import CollisionVehicle, default_case_path
-from crashviz.casetools import load_case
-from crashviz.contact import geometric_contact
-from crashviz.impact import VehicleState, impact, impact_batch
-from crashviz.simulate import simulate
-from crashviz.units import deg, kmh_to_ms, ms_to_kmh, rad, wrap_angle
-from crashviz.vehicle import Vehicle
+from crashviz.case.schema import CollisionVehicle, default_case_path
+from crashviz.case.tools import load_case
+from crashviz.core.units import deg, kmh_to_ms, ms_to_kmh, rad, wrap_angle
+from crashviz.model.contact import geometric_contact
+from crashviz.model.impact import VehicleState, impact, impact_batch
+from crashviz.model.vehicle import Vehicle
+from crashviz.sim import systems
+from crashviz.sim.simulate import simulate
 
 SYSTEMS = systems.names()
-"""Replay systems (the registry's, :mod:`crashviz.systems`): the original accident and every
+"""Replay systems (the registry's, :mod:`crashviz.sim.systems`): the original accident and every
 system in vehicle 1 or in vehicle 2."""
 
 SYSTEM_LABELS = {
@@ -74,7 +75,7 @@ FIT_NAMES = {
     "restitution": "Restitution",
     "friction": "Friction",
 }
-"""The quantities the fit can vary (:data:`crashviz.reconstruct.VARY_NAMES`) and their names
+"""The quantities the fit can vary (:data:`crashviz.analysis.reconstruct.VARY_NAMES`) and their names
 in the panel."""
 assert tuple(FIT_NAMES) == reconstruct.VARY_NAMES
 
@@ -91,7 +92,7 @@ def shown_path(p: str | Path) -> str:
 
 @dataclass(frozen=True)
 class VehicleInfo:
-    """One vehicle as the app uses it: the vehicle (:class:`crashviz.vehicle.Vehicle`, the one
+    """One vehicle as the app uses it: the vehicle (:class:`crashviz.model.vehicle.Vehicle`, the one
     vehicle type with the physical parameters [SI]), its state at the collision configuration and
     the name shown."""
 
@@ -139,7 +140,7 @@ class CollisionSetup:
 
 
 def scenario_from_case(case: Any) -> CollisionSetup:
-    """Build a :class:`CollisionSetup` from a loaded :class:`crashviz.case.Case`."""
+    """Build a :class:`CollisionSetup` from a loaded :class:`crashviz.case.schema.Case`."""
     col = case.collision
     vehicles = []
     for i, (veh, st) in enumerate(zip(case.vehicles, col.vehicles, strict=True)):
@@ -239,7 +240,7 @@ class AppState:
 
     Create it with :meth:`from_path` (never raises; a broken case ends up in :attr:`case_error`)
     or :meth:`from_scenario`. After any action the public attributes describe the new state:
-    :attr:`result` (the :class:`crashviz.impact.ImpactResult` at the current POI and plane),
+    :attr:`result` (the :class:`crashviz.model.impact.ImpactResult` at the current POI and plane),
     :attr:`reference` (the reconstruction's result), :attr:`readouts` and :attr:`explain` (the
     text of every readout, keyed by name) and :attr:`message` (the last error, or "").
     """
@@ -366,7 +367,7 @@ class AppState:
             self.message = note  # e.g. the CoG-midpoint fallback of the POI
 
     def _make_reconstruction(self, case: Any) -> reconstruct.Reconstruction | None:
-        """The case's :class:`crashviz.reconstruct.Reconstruction` (its own POI and plane; the
+        """The case's :class:`crashviz.analysis.reconstruct.Reconstruction` (its own POI and plane; the
         app's fallback POI when the case has none the rule can find); None without a case."""
         if case is None:
             return None
@@ -664,7 +665,7 @@ class AppState:
 
     def fit_rest(self) -> None:
         """User action: fit the quantities of :attr:`fit_vary` so the run-out ends at the
-        recorded rest poses (:func:`crashviz.reconstruct.fit`); :meth:`undo_fit` goes back."""
+        recorded rest poses (:func:`crashviz.analysis.reconstruct.fit`); :meth:`undo_fit` goes back."""
         if self.rec is None:
             self.message = "Fit: no reconstruction (open a case file first)"
             return
@@ -704,7 +705,7 @@ class AppState:
 
     def save_case(self, path: str | Path | None = None) -> Path | None:
         """User action: write the current reconstruction as a case file
-        (:func:`crashviz.reconstruct.save_case`; it refuses to overwrite). ``path`` None or
+        (:func:`crashviz.analysis.reconstruct.save_case`; it refuses to overwrite). ``path`` None or
         empty: a new file next to the case that was opened. Returns the path written, or None."""
         if self.rec is None:
             self.message = "Save: no reconstruction (open a case file first)"
@@ -784,7 +785,7 @@ class AppState:
         """delta-v deviation on an ``n`` x ``n`` grid of POIs centred on ``centre`` [m] (default:
         the current POI; the GUI passes :attr:`map_centre`, so its map stays anchored).
 
-        Same contact plane, restitution and friction; one :func:`crashviz.impact.impact_batch`
+        Same contact plane, restitution and friction; one :func:`crashviz.model.impact.impact_batch`
         call, reused while the grid's inputs (centre, plane, e, mu, configuration, vehicle) stay
         the same: a POI move then only shifts the reference. Returns ``None`` when no case is
         loaded or the reference has no value.
@@ -1427,7 +1428,7 @@ class AppState:
 
     def _delta_v_note(self, run: Any) -> str:
         """Where the replay's delta-v comes from and how it compares with the explorer's: the
-        simulation takes the POI and plane of :func:`crashviz.simulate.choose_contact` at its
+        simulation takes the POI and plane of :func:`crashviz.sim.simulate.choose_contact` at its
         own first-contact configuration (first contact + the penetration time): the case's
         recorded ones where that is the case's configuration (then it is the explorer's
         impact), the geometric rule elsewhere; the explorer evaluates the case's reconstructed

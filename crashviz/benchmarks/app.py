@@ -5,7 +5,7 @@ A :class:`crashviz.app.gui.Session` is bound to a real viser server's broadcast 
 ~20 gizmo updates per second). Each repeat moves the POI to a new place, so nothing is cached.
 
 - ``explorer_update_ms``: state action (impact model and the post-crash phase to rest with its
-  secondary impacts, :func:`crashviz.reconstruct.post_crash`) + every field, readout, explain
+  secondary impacts, :func:`crashviz.analysis.reconstruct.post_crash`) + every field, readout, explain
   text, arrow, contact plane, gizmo, path, rest outline and impact marker update; target
   <= 30 ms.
 - ``explorer_speed_edit_ms``: the same for a *Speed 1 [km/h]* change (a new configuration).

@@ -1,9 +1,9 @@
-"""Speed of the geometric rule (crashviz.contact).
+"""Speed of the geometric rule (crashviz.model.contact).
 
 ``contact_batch_per_s``: overlapping outline pairs per second through
-:func:`crashviz.contact.geometric_contact_batch` (input validation included), random car-sized
+:func:`crashviz.model.contact.geometric_contact_batch` (input validation included), random car-sized
 poses that all overlap. ``contact_scalar_us``: microseconds for one pair through the scalar
-:func:`crashviz.contact.geometric_contact`. Targets (issue 3): >= 200 thousand/s and <= 50 us.
+:func:`crashviz.model.contact.geometric_contact`. Targets (issue 3): >= 200 thousand/s and <= 50 us.
 """
 
 from __future__ import annotations
@@ -13,8 +13,12 @@ import math
 import numpy as np
 
 from crashviz.benchmarks import median_time
-from crashviz.contact import geometric_contact, geometric_contact_batch, outlines_overlap_batch
-from crashviz.vehicle import outline_world
+from crashviz.model.contact import (
+    geometric_contact,
+    geometric_contact_batch,
+    outlines_overlap_batch,
+)
+from crashviz.model.vehicle import outline_world
 
 
 def overlapping_pairs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from crashviz.benchmarks import median_time
-from crashviz.impact import VehicleState, impact, impact_batch
+from crashviz.model.impact import VehicleState, impact, impact_batch
 
 
 def random_batch(n: int, seed: int = 0) -> dict:

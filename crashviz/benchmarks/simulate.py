@@ -7,7 +7,7 @@
 * ``simulate_baseline_ms``: the baseline of the same scenario (no sensor).
 * ``sensor_scan_ms``: the ray sensor alone, 500 frames x 145 rays against a vehicle and an occluder.
 * ``simulate_library_serial_s``: every library case x (baseline, cms-1, cms-2) in one process via
-  :func:`crashviz.simulate.simulate_many` (scenarios built once, as a study does).
+  :func:`crashviz.sim.simulate.simulate_many` (scenarios built once, as a study does).
 * ``simulate_library_ms_per_run``: the same per simulation.
 * ``runout_ms``: the post-crash phase of one collision (four-tyre run-out to rest or the 10 s
   limit, secondary impacts included, with the error-controlled integration): the median over
@@ -22,11 +22,12 @@ import math
 import numpy as np
 
 from crashviz.benchmarks import BenchError, median_time
-from crashviz.casetools import load_cases
-from crashviz.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
-from crashviz.params import PENETRATION_TIME
-from crashviz.sensor import SensorParams, cast_rays
-from crashviz.simulate import (
+from crashviz.case.tools import load_cases
+from crashviz.core.params import PENETRATION_TIME
+from crashviz.model.vehicle import Vehicle, outline_world
+from crashviz.sim.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
+from crashviz.sim.sensor import SensorParams, cast_rays
+from crashviz.sim.simulate import (
     Scenario,
     SimParams,
     scenario,
@@ -34,8 +35,7 @@ from crashviz.simulate import (
     simulate_many,
     simulate_scenario,
 )
-from crashviz.systems import DEFAULT_STUDY as SYSTEMS
-from crashviz.vehicle import Vehicle, outline_world
+from crashviz.sim.systems import DEFAULT_STUDY as SYSTEMS
 
 
 def _scenario():

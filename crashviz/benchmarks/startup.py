@@ -1,4 +1,4 @@
-"""Start-up: what a fresh process costs before its first answer (:mod:`crashviz.kernels`).
+"""Start-up: what a fresh process costs before its first answer (:mod:`crashviz.analysis.kernels`).
 
 Each figure is one fresh ``python -m crashviz`` process, timed from its start to its answer:
 

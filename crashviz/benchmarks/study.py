@@ -12,7 +12,7 @@
 * ``pool_startup_s``: creating the process pool and running one trivial task on each worker.
 * ``sweep_sims_per_s``: forward simulations per second in a sweep of a system assessment over
   the library (random CMS and sensor parameters: TTC threshold, deceleration, latency, ray
-  count; 64 variants x 32 cases x 3 systems = 6144 runs), batched (:mod:`crashviz.batch`), pool
+  count; 64 variants x 32 cases x 3 systems = 6144 runs), batched (:mod:`crashviz.sim.batch`), pool
   of all cores, end to end: tasks, rows streamed to a fresh Parquet store, store closed. Every
   variant drives the case's own motion, so the batch shares the pre-crash frames, the baseline
   and the sensor geometry. Target: >= 2000 /s on 2 cores. ``sweep_system_sims_per_s`` is the
@@ -35,15 +35,15 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from crashviz.analysis.report import write_report
+from crashviz.analysis.study import build_summary, load_study_cases, run_study
+from crashviz.analysis.study.executor import execute, write_atomic
+from crashviz.analysis.study.metrics import bootstrap_ci95, pair_situations
+from crashviz.analysis.study.runs import make_specs, run_spec, run_specs
+from crashviz.analysis.study.sweep import NOMINAL, parse_sweep
+from crashviz.analysis.study.uncertainty import poi_uncertainty
 from crashviz.benchmarks import BenchError, median_time
-from crashviz.case import library_dir
-from crashviz.report import write_report
-from crashviz.study import build_summary, load_study_cases, run_study
-from crashviz.study.executor import execute, write_atomic
-from crashviz.study.metrics import bootstrap_ci95, pair_situations
-from crashviz.study.runs import make_specs, run_spec, run_specs
-from crashviz.study.sweep import NOMINAL, parse_sweep
-from crashviz.study.uncertainty import poi_uncertainty
+from crashviz.case.schema import library_dir
 
 
 def _noop(x: int) -> int:

@@ -110,7 +110,7 @@ def view_server():
     # Compile the kernels here first: on a fresh clone (an empty numba cache) the server and
     # this process would otherwise compile the same kernels at the same time on two cores,
     # next to a software-rendering browser; after this the server loads them from the cache.
-    from crashviz.simulate import warm_up
+    from crashviz.sim.simulate import warm_up
 
     warm_up()
     server = ViewServer([])
@@ -283,11 +283,11 @@ def expected_delta_v_row(poi, case=None, unit: str = "km/h", states=None) -> str
     """The page's delta-v table row (innerText) for a POI on ``case`` (default: the default
     case) in ``unit`` ("km/h" or "m/s"), computed with the core model directly (so the browser
     tests check the page against the model, not itself). ``states``: the two vehicle states to
-    collide instead of the case's own (:func:`crashviz.casetools.impact_states`)."""
-    from crashviz.case import default_case_path
-    from crashviz.casetools import impact_states, load_case, resolve_contact
-    from crashviz.impact import impact
-    from crashviz.units import ms_to_kmh
+    collide instead of the case's own (:func:`crashviz.case.tools.impact_states`)."""
+    from crashviz.case.schema import default_case_path
+    from crashviz.case.tools import impact_states, load_case, resolve_contact
+    from crashviz.core.units import ms_to_kmh
+    from crashviz.model.impact import impact
 
     if case is None:
         case = load_case(default_case_path())

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import pytest
 
-from crashviz.case import default_case_path
-from crashviz.casetools import load_case, resolve_contact
+from crashviz.case.schema import default_case_path
+from crashviz.case.tools import load_case, resolve_contact
 from tests.browser.conftest import field_input, type_number, wait_text
 
 pytestmark = pytest.mark.browser
@@ -66,7 +66,7 @@ def test_replay_plays_to_the_impact(open_tab, img_dir, dismiss):
     page.get_by_role("option", name="Baseline").click()
     # two replays with the sensor scan: as long as the first one may take on a cold machine
     wait_text(page, "ghost: Baseline", timeout=30_000)
-    from crashviz.simulate import simulate
+    from crashviz.sim.simulate import simulate
 
     run = simulate(case, "cms-1")
     assert run.trigger_time is not None

@@ -78,7 +78,7 @@ def _run(installed: dict, *args: str) -> subprocess.CompletedProcess:
 def test_installed_package_is_the_wheel_not_the_checkout(installed):
     out = subprocess.run(
         [installed["python"], "-c",
-         "import crashviz, crashviz.resources as r; print(crashviz.__file__); print(r.library_dir())"],
+         "import crashviz, crashviz.core.resources as r; print(crashviz.__file__); print(r.library_dir())"],
         capture_output=True, text=True, cwd=installed["work"], env=installed["env"], check=True,
     ).stdout.split()  # fmt: skip
     venv_dir = str(Path(installed["python"]).parent.parent)
@@ -137,7 +137,7 @@ def test_installed_view_serves_the_default_case(installed, browser_context):
 
 def test_installed_generator_says_it_needs_the_source_tree(installed):
     r = subprocess.run(
-        [installed["python"], "-m", "crashviz.casegen"],
+        [installed["python"], "-m", "crashviz.case.generate"],
         capture_output=True, text=True, cwd=installed["work"], env=installed["env"], timeout=300,
     )  # fmt: skip
     assert r.returncode != 0 and "Traceback" not in r.stderr

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from crashviz import reconstruct
+from crashviz.analysis import reconstruct
 from crashviz.app.gui import PANEL_FONT_PX
-from crashviz.case import default_case_path
-from crashviz.casetools import load_case, resolve_contact
+from crashviz.case.schema import default_case_path
+from crashviz.case.tools import load_case, resolve_contact
 from tests.browser.conftest import (
     expected_delta_v_row,
     field_input,
@@ -161,8 +161,8 @@ def test_the_friction_box_refuses_what_the_slider_cannot_take(tab):
     # the readouts are the model's at the friction in force, and the box shows it again
     case = load_case(default_case_path())
     poi = resolve_contact(case)[0]
-    from crashviz.casetools import impact_states
-    from crashviz.impact import impact
+    from crashviz.case.tools import impact_states
+    from crashviz.model.impact import impact
 
     r = impact(*impact_states(case), poi=poi, contact_plane_angle=state.contact_plane_angle,
                restitution=case.collision.restitution, friction=mu)  # fmt: skip

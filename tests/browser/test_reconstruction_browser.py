@@ -14,11 +14,11 @@ import time
 
 import pytest
 
-from crashviz import reconstruct
-from crashviz.case import default_case_path
-from crashviz.casetools import impact_states, load_case, resolve_contact
-from crashviz.impact import VehicleState
-from crashviz.units import kmh_to_ms, ms_to_kmh
+from crashviz.analysis import reconstruct
+from crashviz.case.schema import default_case_path
+from crashviz.case.tools import impact_states, load_case, resolve_contact
+from crashviz.core.units import kmh_to_ms, ms_to_kmh
+from crashviz.model.impact import VehicleState
 from tests.browser.conftest import expected_delta_v_row, field_input, type_number, wait_text
 from tests.helpers import write_rest_case
 

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import shapely
 
-from crashviz.case import default_case_path
-from crashviz.casetools import impact_states, load_case, resolve_contact
-from crashviz.impact import impact
-from crashviz.simulate import simulate
-from crashviz.units import ms_to_kmh
+from crashviz.case.schema import default_case_path
+from crashviz.case.tools import impact_states, load_case, resolve_contact
+from crashviz.core.units import ms_to_kmh
+from crashviz.model.impact import impact
+from crashviz.sim.simulate import simulate
 from tests.browser.conftest import wait_text
 
 pytestmark = pytest.mark.browser

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from crashviz.app.scene import PANEL_PX
-from crashviz.case import default_case_path
-from crashviz.casetools import load_case, resolve_contact
-from crashviz.units import ms_to_kmh
+from crashviz.case.schema import default_case_path
+from crashviz.case.tools import load_case, resolve_contact
+from crashviz.core.units import ms_to_kmh
 from tests.browser.conftest import (
     expected_delta_v_row,
     field_input,

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import msgspec
 
-from crashviz.case import dumps_case, library_dir, toml_dumps
-from crashviz.casetools import load_case
+from crashviz.case.schema import dumps_case, library_dir, toml_dumps
+from crashviz.case.tools import load_case
 
 HERE = Path(__file__).resolve().parent
 BASE = "15_scp_farside_obstructed_slide_manual"  # manual contact, occluders, profile phases

@@ -1,0 +1,1 @@
+"""Studies, reconstruction, validation against crash tests, reports, the kernels' compile."""

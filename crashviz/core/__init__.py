@@ -1,0 +1,1 @@
+"""The base layer: units, errors, file formats, the parameter schema, package resources."""

@@ -1,0 +1,1 @@
+"""The physics of one moment: the vehicle, the impact model, the contact rule, injury risk."""

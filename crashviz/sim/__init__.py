@@ -1,0 +1,1 @@
+"""Forward simulation: motion, brake, sensor, TTC, systems, run-out, the pipeline, the batch."""

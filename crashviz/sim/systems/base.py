@@ -1,0 +1,101 @@
+"""The typed stages of a system and the stages several systems share."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from crashviz.core.params import SimParams
+from crashviz.sim.brake import BrakedProfile
+from crashviz.sim.cms import first_trigger
+from crashviz.sim.sensor import Scan, scan_vehicle
+
+
+@dataclass(frozen=True, eq=False)
+class SenseInput:
+    """What the sensor stage sees on frames [k0, k1): the equipped vehicle's CoG poses ``x, y,
+    heading`` (n,) and its ``cog_to_front`` [m], the other vehicle's outline (n, 4, 2) and the
+    static occluders (each (V, 2)). Object 0 of a scan is the other vehicle, k >= 1 occluder k-1."""
+
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    cog_to_front: float
+    other: np.ndarray
+    occluders: tuple[np.ndarray, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class Detections:
+    """Output of the sense stage on n frames: the ray ``scan`` and ``detected`` (n,) bool, whether
+    the other vehicle is seen."""
+
+    scan: Scan
+    detected: np.ndarray
+
+
+SenseFn = Callable[[SenseInput, SimParams], Detections]
+DecideFn = Callable[[np.ndarray, Detections, SimParams], int]
+InterveneFn = Callable[[Any, float, SimParams, float], BrakedProfile]
+
+
+@dataclass(frozen=True, eq=False)
+class SystemSpec:
+    """One system: ``name`` as typed by users, ``label`` for people, the equipped ``vehicle``
+    (0-based; None: no system, the baseline), the event its decision logs (``trigger_event``,
+    e.g. ``triggered`` or ``warning``) and its three stages:
+
+    - ``sense(inp, params) -> Detections`` on a block of frames;
+    - ``decide(ttc, detections, params) -> k``: index of the first frame of the block at which the
+      system acts, -1 for none (a one-shot latch: the simulation stops deciding after it);
+    - ``intervene(profile, t_act, params, road_friction) -> profile``: the equipped vehicle's new
+      speed profile from the act at ``t_act`` [s] on (closed form, so the rest of the run is
+      evaluated in one batch).
+
+    ``family`` groups the variants of one system (``cms`` for ``cms-1`` and ``cms-2``): a study
+    reports effectivity per family. ``parameters`` names the params components the system reads.
+    """
+
+    name: str
+    label: str
+    vehicle: int | None
+    family: str = ""
+    trigger_event: str = "triggered"
+    sense: SenseFn | None = None
+    decide: DecideFn | None = None
+    intervene: InterveneFn | None = None
+    parameters: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def active(self) -> bool:
+        """Whether the system acts at all (False for the baseline)."""
+        return self.vehicle is not None
+
+
+def ray_sensor(inp: SenseInput, params: SimParams) -> Detections:
+    """The paper's sensor stage: the ray fan of ``params.sensor`` from the equipped vehicle,
+    closest hit only, so occluders block the view of the other vehicle."""
+    scan = scan_vehicle(
+        inp.x, inp.y, inp.heading, inp.cog_to_front, [inp.other, *inp.occluders], params.sensor
+    )
+    return Detections(scan, np.any(scan.hit == 0, axis=1))
+
+
+@dataclass(frozen=True, eq=False)
+class TTCBelow:
+    """The decide stage :func:`ttc_below` builds. Its ``threshold`` is public so that the batched
+    simulation (:mod:`crashviz.sim.batch`) can decide many variants at once over the same frames."""
+
+    threshold: Callable[[SimParams], float]
+
+    def __call__(self, ttc: np.ndarray, det: Detections, params: SimParams) -> int:
+        return first_trigger(ttc, det.detected, self.threshold(params))
+
+
+def ttc_below(threshold: Callable[[SimParams], float]) -> DecideFn:
+    """A decide stage: act at the first frame with the other vehicle detected at a TTC below
+    ``threshold(params)`` [s]."""
+    return TTCBelow(threshold)
