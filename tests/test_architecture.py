@@ -248,3 +248,69 @@ def test_the_docs_draw_the_same_layer_table():
     doc = (PACKAGE.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
     for prefix, layer in LAYERS.items():
         assert f"| {layer} | `{prefix}` |" in doc, prefix
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_import_problems(root: Path = PACKAGE) -> list[str]:
+    """Every place a crashviz module takes another module's private (``_``-prefixed) name: a
+    ``from crashviz.x import _name``, or ``x._name`` on a crashviz module imported as ``x``."""
+    files = {_module_name(f, root): f for f in sorted(root.rglob("*.py"))}
+    out = []
+    for mod, f in files.items():
+        tree = ast.parse(f.read_text(encoding="utf-8"))
+        aliases: dict[str, str] = {}  # local name -> crashviz module it is bound to
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                target = node.module or ""
+                if node.level:
+                    base = mod.split(".") if f.name == "__init__.py" else mod.split(".")[:-1]
+                    base = base[: len(base) - node.level + 1]
+                    target = ".".join([*base, node.module] if node.module else base)
+                if not target.startswith("crashviz") or target == mod:
+                    continue
+                for a in node.names:
+                    if f"{target}.{a.name}" in files:
+                        aliases[a.asname or a.name] = f"{target}.{a.name}"
+                    elif _private(a.name):
+                        out.append(
+                            f"{f.relative_to(root.parent)}:{node.lineno}: {mod} imports {a.name} from {target}"
+                        )
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.startswith("crashviz") and a.asname:
+                        aliases[a.asname] = a.name
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in aliases
+                and aliases[node.value.id] != mod
+                and _private(node.attr)
+            ):
+                out.append(
+                    f"{f.relative_to(root.parent)}:{node.lineno}: {mod} reads {node.attr} of "
+                    f"{aliases[node.value.id]}"
+                )
+    return out
+
+
+def test_no_module_takes_another_modules_private_names():
+    assert private_import_problems() == []
+
+
+def test_the_private_name_check_sees_both_forms(tmp_path):
+    pkg = tmp_path / "crashviz"
+    (pkg / "sim").mkdir(parents=True)
+    for name in ("__init__.py", "sim/__init__.py", "sim/a.py"):
+        (pkg / name).write_text("_hidden = 1\n", encoding="utf-8")
+    (pkg / "sim" / "b.py").write_text(
+        "from crashviz.sim.a import _hidden\nfrom crashviz.sim import a\nx = a._hidden\n",
+        encoding="utf-8",
+    )
+    problems = private_import_problems(pkg)
+    assert (
+        len(problems) == 2 and "imports _hidden" in problems[0] and "reads _hidden" in problems[1]
+    )
