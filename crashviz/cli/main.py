@@ -4,6 +4,10 @@ Each command module defines ``NAME``, ``HELP`` and ``add_arguments(parser)`` and
 Command modules import their heavy dependencies inside ``run`` so that ``crashviz --help`` and
 ``crashviz impact`` start fast.
 
+Plug-ins (docs/plugins.md): the installed ones (entry points ``crashviz.systems``) and the module
+files given with ``crashviz --plugin FILE.py COMMAND ...`` are loaded before the parser is built,
+so their systems, parameter flags and event kinds are there for every command.
+
 Exit status: 0 success, 2 bad input (one line on stderr naming the file and field), 1 other failure.
 """
 
@@ -23,6 +27,7 @@ from crashviz import __version__
 from crashviz.case.schema import case_files
 from crashviz.core.formats import FORMATS
 from crashviz.core.resources import library_dir
+from crashviz.sim import systems
 
 COMMANDS = (
     "impact",
@@ -214,6 +219,12 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Run 'crashviz COMMAND --help' for the options of one command. Units are SI.",
     )
     parser.add_argument("--version", action="version", version=f"crashviz {__version__}")
+    parser.add_argument(
+        "--plugin",
+        action="append",
+        metavar="FILE",
+        help="load a system plug-in module file before the command (repeatable; docs/plugins.md)",
+    )
     sub = parser.add_subparsers(
         dest="command", metavar="COMMAND", help="one of these (default: print this help):"
     )
@@ -235,7 +246,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def plugin_files(argv: list[str]) -> list[str]:
+    """The files of the ``--plugin FILE`` (or ``--plugin=FILE``) options before the command: the
+    parser's flags depend on them, so they are read before it is built (a ``--plugin`` without a
+    file is left to the parser to report)."""
+    files = []
+    i = 0
+    while i < len(argv) and argv[i].startswith("-"):
+        if argv[i] == "--plugin" and i + 1 < len(argv):
+            files.append(argv[i + 1])
+            i += 1
+        elif argv[i].startswith("--plugin="):
+            files.append(argv[i].partition("=")[2])
+        i += 1
+    return files
+
+
+def load_plugins(files: Iterable[str]) -> None:
+    """Load the installed plug-ins, then the plug-in ``files`` (in order); PluginError names the
+    one that fails."""
+    systems.load_installed()
+    for f in files:
+        systems.load_file(f)
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        load_plugins(plugin_files(argv))
+    except systems.PluginError as exc:
+        print(f"crashviz: plug-in {exc}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:  # said by the command they were given to (argparse says it at the top level)

@@ -65,7 +65,7 @@ from crashviz.sim.cms import time_to_collision
 from crashviz.sim.motion import LineSegment, PathSpec, SpeedSpec, VehicleMotion
 from crashviz.sim.runout import Impact, RunOut, WheelSetting, run_out
 from crashviz.sim.sensor import Scan
-from crashviz.sim.systems import SenseInput, SystemSpec
+from crashviz.sim.systems import Intervention, SenseInput, SystemSpec
 
 __all__ = [
     "EVENT_KINDS",
@@ -94,17 +94,9 @@ __all__ = [
 
 SYSTEMS: tuple[str, ...] = systems.names()
 """Every registered system (:mod:`crashviz.sim.systems`), baseline first."""
-EVENT_KINDS = (
-    "detected",
-    "lost",
-    *systems.trigger_events(),
-    "brake_start",
-    "brake_full",
-    "collision",
-    "rest",
-)
-"""Event kinds in the order events at equal times are listed (the systems' decision events come
-from the registry)."""
+EVENT_KINDS = systems.EVENT_KINDS
+"""Event kinds of the pipeline and the package's systems in the order events at equal times are
+listed (plug-in systems add theirs after: :func:`crashviz.sim.systems.event_kinds`)."""
 _CHUNK = 128  # frames scanned per sensor batch while a system is armed
 
 
@@ -725,7 +717,7 @@ class _Run:
     fr: _Frames
     bracket: tuple[float, float] | None
     t_act: float | None = None
-    braked: BrakedProfile | None = None
+    braked: Intervention | None = None
     scan: list[Scan] | None = None
     det: np.ndarray | None = None
 
@@ -764,7 +756,7 @@ def _intervene(
     run: _Run,
     k_t: int,
     params: SimParams,
-    braked: BrakedProfile | None = None,
+    braked: Intervention | None = None,
 ) -> None:
     """Stage 4 (intervene): the latch fires at frame ``k_t``; the equipped vehicle's motion is
     closed-form from there on, so the later frames are evaluated again in one batch.
@@ -775,6 +767,11 @@ def _intervene(
     run.t_act = float(t[k_t])
     if braked is None:
         braked = spec.intervene(run.motions[eq].profile, run.t_act, params, sc.road_friction)
+    # isinstance of a protocol is slow (per run): the package's own brake model is checked first
+    if type(braked) is not BrakedProfile and not isinstance(braked, Intervention):
+        raise TypeError(
+            f"system {spec.name}: intervene gave a {type(braked).__name__}, not an Intervention"
+        )
     run.braked = braked
     run.motions = list(run.motions)
     run.motions[eq] = _Motion(run.motions[eq].path, run.braked)
@@ -875,7 +872,7 @@ def driver_deceleration(sc: Scenario, i: int, t: float) -> float:
     return 0.0 if acc is None else max(-float(np.asarray(acc(np.array([t])))[0]), 0.0)
 
 
-def _precrash_wheels(sc: Scenario, braked: BrakedProfile | None, equipped: int | None, i: int,
+def _precrash_wheels(sc: Scenario, braked: Intervention | None, equipped: int | None, i: int,
                      t: float, rp: RunOutParams) -> WheelSetting:  # fmt: skip
     """Default wheels of vehicle i from its state at the impact: a system that acted keeps
     braking (it never releases; its full deceleration, or the driver's if harder), a driver who
@@ -907,7 +904,7 @@ def wheel_settings(
     t: float,
     params: SimParams | None = None,
     *,
-    braked: BrakedProfile | None = None,
+    braked: Intervention | None = None,
     equipped: int | None = None,
 ) -> tuple[WheelSetting, WheelSetting]:
     """Wheel settings of both vehicles for a run-out from an impact at first contact ``t`` [s]:
@@ -1084,7 +1081,8 @@ def assemble_result(
     if col is not None:
         events.append(Event(float(col.t_imp), "collision", None))
         events.extend(rest_events)
-    events.sort(key=lambda e: (e.t, EVENT_KINDS.index(e.kind), e.vehicle or 0))
+    order = systems.event_order()
+    events.sort(key=lambda e: (e.t, order[e.kind], e.vehicle or 0))
     return SimResult(
         case=sc.id,
         system=system,

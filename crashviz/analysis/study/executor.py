@@ -16,7 +16,10 @@
   a second to a few seconds of work): the batched simulation shares work between the variants
   of a case, and a Dask scheduler handling thousands of tasks per second is then nowhere near
   the bottleneck (docs/study.md). Cases travel with the tasks (pickled ``Case`` values, scattered
-  once per Dask worker), so Dask workers need no shared files.
+  once per Dask worker), so Dask workers need no shared files. So do the system plug-ins this
+  process loaded (:func:`crashviz.sim.systems.loaded`; a file plug-in travels as its source
+  text): a worker that lacks them loads them before it runs a task
+  (:func:`crashviz.sim.systems.ensure`).
 
 Final files are written with :func:`write_atomic` (temp file in the same directory + ``os.replace``)
 so a reader never sees a half-written ``summary.json`` or ``runs.csv``.
@@ -50,6 +53,7 @@ from crashviz.analysis.study.store import (  # noqa: F401
     rows_by_key,
     write_atomic,
 )
+from crashviz.sim import systems
 
 Row = dict[str, Any]
 
@@ -104,6 +108,7 @@ def run_chunk(
     cases: Mapping[str, Any],
     runner: Runner,
     batch: BatchRunner | None = None,
+    plugins: Sequence[systems.Plugin] = (),
 ) -> list[Row]:
     """Run specs in this process; a run that raises becomes a row with ``error`` set.
 
@@ -111,7 +116,13 @@ def run_chunk(
     path) from taking down a million-run sweep; the error is in the table for the user to see.
     With ``batch``, the specs of each case go to it together (the batched simulation); if that
     raises, those specs run one by one through ``runner`` so each error lands on its own run.
+    ``plugins``: the system plug-ins of the process that handed out the work, loaded here first
+    if this process lacks them (a worker); if one fails, every run's row carries the error.
     """
+    try:
+        systems.ensure(plugins)
+    except systems.PluginError as exc:
+        return [_finish({"error": _error_text(exc)}, spec) for spec in specs]
     out: list[Any] = []
     groups: dict[str, list[RunSpec]] = {}
     if batch is not None:
@@ -320,6 +331,7 @@ dropped before the next task goes out)."""
 
 
 def _run_pool(ex, cases, runner, batch, chunks, emit) -> None:
+    plugins = systems.loaded()
     it = iter(chunks)
     window = IN_FLIGHT_PER_WORKER * max(1, getattr(ex, "_max_workers", 2))
     pending: set[Any] = set()
@@ -328,7 +340,7 @@ def _run_pool(ex, cases, runner, batch, chunks, emit) -> None:
         chunk = next(it, None)
         if chunk is not None:
             sub = {s.case_id: cases[s.case_id] for s in chunk}
-            pending.add(ex.submit(run_chunk, chunk, sub, runner, batch))
+            pending.add(ex.submit(run_chunk, chunk, sub, runner, batch, plugins))
 
     for _ in range(window):
         submit_next()
@@ -351,6 +363,7 @@ def _run_dask(todo, cases, runner, batch, address, chunks, emit) -> None:
         raise StudyError(f"--scheduler: cannot connect to {address} ({exc})") from None
     try:
         n = max(1, sum(client.nthreads().values()))
+        plugins = systems.loaded()
         # One copy of the cases per worker instead of one per task.
         [shared] = client.scatter([dict(cases)], broadcast=True, hash=False)
         # A task whose worker dies is rerun elsewhere by the scheduler (its result was never
@@ -362,7 +375,9 @@ def _run_dask(todo, cases, runner, batch, address, chunks, emit) -> None:
             chunk = next(it, None)
             if chunk is not None:
                 running.add(
-                    client.submit(run_chunk, chunk, shared, runner, batch, pure=False, retries=3)
+                    client.submit(
+                        run_chunk, chunk, shared, runner, batch, plugins, pure=False, retries=3
+                    )
                 )
 
         # a bounded window of tasks in flight: the cluster holds no more results than that

@@ -1,14 +1,16 @@
-"""The typed stages of a system and the stages several systems share."""
+"""The typed stages of a system, what an intervention gives the pipeline, and the stages
+several systems share."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from crashviz.core.params import SimParams
+from crashviz.core.units import G
 from crashviz.sim.brake import BrakedProfile
 from crashviz.sim.cms import first_trigger
 from crashviz.sim.sensor import Scan, scan_vehicle
@@ -37,9 +39,52 @@ class Detections:
     detected: np.ndarray
 
 
+@runtime_checkable
+class Intervention(Protocol):
+    """What the pipeline reads from an intervention stage's result: the equipped vehicle's speed
+    profile from the act on, and the brake's phases.
+
+    - ``speed_at(t)`` [m/s] and ``distance_at(t)`` [m along the path] at times ``t`` [s] (any
+      shape): the vehicle's motion; before ``t_start`` they must be the case's own profile.
+    - ``t_start`` [s]: the event ``brake_start``; ``lag`` [s]: ``brake_full`` at ``t_start +
+      lag`` (logged when ``full`` > 0); ``full`` [m/s^2]: the full deceleration, which also
+      brakes the vehicle's wheels after a crash; ``limit`` [m/s^2]: the road's grip limit;
+      ``rest_time`` [s]: the event ``rest`` (inf if the vehicle never stops).
+    - ``commanded(t)`` [m/s^2]: the brake's own deceleration, the replay's brake trace.
+
+    :func:`braked_profile` (the package's one brake model, :class:`BrakedProfile`) is one; the
+    motion of any other is evaluated in Python instead of the compiled kernels. The batched study
+    (:mod:`crashviz.sim.batch`) shares one simulation among the variants whose interventions have
+    equal ``t_start``, ``lag``, ``full`` and ``limit`` at the same act frame, so an intervention
+    must be determined by those values and the case's profile."""
+
+    t_start: float
+    lag: float
+    full: float
+    limit: float
+    rest_time: float
+
+    def speed_at(self, t: Any) -> np.ndarray: ...
+
+    def distance_at(self, t: Any) -> np.ndarray: ...
+
+    def commanded(self, t: Any) -> np.ndarray: ...
+
+
+def braked_profile(
+    profile: Any, t_start: float, lag: float, deceleration: float, road_friction: float
+) -> BrakedProfile:
+    """The package's brake model on top of the speed ``profile``: from ``t_start`` [s] the brake
+    builds up linearly over ``lag`` [s] to ``deceleration`` [m/s^2], limited by the road's grip
+    (``road_friction * G``), and holds it to standstill (:class:`BrakedProfile` says how it adds
+    to what the driver does)."""
+    limit = road_friction * G
+    return BrakedProfile(profile, t_start, lag, min(deceleration, limit), limit)
+
+
 SenseFn = Callable[[SenseInput, SimParams], Detections]
 DecideFn = Callable[[np.ndarray, Detections, SimParams], int]
-InterveneFn = Callable[[Any, float, SimParams, float], BrakedProfile]
+InterveneFn = Callable[[Any, float, SimParams, float], Intervention]
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,9 +96,9 @@ class SystemSpec:
     - ``sense(inp, params) -> Detections`` on a block of frames;
     - ``decide(ttc, detections, params) -> k``: index of the first frame of the block at which the
       system acts, -1 for none (a one-shot latch: the simulation stops deciding after it);
-    - ``intervene(profile, t_act, params, road_friction) -> profile``: the equipped vehicle's new
-      speed profile from the act at ``t_act`` [s] on (closed form, so the rest of the run is
-      evaluated in one batch).
+    - ``intervene(profile, t_act, params, road_friction) -> Intervention``: the equipped
+      vehicle's new speed profile from the act at ``t_act`` [s] on (closed form, so the rest of
+      the run is evaluated in one batch), e.g. :func:`braked_profile`.
 
     ``family`` groups the variants of one system (``cms`` for ``cms-1`` and ``cms-2``): a study
     reports effectivity per family. ``parameters`` names the params components the system reads.

@@ -7,18 +7,15 @@ from __future__ import annotations
 from typing import Any
 
 from crashviz.core.params import SimParams
-from crashviz.core.units import G
 from crashviz.sim.brake import BrakedProfile
 from crashviz.sim.systems import register_per_vehicle
-from crashviz.sim.systems.base import ray_sensor, ttc_below
+from crashviz.sim.systems.base import braked_profile, ray_sensor, ttc_below
 
 
 def brake(profile: Any, t_trigger: float, params: SimParams, road_friction: float) -> BrakedProfile:
     """The CMS brake on top of the case's speed profile from ``t_trigger`` + latency on."""
     c = params.cms
-    return BrakedProfile(
-        profile, t_trigger + c.latency, c.lag, c.full_deceleration(road_friction), road_friction * G
-    )
+    return braked_profile(profile, t_trigger + c.latency, c.lag, c.deceleration, road_friction)
 
 
 CMS = register_per_vehicle(

@@ -13,10 +13,9 @@ from typing import Annotated, Any, ClassVar
 from msgspec import Meta
 
 from crashviz.core.params import Component, SimParams, register_component
-from crashviz.core.units import G
 from crashviz.sim.brake import BrakedProfile
 from crashviz.sim.systems import register_per_vehicle
-from crashviz.sim.systems.base import ray_sensor, ttc_below
+from crashviz.sim.systems.base import braked_profile, ray_sensor, ttc_below
 
 
 class FCWParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -50,10 +49,6 @@ class FCWParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
         float, Meta(gt=0.0, description="driver's full brake deceleration [m/s^2]")
     ] = 6.5
 
-    def full_deceleration(self, road_friction: float) -> float:
-        """Reachable full deceleration [m/s^2]: the driver's request limited by the road."""
-        return min(self.deceleration, road_friction * G)
-
 
 register_component(FCWParams)
 
@@ -63,13 +58,8 @@ def driver_brake(
 ) -> BrakedProfile:
     """The driver's brake on top of the case's speed profile, ``reaction_time`` after the warning."""
     f = params.part("fcw")
-    return BrakedProfile(
-        profile,
-        t_warning + f.reaction_time,
-        f.buildup,
-        f.full_deceleration(road_friction),
-        road_friction * G,
-    )
+    t_brake = t_warning + f.reaction_time
+    return braked_profile(profile, t_brake, f.buildup, f.deceleration, road_friction)
 
 
 FCW = register_per_vehicle(
