@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 import crashviz.sim.systems  # noqa: F401  (registers the systems' own parameter components)
+from crashviz.analysis.report import parameter_rows
 from crashviz.core import params
 from crashviz.core.params import CMSParams, SensorParams, SimParams
 
@@ -43,5 +44,5 @@ def test_nominal_is_generated_from_the_declarations():
     assert n["cms"] == {"ttc_threshold": 1.8, "deceleration": 8.0, "latency": 0.1, "lag": 0.26}
     assert n["sensor"]["opening_deg"] == 145.0 and n["fcw"]["reaction_time"] == 1.25
     assert n["collision"] == {"penetration_time": params.PENETRATION_TIME}
-    rows = params.describe()
+    rows = parameter_rows()
     assert ("cms", "lag", "0.26 - brake build-up time [s]") in rows

@@ -1062,7 +1062,7 @@ def assumptions(
         ),
         (
             "Every system parameter",
-            "; ".join(f"{comp}.{name} = {text}" for comp, name, text in params_schema.describe())
+            "; ".join(f"{comp}.{name} = {text}" for comp, name, text in parameter_rows())
             + " (defaults; a case's [simulation] table, a sweep or a flag can change them).",
         ),
         (
@@ -1152,3 +1152,21 @@ def write_report(
     )
     write_atomic(out / "report.html", page)
     return {k: str(fig_dir / k) for k in svgs}
+
+
+def parameter_rows(params: params_schema.SimParams | None = None) -> list[tuple[str, str, str]]:
+    """(component, parameter name, "value - description") rows for the report's assumptions."""
+    rows = []
+    for comp, values in params_schema.nominal(params).items():
+        cls = next((c for c in params_schema.components() if c.component == comp), None)
+        fields = {f.name: f for f in params_schema.parameters(cls)} if cls is not None else {}
+        for name, value in values.items():
+            text = (
+                params_schema.description(fields[name])
+                if name in fields
+                else "penetration time [s]"
+            )
+            shown = "none" if value is None else (f"{value:g}" if isinstance(value, float | int)
+                                                   else str(value))  # fmt: skip
+            rows.append((comp, name, f"{shown} - {text}"))
+    return rows

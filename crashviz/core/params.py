@@ -8,9 +8,10 @@ generated from that one declaration, so a parameter has one spelling and one hom
   sub-table per registered component, e.g. ``[simulation.fcw]``): :func:`from_mapping`, errors
   as ``where.key: rule``;
 - the sweep axes: :func:`sweep_axes` (``ttc_threshold``, ``opening_deg``, ``fcw_reaction_time``);
-- the command-line flags with their help and default: :func:`add_flags` / :func:`flag_values`
-  (``--ttc-threshold``, ``--opening-deg``, ``--fcw-reaction-time``);
-- the report's assumptions text: :func:`describe`, and :func:`nominal` for ``summary.json``.
+- the command-line flags with their help and default (``--ttc-threshold``, ``--opening-deg``,
+  ``--fcw-reaction-time``): built from these declarations by :mod:`crashviz.cli.flags`;
+- :func:`nominal`, every value by component, for ``summary.json`` and the report's assumptions
+  (:func:`crashviz.analysis.report.parameter_rows`).
 
 A system that brings its own parameters (the FCW's driver) declares its component in its own
 module and registers it (:func:`register_component`), so adding a system touches no file here.
@@ -23,7 +24,6 @@ are accepted for one release with a deprecation warning (:data:`DEPRECATED`).
 
 from __future__ import annotations
 
-import argparse
 import functools
 import math
 import warnings
@@ -61,7 +61,7 @@ class Component(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields
         for f in _fields(type(self)):
             if f.name in _NESTED.get(type(self), {}) or (type(self), f.name) in _INTERNAL:
                 continue
-            problem = _check(getattr(self, f.name), f.type)
+            problem = value_problem(getattr(self, f.name), f.type)
             if problem is not None:
                 raise ValueError(f"{self.component}.{f.name}: {problem}")
 
@@ -338,12 +338,12 @@ def parameters(cls: type[Component]) -> tuple[mi.Field, ...]:
     return tuple(f for f in _fields(cls) if f.name not in nested and (cls, f.name) not in _INTERNAL)
 
 
-def _unwrap(t: Any) -> Any:
+def unwrap(t: Any) -> Any:
     """The type behind msgspec's ``Metadata`` (which carries the description) and ``X | None``."""
     if isinstance(t, mi.Metadata):
         t = t.type
     if isinstance(t, mi.UnionType):
-        real = [_unwrap(x) for x in t.types if not isinstance(x, mi.NoneType)]
+        real = [unwrap(x) for x in t.types if not isinstance(x, mi.NoneType)]
         return real[0] if len(real) == 1 else t
     return t
 
@@ -362,11 +362,11 @@ def _bounds(t: Any) -> str:
     return " and ".join(parts)
 
 
-def _check(value: Any, t: Any) -> str | None:
+def value_problem(value: Any, t: Any) -> str | None:
     """None if ``value`` fits the type info ``t``, else the rule it breaks."""
     if value is None:
         return None if _optional(t) else "must be given"
-    t = _unwrap(t)
+    t = unwrap(t)
     if isinstance(t, mi.BoolType):
         return None if isinstance(value, bool) else "must be true or false"
     if isinstance(t, mi.LiteralType):
@@ -383,7 +383,7 @@ def _check(value: Any, t: Any) -> str | None:
         if not isinstance(value, list | tuple) or len(value) != len(t.item_types):
             return f"must be a list of {len(t.item_types)} numbers"
         for v, it in zip(value, t.item_types, strict=True):
-            if _check(v, it) is not None:
+            if value_problem(v, it) is not None:
                 return f"must be a list of {len(t.item_types)} finite numbers"
         return None
     else:
@@ -400,11 +400,11 @@ def _check(value: Any, t: Any) -> str | None:
     return None
 
 
-def _coerce(value: Any, t: Any) -> Any:
+def coerce(value: Any, t: Any) -> Any:
     """The checked value in the field's Python type (ints given for floats become floats)."""
     if value is None:
         return None
-    t = _unwrap(t)
+    t = unwrap(t)
     if isinstance(t, mi.FloatType):
         return float(value)
     if isinstance(t, mi.TupleType):
@@ -414,7 +414,7 @@ def _coerce(value: Any, t: Any) -> Any:
 
 def is_int(f: mi.Field) -> bool:
     """Whether parameter ``f`` takes integers."""
-    return isinstance(_unwrap(f.type), mi.IntType)
+    return isinstance(unwrap(f.type), mi.IntType)
 
 
 def description(f: mi.Field) -> str:
@@ -465,10 +465,10 @@ def _overlay(cls: type[Component], base: Component, table: Mapping[str, Any], wh
         f = fields.get(key)
         if f is None:
             raise ValueError(f"{where}.{key}: unknown key (known: {', '.join(known)})")
-        problem = _check(value, f.type)
+        problem = value_problem(value, f.type)
         if problem is not None:
             raise ValueError(f"{where}.{key}: {problem}")
-        changes[key] = _coerce(value, f.type)
+        changes[key] = coerce(value, f.type)
     return msgspec.structs.replace(base, **changes)
 
 
@@ -493,7 +493,7 @@ def _problems(cls: type[Component], table: Any, where: str, out: list[tuple[str,
         elif key not in fields:
             out.append((f"{where}.{key}", f"unknown key (known: {', '.join(known)})"))
         else:
-            problem = _check(value, fields[key].type)
+            problem = value_problem(value, fields[key].type)
             if problem is not None:
                 out.append((f"{where}.{key}", problem))
 
@@ -509,7 +509,7 @@ def sweep_axes() -> dict[str, tuple[type[Component], mi.Field]]:
     axes: dict[str, tuple[type[Component], mi.Field]] = {}
     for cls in components()[1:]:
         for f in parameters(cls):
-            if isinstance(_unwrap(f.type), mi.IntType | mi.FloatType):
+            if isinstance(unwrap(f.type), mi.IntType | mi.FloatType):
                 axes[cls.prefix + f.name] = (cls, f)
     return axes
 
@@ -517,13 +517,13 @@ def sweep_axes() -> dict[str, tuple[type[Component], mi.Field]]:
 def axis_problem(name: str, value: Any) -> str | None:
     """The rule a sweep value of axis ``name`` breaks, or None."""
     _, f = sweep_axes()[name]
-    return _check(value, f.type)
+    return value_problem(value, f.type)
 
 
 def axis_rule(name: str) -> str:
     """The declared limits of sweep axis ``name`` as text (e.g. ``>= 0``)."""
     _, f = sweep_axes()[name]
-    return _bounds(_unwrap(f.type)) or "a number"
+    return _bounds(unwrap(f.type)) or "a number"
 
 
 def canonical_axis(name: str, where: str) -> str:
@@ -546,72 +546,10 @@ def with_axes(base: SimParams, values: Mapping[str, Any]) -> SimParams:
     for name, value in values.items():
         if name in axes:
             cls, f = axes[name]
-            by_component.setdefault(cls, {})[f.name] = _coerce(value, f.type)
+            by_component.setdefault(cls, {})[f.name] = coerce(value, f.type)
     for cls, kw in by_component.items():
         base = with_part(base, msgspec.structs.replace(base.part(cls.component), **kw))
     return base
-
-
-# --------------------------------------------------------------------------------------------
-# Generated: command-line flags
-# --------------------------------------------------------------------------------------------
-
-
-def _flag(cls: type[Component], f: mi.Field) -> str:
-    return "--" + (cls.prefix + f.name).replace("_", "-")
-
-
-def add_flags(parser: argparse.ArgumentParser) -> None:
-    """One argument group per component, one flag per parameter, help with the default."""
-    for cls in components():
-        g = parser.add_argument_group(cls.title or cls.component)
-        for f in parameters(cls):
-            t = _unwrap(f.type)
-            dest = cls.component + "." + f.name
-            default = f.default if f.default is not msgspec.NODEFAULT else None
-            text = description(f)
-            if default is not None and "(default" not in text:
-                shown = f"{default:g}" if isinstance(default, int | float) else str(default)
-                text += f" (default {shown})"
-            if isinstance(t, mi.LiteralType):
-                g.add_argument(
-                    _flag(cls, f),
-                    dest=dest,
-                    choices=list(t.values),
-                    help=text,
-                )
-            elif isinstance(t, mi.TupleType):
-                g.add_argument(
-                    _flag(cls, f),
-                    dest=dest,
-                    type=float,
-                    nargs=len(t.item_types),
-                    metavar=("X", "Y"),
-                    help=text,
-                )
-            else:
-                kind = int if isinstance(t, mi.IntType) else float
-                g.add_argument(
-                    _flag(cls, f), dest=dest, type=kind, metavar=f.name.upper(), help=text
-                )
-
-
-def flag_values(args: argparse.Namespace, base: SimParams) -> SimParams:
-    """``base`` with every flag of :func:`add_flags` that was given; ValueError names the flag."""
-    changes: dict[str, dict[str, Any]] = {}
-    for cls in components():
-        for f in parameters(cls):
-            value = getattr(args, cls.component + "." + f.name, None)
-            if value is None:
-                continue
-            problem = _check(list(value) if isinstance(value, list) else value, f.type)
-            if problem is not None:
-                raise ValueError(f"{_flag(cls, f)}: {problem}")
-            changes.setdefault(cls.component, {})[f.name] = _coerce(value, f.type)
-    out = msgspec.structs.replace(base, **changes.pop("simulation", {}))
-    for name, kw in changes.items():
-        out = with_part(out, msgspec.structs.replace(out.part(name), **kw))
-    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -628,17 +566,3 @@ def nominal(params: SimParams | None = None) -> dict[str, dict[str, Any]]:
         out[cls.component] = {f.name: getattr(obj, f.name) for f in parameters(cls)}
     out["collision"] = {"penetration_time": PENETRATION_TIME}
     return out
-
-
-def describe(params: SimParams | None = None) -> list[tuple[str, str, str]]:
-    """(component, parameter name, "value - description") rows for the report's assumptions."""
-    rows = []
-    for comp, values in nominal(params).items():
-        cls = next((c for c in components() if c.component == comp), None)
-        fields = {f.name: f for f in parameters(cls)} if cls is not None else {}
-        for name, value in values.items():
-            text = description(fields[name]) if name in fields else "penetration time [s]"
-            shown = "none" if value is None else (f"{value:g}" if isinstance(value, float | int)
-                                                   else str(value))  # fmt: skip
-            rows.append((comp, name, f"{shown} - {text}"))
-    return rows

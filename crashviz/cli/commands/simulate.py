@@ -35,6 +35,7 @@ from typing import Any
 
 import msgspec
 
+from crashviz.cli import flags
 from crashviz.cli.commands import add_case_argument, kernels_for, load_case_file
 from crashviz.cli.main import (
     UsageError,
@@ -43,7 +44,6 @@ from crashviz.cli.main import (
     output_file,
     write_error,
 )
-from crashviz.core import params as params_schema
 from crashviz.sim.systems import names as system_names
 
 NAME = "simulate"
@@ -72,7 +72,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--settings", metavar="FILE", help="TOML/JSON file with a [simulation] table")
     # one flag per parameter, generated from the one schema (crashviz.core.params)
-    params_schema.add_flags(p)
+    flags.add_flags(p)
 
 
 def _load_settings(path: str) -> dict[str, Any]:
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
             params = params_from_mapping(
                 _load_settings(args.settings), params, where=f"{args.settings}: simulation"
             )
-        params = params_schema.flag_values(args, params)
+        params = flags.flag_values(args, params)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     params = msgspec.structs.replace(params, record=bool(args.trajectory or args.openscenario))
