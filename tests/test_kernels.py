@@ -133,13 +133,13 @@ def test_interpret_swaps_every_kernel_everywhere_and_use_compiled_puts_them_back
             if modname.startswith("crashviz"):
                 held = [n for n, o in vars(mod).items() if isinstance(o, CPUDispatcher)]
                 assert held == [], modname
-        assert not isinstance(runout._solve_one, CPUDispatcher)  # imported from impact
+        assert not isinstance(runout.solve_one, CPUDispatcher)  # imported from impact
         assert simulate.__name__  # the pipeline module itself holds no kernel
     finally:
         kernels.use_compiled()
     assert not kernels.interpreted()
     assert {name: d for name, d in kernels.dispatchers()} == before
-    assert isinstance(runout._solve_one, CPUDispatcher)
+    assert isinstance(runout.solve_one, CPUDispatcher)
 
 
 def _library():

@@ -37,7 +37,8 @@ An immovable obstacle (wall, pole) has infinite mass and yaw inertia: the model 
 masses, which are then zero.
 
 Two paths share one formula: :func:`_solve` (numba-compiled) is called per element by the batch
-kernel and once by the scalar :func:`impact`.
+kernel and, through :func:`solve_one`, by the scalar :func:`impact` and the run-out. Its output
+row is read by name through one column table, :data:`COL`.
 """
 
 from __future__ import annotations
@@ -52,6 +53,9 @@ from numba import njit
 from crashviz.core.units import deg, ms_to_kmh
 
 __all__ = [
+    "COL",
+    "ImpactColumns",
+    "solve_one",
     "VehicleState",
     "ImpactResult",
     "ImpactBatch",
@@ -61,22 +65,58 @@ __all__ = [
     "kinetic_energy",
 ]
 
-# Column layout of the kernel's output row (one place: the batch and scalar paths both read it).
-_FIELDS = (
-    "separating", "sliding", "normal_sign",
-    "c1", "c2", "c3", "t1", "n1", "t2", "n2",
-    "vT", "vN", "T_full", "N_full", "T_C", "N_C", "T", "N",
-    "Px", "Py", "vT_post", "vN_post",
-    "dvx1", "dvy1", "dvx2", "dvy2", "dw1", "dw2", "energy_loss",
-    "tx", "ty", "nx", "ny",
-)  # fmt: skip
-_COL = {name: i for i, name in enumerate(_FIELDS)}
-_NOUT = len(_FIELDS)
+
+class ImpactColumns(NamedTuple):
+    """The column of each quantity in the impact kernel's output row (:func:`solve_one`, the
+    batch kernel's detail rows), in row order; :data:`COL` holds the indices. Names and frames
+    as in the module docstring (the POI frame as used, after any turn by pi); impulses on
+    vehicle 1 [N s], velocities [m/s], yaw rates [rad/s], energy [J]."""
+
+    separating: int  # 1.0 when the POIs separate along the normal (no impulse), else 0.0
+    sliding: int  # 1.0 when friction limits the compression impulse, else 0.0
+    normal_sign: int  # -1.0 when the POI frame was turned by pi to orient the normal, else 1.0
+    c1: int  # eqs 17-19
+    c2: int
+    c3: int
+    t1: int  # CoG coordinates in the POI frame (paper Fig. 1)
+    n1: int
+    t2: int
+    n2: int
+    vT: int  # relative POI velocity before the impact, eqs 5-8
+    vN: int
+    T_full: int  # full-impact compression impulse, eqs 20-21
+    N_full: int
+    T_C: int  # compression impulse used (full, or limited by friction)
+    N_C: int
+    T: int  # whole impulse, eqs 22-23
+    N: int
+    Px: int  # whole impulse in the ground frame
+    Py: int
+    vT_post: int  # relative POI velocity after the impact, eqs 15-16
+    vN_post: int
+    dvx1: int  # velocity changes of the CoGs, eqs 9-12
+    dvy1: int
+    dvx2: int
+    dvy2: int
+    dw1: int  # yaw-rate changes, eqs 13-14
+    dw2: int
+    energy_loss: int
+    tx: int  # contact-plane tangent and normal used
+    ty: int
+    nx: int
+    ny: int
+
+
+COL = ImpactColumns(*range(len(ImpactColumns._fields)))
+"""Index of each named quantity in an impact output row: ``row[COL.vN]`` (also in compiled
+code: numba reads this tuple as constants). The one column table of the scalar path, the batch
+path and the run-out."""
+_NOUT = len(COL)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _solve(m1, I1, x1, y1, vx1, vy1, w1, m2, I2, x2, y2, vx2, vy2, w2, px, py, th, e, mu):
-    """One impact; returns the tuple in the layout of ``_FIELDS``. ``inf`` mass = immovable."""
+    """One impact; returns the row whose columns :data:`COL` names. ``inf`` mass = immovable."""
     im1 = 1.0 / m1
     iI1 = 1.0 / I1
     im2 = 1.0 / m2
@@ -177,10 +217,24 @@ def _solve(m1, I1, x1, y1, vx1, vy1, w1, m2, I2, x2, y2, vx2, vy2, w2, px, py, t
     return head + tail
 
 
-# The compact batch output: what studies need, 11 floats and 2 flags per impact (less memory
-# traffic is most of the batch speed: the kernel is bound by writing its output).
-_MAIN = ("T", "N", "Px", "Py", "dvx1", "dvy1", "dvx2", "dvy2", "dw1", "dw2", "energy_loss")
-_MAIN_COL = {name: i for i, name in enumerate(_MAIN)}
+class _MainColumns(NamedTuple):
+    """The compact batch output: what studies need, 11 floats (and 2 flags) per impact (less
+    memory traffic is most of the batch speed: the kernel is bound by writing its output)."""
+
+    T: int
+    N: int
+    Px: int
+    Py: int
+    dvx1: int
+    dvy1: int
+    dvx2: int
+    dvy2: int
+    dw1: int
+    dw2: int
+    energy_loss: int
+
+
+_MAIN = _MainColumns(*range(len(_MainColumns._fields)))
 
 
 @njit(cache=True, error_model="numpy")
@@ -196,26 +250,30 @@ def _solve_batch(
             velocity[i, 1, 0], velocity[i, 1, 1], yaw_rate[i, 1],
             poi[i, 0], poi[i, 1], theta[i], e[i], mu[i],
         )  # fmt: skip
-        flags[i, 0] = r[0] != 0.0
-        flags[i, 1] = r[1] != 0.0
-        main[i, 0] = r[16]
-        main[i, 1] = r[17]
-        main[i, 2] = r[18]
-        main[i, 3] = r[19]
-        main[i, 4] = r[22]
-        main[i, 5] = r[23]
-        main[i, 6] = r[24]
-        main[i, 7] = r[25]
-        main[i, 8] = r[26]
-        main[i, 9] = r[27]
-        main[i, 10] = r[28]
+        flags[i, 0] = r[COL.separating] != 0.0
+        flags[i, 1] = r[COL.sliding] != 0.0
+        main[i, _MAIN.T] = r[COL.T]
+        main[i, _MAIN.N] = r[COL.N]
+        main[i, _MAIN.Px] = r[COL.Px]
+        main[i, _MAIN.Py] = r[COL.Py]
+        main[i, _MAIN.dvx1] = r[COL.dvx1]
+        main[i, _MAIN.dvy1] = r[COL.dvy1]
+        main[i, _MAIN.dvx2] = r[COL.dvx2]
+        main[i, _MAIN.dvy2] = r[COL.dvy2]
+        main[i, _MAIN.dw1] = r[COL.dw1]
+        main[i, _MAIN.dw2] = r[COL.dw2]
+        main[i, _MAIN.energy_loss] = r[COL.energy_loss]
         if with_detail:
             for j in range(_NOUT):
                 detail[i, j] = r[j]
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_one(m1, I1, x1, y1, vx1, vy1, w1, m2, I2, x2, y2, vx2, vy2, w2, px, py, th, e, mu):
+def solve_one(m1, I1, x1, y1, vx1, vy1, w1, m2, I2, x2, y2, vx2, vy2, w2, px, py, th, e, mu):
+    """One impact, compiled (callable from Python and from other ``@njit`` code): vehicle i's
+    mass, yaw inertia (``inf`` for an immovable obstacle), CoG x, y, velocity x, y and yaw rate,
+    the POI x, y, the contact-plane angle, restitution and friction, all SI floats. Returns the
+    output row (a tuple of floats) whose columns :data:`COL` names."""
     return _solve(m1, I1, x1, y1, vx1, vy1, w1, m2, I2, x2, y2, vx2, vy2, w2, px, py, th, e, mu)
 
 
@@ -387,7 +445,7 @@ def impact(
     p2 = v2.position
     u1 = v1.velocity
     u2 = v2.velocity
-    o = _solve_one(
+    o = solve_one(
         float(v1.mass), float(v1.yaw_inertia), float(p1[0]), float(p1[1]),
         float(u1[0]), float(u1[1]), float(v1.yaw_rate),
         float(v2.mass), float(v2.yaw_inertia), float(p2[0]), float(p2[1]),
@@ -395,36 +453,38 @@ def impact(
         float(poi[0]), float(poi[1]), float(contact_plane_angle),
         float(restitution), float(friction),
     )  # fmt: skip
-    px, py = o[18], o[19]
-    separating = o[0] != 0.0
+    k = COL
+    px, py = o[k.Px], o[k.Py]
+    separating = o[k.separating] != 0.0
     if separating:
         pd1 = pd2 = math.nan
     else:
         pd1 = _pdof_scalar(-px, -py, v1.heading)
         pd2 = _pdof_scalar(px, py, v2.heading)
-    dv1 = (o[22], o[23])
-    dv2 = (o[24], o[25])
+    dv1 = (o[k.dvx1], o[k.dvy1])
+    dv2 = (o[k.dvx2], o[k.dvy2])
+    dw = (o[k.dw1], o[k.dw2])
     return ImpactResult(
         separating=separating,
-        sliding=o[1] != 0.0,
+        sliding=o[k.sliding] != 0.0,
         poi=(float(poi[0]), float(poi[1])),
         contact_plane_angle=float(contact_plane_angle),
-        tangent=(o[29], o[30]),
-        normal=(o[31], o[32]),
+        tangent=(o[k.tx], o[k.ty]),
+        normal=(o[k.nx], o[k.ny]),
         impulse=(px, py),
-        impulse_tn=(o[16], o[17]),
-        compression_tn=(o[14], o[15]),
-        full_tn=(o[12], o[13]),
-        c=(o[3], o[4], o[5]),
-        cog_tn=((o[6], o[7]), (o[8], o[9])),
-        rel_velocity_pre_tn=(o[10], o[11]),
-        rel_velocity_post_tn=(o[20], o[21]),
-        energy_loss=o[28],
+        impulse_tn=(o[k.T], o[k.N]),
+        compression_tn=(o[k.T_C], o[k.N_C]),
+        full_tn=(o[k.T_full], o[k.N_full]),
+        c=(o[k.c1], o[k.c2], o[k.c3]),
+        cog_tn=((o[k.t1], o[k.n1]), (o[k.t2], o[k.n2])),
+        rel_velocity_pre_tn=(o[k.vT], o[k.vN]),
+        rel_velocity_post_tn=(o[k.vT_post], o[k.vN_post]),
+        energy_loss=o[k.energy_loss],
         velocity_post=((u1[0] + dv1[0], u1[1] + dv1[1]), (u2[0] + dv2[0], u2[1] + dv2[1])),
-        yaw_rate_post=(v1.yaw_rate + o[26], v2.yaw_rate + o[27]),
+        yaw_rate_post=(v1.yaw_rate + dw[0], v2.yaw_rate + dw[1]),
         delta_v=(dv1, dv2),
         delta_v_abs=(math.hypot(*dv1), math.hypot(*dv2)),
-        delta_omega=(o[26], o[27]),
+        delta_omega=dw,
         pdof_deg=(pd1, pd2),
         clock=(_clock_scalar(pd1), _clock_scalar(pd2)),
         restitution=float(restitution),
@@ -545,28 +605,28 @@ def impact_batch(
     _solve_batch(
         mass, inertia, position, velocity, yaw_rate, poi, theta, e, mu, main, flags, detail
     )
-    M = _MAIN_COL
-    dv = main[:, M["dvx1"] : M["dvy2"] + 1].reshape(b, 2, 2)
-    dw = main[:, M["dw1"] : M["dw2"] + 1]
+    M = _MAIN
+    dv = main[:, M.dvx1 : M.dvy2 + 1].reshape(b, 2, 2)
+    dw = main[:, M.dw1 : M.dw2 + 1]
     extra = {}
     if details:
-        C = _COL
+        C = COL
         extra = dict(
-            tangent=detail[:, C["tx"] : C["ty"] + 1],
-            normal=detail[:, C["nx"] : C["ny"] + 1],
-            compression_tn=detail[:, C["T_C"] : C["N_C"] + 1],
-            full_tn=detail[:, C["T_full"] : C["N_full"] + 1],
-            c=detail[:, C["c1"] : C["c3"] + 1],
-            cog_tn=detail[:, C["t1"] : C["n2"] + 1].reshape(b, 2, 2),
-            rel_velocity_pre_tn=detail[:, C["vT"] : C["vN"] + 1],
-            rel_velocity_post_tn=detail[:, C["vT_post"] : C["vN_post"] + 1],
+            tangent=detail[:, C.tx : C.ty + 1],
+            normal=detail[:, C.nx : C.ny + 1],
+            compression_tn=detail[:, C.T_C : C.N_C + 1],
+            full_tn=detail[:, C.T_full : C.N_full + 1],
+            c=detail[:, C.c1 : C.c3 + 1],
+            cog_tn=detail[:, C.t1 : C.n2 + 1].reshape(b, 2, 2),
+            rel_velocity_pre_tn=detail[:, C.vT : C.vN + 1],
+            rel_velocity_post_tn=detail[:, C.vT_post : C.vN_post + 1],
         )
     return ImpactBatch(
         separating=flags[:, 0],
         sliding=flags[:, 1],
-        impulse=main[:, M["Px"] : M["Py"] + 1],
-        impulse_tn=main[:, M["T"] : M["N"] + 1],
-        energy_loss=main[:, M["energy_loss"]],
+        impulse=main[:, M.Px : M.Py + 1],
+        impulse_tn=main[:, M.T : M.N + 1],
+        energy_loss=main[:, M.energy_loss],
         delta_v=dv,
         delta_omega=dw,
         velocity_pre=velocity,

@@ -87,7 +87,7 @@ from crashviz.model.contact import (
     overlap_convex,
     overlap_polygon,
 )
-from crashviz.model.impact import _COL, _solve_one
+from crashviz.model.impact import COL, solve_one
 from crashviz.model.vehicle import outline_local
 
 __all__ = [
@@ -154,16 +154,6 @@ _I_FIELDS = (
 )  # fmt: skip
 _IC = {name: k for k, name in enumerate(_I_FIELDS)}
 _NI = len(_I_FIELDS)
-
-_SEP = _COL["separating"]
-_SLID = _COL["sliding"]
-_VN = _COL["vN"]
-_DVX1 = _COL["dvx1"]
-_DVY1 = _COL["dvy1"]
-_DVX2 = _COL["dvx2"]
-_DVY2 = _COL["dvy2"]
-_DW1 = _COL["dw1"]
-_DW2 = _COL["dw2"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -468,11 +458,11 @@ def _pair_contact(p, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, A, B, f
     else:
         m2, i2 = np.inf, np.inf
         x2, y2, vx2, vy2, w2 = obs_c[j, 0], obs_c[j, 1], 0.0, 0.0, 0.0
-    r = _solve_one(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
-               m2, i2, x2, y2, vx2, vy2, w2, fout[0], fout[1], fout[2], e, mu_ic)  # fmt: skip
-    if iout[0] == 0 or r[_SEP] != 0.0:
+    r = solve_one(m[i], inertia[i], st[i, 0], st[i, 1], st[i, 3], st[i, 4], st[i, 5],
+              m2, i2, x2, y2, vx2, vy2, w2, fout[0], fout[1], fout[2], e, mu_ic)  # fmt: skip
+    if iout[0] == 0 or r[COL.separating] != 0.0:
         return -1.0, r
-    return -r[_VN], r
+    return -r[COL.vN], r
 
 
 @njit(cache=True)
@@ -499,23 +489,23 @@ def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A,
                                     B, fout, iout, cw)  # fmt: skip
         if approach < 0.0:
             return 0, n_imp
-    st[i, 3] += r[_DVX1]
-    st[i, 4] += r[_DVY1]
-    st[i, 5] += r[_DW1]
+    st[i, 3] += r[COL.dvx1]
+    st[i, 4] += r[COL.dvy1]
+    st[i, 5] += r[COL.dw1]
     resting[i] = False
     rest_t[i] = np.nan
     if vv:
-        st[1, 3] += r[_DVX2]
-        st[1, 4] += r[_DVY2]
-        st[1, 5] += r[_DW2]
+        st[1, 3] += r[COL.dvx2]
+        st[1, 4] += r[COL.dvy2]
+        st[1, 5] += r[COL.dw2]
         resting[1] = False
         rest_t[1] = np.nan
     if not listed:
-        persistent_dv[i, 0] += r[_DVX1]
-        persistent_dv[i, 1] += r[_DVY1]
+        persistent_dv[i, 0] += r[COL.dvx1]
+        persistent_dv[i, 1] += r[COL.dvy1]
         if vv:
-            persistent_dv[1, 0] += r[_DVX2]
-            persistent_dv[1, 1] += r[_DVY2]
+            persistent_dv[1, 0] += r[COL.dvx2]
+            persistent_dv[1, 1] += r[COL.dvy2]
         return 1, n_imp
     last_t[p] = t
     row = imp[n_imp]
@@ -526,13 +516,13 @@ def _resolve(p, t, st, m, inertia, local, obs, obs_n, obs_c, e, mu_ic, v_min, A,
     row[4] = fout[0]
     row[5] = fout[1]
     row[6] = fout[2]
-    row[7] = r[_SLID]
-    row[8] = r[_DVX1]
-    row[9] = r[_DVY1]
-    row[10] = r[_DVX2] if vv else 0.0
-    row[11] = r[_DVY2] if vv else 0.0
-    row[12] = r[_DW1]
-    row[13] = r[_DW2] if vv else 0.0
+    row[7] = r[COL.sliding]
+    row[8] = r[COL.dvx1]
+    row[9] = r[COL.dvy1]
+    row[10] = r[COL.dvx2] if vv else 0.0
+    row[11] = r[COL.dvy2] if vv else 0.0
+    row[12] = r[COL.dw1]
+    row[13] = r[COL.dw2] if vv else 0.0
     row[14] = fout[3]
     row[15] = approach
     row[16] = iout[1]
