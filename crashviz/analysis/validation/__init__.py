@@ -77,7 +77,7 @@ from crashviz.core.resources import package_dir
 from crashviz.core.units import FT, INCH, LB, MPH, SLUG_FT2, deg, ms_to_kmh, ms_to_mph, rad
 from crashviz.model.contact import geometric_contact
 from crashviz.model.impact import ImpactResult, VehicleState, impact
-from crashviz.model.vehicle import outline_world
+from crashviz.model.vehicle import Vehicle, outline_world
 
 __all__ = [
     "PREDICTION_FRICTION",
@@ -85,7 +85,6 @@ __all__ = [
     "BarrierTest",
     "CrashTests",
     "Source",
-    "VehicleSpec",
     "VehicleTest",
     "brach_critical_ratio",
     "data_file",
@@ -229,34 +228,11 @@ class BarrierTest:
 
 
 @dataclass(frozen=True)
-class VehicleSpec:
-    """One vehicle of the NHTSA tests, SI."""
-
-    key: str
-    name: str
-    mass: float
-    yaw_inertia: float
-    length: float
-    width: float
-    wheelbase: float
-    cog_to_front_axle: float
-    cog_to_rear_axle: float
-    track: float
-    front_overhang: float
-    source: str
-
-    @property
-    def cog_to_front(self) -> float:
-        """CoG to the front of the outline [m]: CoG-front axle plus front overhang."""
-        return self.cog_to_front_axle + self.front_overhang
-
-
-@dataclass(frozen=True)
 class VehicleTest:
     """One NHTSA vehicle-to-vehicle test, SI; per-vehicle tuples are (vehicle 1, vehicle 2)."""
 
     id: str
-    vehicles: tuple[VehicleSpec, VehicleSpec]
+    vehicles: tuple[Vehicle, Vehicle]
     cg_ic: tuple[float, float]  # m
     theta: tuple[float, float]  # rad, SAE sense
     heading: tuple[float, float]  # rad, SAE sense
@@ -271,7 +247,8 @@ class VehicleTest:
 @dataclass(frozen=True)
 class CrashTests:
     """The validation set: sources, barrier tests (with the mass properties they share),
-    vehicles and vehicle-to-vehicle tests."""
+    vehicles (crashviz's :class:`~crashviz.model.vehicle.Vehicle`, by the data file's key, and
+    the source of each) and vehicle-to-vehicle tests."""
 
     sources: dict[str, Source]
     barrier_mass: float
@@ -279,7 +256,8 @@ class CrashTests:
     barrier_mass_vehicle: str
     barrier_mass_source: str
     barrier: tuple[BarrierTest, ...]
-    vehicles: dict[str, VehicleSpec]
+    vehicles: dict[str, Vehicle]
+    vehicle_sources: dict[str, str]
     vehicle_tests: tuple[VehicleTest, ...]
 
 
@@ -425,22 +403,32 @@ def load_crash_tests(path: str | Path | None = None) -> CrashTests:
                 published=pub,
             )
         )
-    vehicles: dict[str, VehicleSpec] = {}
+    vehicles: dict[str, Vehicle] = {}
+    vehicle_sources: dict[str, str] = {}
     for i, v in enumerate(r.tables(raw, "vehicles", "")):
         p = f"vehicles[{i}]."
-        n = {k: r.positive(v, k, p) for k in _VEHICLE_NUMBERS}
+        # every published number is checked; the CoG-rear axle distance is the wheelbase's
+        # rest and the outline needs no more
+        f = _si_fields({k: r.positive(v, k, p) for k in _VEHICLE_NUMBERS}, _VEHICLE_NUMBERS)
         key = r.text(v, "key", p)
-        vehicles[key] = VehicleSpec(
-            key=key,
+        vehicles[key] = Vehicle(
             name=r.text(v, "name", p),
-            **_si_fields(n, _VEHICLE_NUMBERS),
-            source=r.source(v, p, sources),
+            mass=f["mass"],
+            yaw_inertia=f["yaw_inertia"],
+            length=f["length"],
+            width=f["width"],
+            wheelbase=f["wheelbase"],
+            # the front of the outline: CoG-front axle plus front overhang
+            cog_to_front=f["cog_to_front_axle"] + f["front_overhang"],
+            cog_to_front_axle=f["cog_to_front_axle"],
+            track=f["track"],
         )
+        vehicle_sources[key] = r.source(v, p, sources)
     tests = []
     for i, t in enumerate(r.tables(raw, "vehicle_tests", "")):
         p = f"vehicle_tests[{i}]."
         keys = t.get("vehicles")
-        pair_specs: list[VehicleSpec] = []
+        pair_specs: list[Vehicle] = []
         if not isinstance(keys, list) or len(keys) != 2:
             r.bad(p + "vehicles", "must be a list of 2 vehicle keys")
         else:
@@ -497,6 +485,7 @@ def load_crash_tests(path: str | Path | None = None) -> CrashTests:
         barrier_mass_source=mp_source,
         barrier=tuple(barrier),
         vehicles=vehicles,
+        vehicle_sources=vehicle_sources,
         vehicle_tests=tuple(tests),
     )
 
