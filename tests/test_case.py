@@ -23,6 +23,8 @@ from crashviz.case.schema import (
     save_case,
 )
 from crashviz.case.tools import (
+    HEADING_TOL_DEG,
+    POSITION_TOL,
     case_impact,
     collision_outlines,
     complete_case,
@@ -62,8 +64,8 @@ def test_precrash_motion_reaches_the_collision_configuration(library):
         for i, m in enumerate(case.motions()):
             cv = c.vehicles[i]
             x, y, h = (float(a) for a in m.pose_at(c.time))
-            assert math.hypot(x - cv.position[0], y - cv.position[1]) < 0.01, case.id
-            assert abs(deg(wrap_angle(h - cv.heading))) < 0.1, case.id
+            assert math.hypot(x - cv.position[0], y - cv.position[1]) < POSITION_TOL, case.id
+            assert abs(deg(wrap_angle(h - cv.heading))) < HEADING_TOL_DEG, case.id
             # the stored state is the first-contact state moved on at constant velocity and yaw rate
             x0, y0, h0, vx, vy, w = (float(a) for a in m.state_at(c.first_contact_time))
             dt = c.penetration_time

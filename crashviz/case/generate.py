@@ -62,6 +62,8 @@ from crashviz.case.schema import (
     library_dir,
 )
 from crashviz.case.tools import (
+    HEADING_TOL_DEG,
+    POSITION_TOL,
     case_impact,
     collision_from_motion,
     collision_outlines,
@@ -1119,6 +1121,7 @@ def library_readme(cases: list[Case], rows: list[dict], cat: dict[str, VehicleEn
             rest_list=rest_list,
             noise_m=REST_NOISE_M,
             noise_deg=REST_NOISE_DEG,
+            tolerances=f"{POSITION_TOL * 100:g} cm, {HEADING_TOL_DEG:g} deg",
         )
     ]
     outside, flipped = [], []
@@ -1206,7 +1209,7 @@ recorded in each case's provenance (`generator`).
    penetration time of 30 ms (paper) with `crashviz.model.contact.advance_pose` at the CoG velocities
    and yaw rates of first contact. The file stores that configuration, `first_contact_time` and
    `time = first_contact_time + 0.03`. `crashviz validate` re-checks that the pre-crash motion
-   reaches the stored configuration (1 cm, 0.1 deg) and that the outlines first touch at
+   reaches the stored configuration ({tolerances}) and that the outlines first touch at
    `first_contact_time`.
 5. Contact rule: `geometric` (the reconstruction used the paper's rule: centroid of the overlap,
    plane through the outline crossings) or `manual`. **The library's manual POIs are synthetic:**

@@ -91,12 +91,6 @@ SCHEMA_VERSION = 1
 DEFAULT_CASE_ID = "15_scp_farside_obstructed_slide_manual"
 """The case ``crashviz view`` opens without an argument (cases/README.md says why)."""
 
-# Tolerances of the consistency rules (the issue's acceptance: 1 cm, 0.1 deg).
-POSITION_TOL = 0.01  # m
-HEADING_TOL_DEG = 0.1  # deg
-VELOCITY_TOL = 0.01  # m/s
-YAW_RATE_TOL = 0.01  # rad/s
-TOUCH_TOL = 1e-3  # m: outlines at first contact must be this close
 MIN_PRECRASH = (
     5.0  # s of pre-crash motion before first contact (paper: simulations start 5 s before)
 )

@@ -58,7 +58,8 @@ __all__ = [
     "validate_paths",
 ]
 
-# Tolerances of the consistency rules (the acceptance: 1 cm, 0.1 deg).
+# Tolerances of the consistency rules (the acceptance: 1 cm, 0.1 deg), defined here
+# only: the reconstruction, the library README the generator writes and the tests import them.
 POSITION_TOL = 0.01  # m
 HEADING_TOL_DEG = 0.1  # deg
 VELOCITY_TOL = 0.01  # m/s
