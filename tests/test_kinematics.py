@@ -18,6 +18,7 @@ from crashviz.model.vehicle import Vehicle, outline_world
 from crashviz.sim import kinematics
 from crashviz.sim.brake import BrakedProfile
 from crashviz.sim.motion import (
+    PIECE_COLUMNS,
     ArcSegment,
     ClothoidSegment,
     CornerSegment,
@@ -123,8 +124,9 @@ def test_a_path_with_corners_packs_the_evaluator_s_own_pieces():
         ],
     )
     m = VehicleMotion(Path(spec), SpeedProfile.from_spec(SpeedSpec(10.0)))
-    assert np.all(m.path._len > 0.0)  # a corner adds no (zero-length) piece
-    assert {10.0, 22.0, 28.0} <= set(m.path._s0.tolist())  # the next one starts on it
+    starts = m.path.packed()[:, PIECE_COLUMNS.index("s0")]
+    assert np.all(np.diff([*starts, m.path.length]) > 0.0)  # a corner adds no (zero-length) piece
+    assert {10.0, 22.0, 28.0} <= set(starts.tolist())  # the next one starts on it
     corners = np.array([1.0, 2.2, 2.8])  # s = 10, 22 and 28 m at 10 m/s
     t = np.concatenate([corners, corners - 1e-9, corners + 1e-9, np.linspace(-0.5, 5.0, 301)])
     got = kinematics.states(kinematics.packed_of(m), t)
@@ -277,22 +279,3 @@ def test_smallest_gap_equals_the_full_scan_on_avoided_library_runs(library):
             assert got[0] == pytest.approx(r.clearance[0], abs=1e-12)
             checked += 1
     assert checked >= 3
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.floats(0.0, 25.0), phases, st.lists(st.floats(-1.0, 15.0), min_size=1, max_size=20))
-def test_scalar_profile_lookups_are_the_array_evaluators_bit_for_bit(v0, ph, times):
-    # the brake model and the wheel settings read the case's profile one time at a time
-    spec = SpeedSpec(
-        v0,
-        [
-            Phase(k, d, 0.0 if k == "constant" else (a if k == "accelerate" else -a))
-            for k, d, a in ph
-        ],
-    )
-    p = SpeedProfile.from_spec(spec)
-    for t in times:
-        v, d = p.speed_distance(t)
-        assert v == float(p.speed_at(np.array([t]))[0])
-        assert d == float(p.distance_at(np.array([t]))[0])
-        assert p.acceleration_scalar(t) == float(p.acceleration_at(np.array([t]))[0])

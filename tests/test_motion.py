@@ -10,6 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from crashviz.sim.motion import (
+    PHASE_COLUMNS,
+    PIECE_COLUMNS,
     ArcSegment,
     ClothoidSegment,
     CornerSegment,
@@ -20,6 +22,7 @@ from crashviz.sim.motion import (
     SpeedProfile,
     SpeedSpec,
     VehicleMotion,
+    profile_at,
 )
 
 lengths = st.floats(0.5, 40.0)
@@ -113,7 +116,8 @@ def test_corner_turns_the_heading_on_the_spot():
     )  # fmt: skip
     p = Path(spec)
     assert p.length == 19.0
-    assert np.all(p._len > 0.0)  # no zero-length piece
+    starts = p.packed()[:, PIECE_COLUMNS.index("s0")]
+    assert np.all(np.diff([*starts, p.length]) > 0.0)  # no zero-length piece
     cx, cy = 1.0 + 10.0 * math.cos(0.3), 2.0 + 10.0 * math.sin(0.3)
     x, y, h = p.pose_at(np.array([10.0 - 1e-12, 10.0, 12.5, 15.0]))
     np.testing.assert_allclose(x, [cx, cx, cx + 2.5 * math.cos(0.8), cx + 5 * math.cos(0.8)])
@@ -244,24 +248,31 @@ def test_braking_to_a_stop_closed_form():
     assert prof.acceleration_at(5.0) == 0.0 and prof.acceleration_at(2.0) == -8.0
 
 
-def test_with_brake_step_and_ramp_closed_forms():
-    prof = SpeedProfile(15.0, [])
-    step = prof.with_brake(2.0, 6.0)
-    t = np.array([1.0, 2.0, 3.0, 4.0, 10.0])
-    np.testing.assert_allclose(step.speed_at(t), [15.0, 15.0, 9.0, 3.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(step.distance_at(10.0), 30.0 + 15.0**2 / 12.0, atol=1e-9)
-    # linear ramp over 0.4 s to 8 m/s^2: speed lost during the ramp is 8 x 0.4 / 2 = 1.6 m/s
-    ramp = prof.with_brake(1.0, 8.0, ramp_time=0.4)
-    np.testing.assert_allclose(ramp.speed_at(1.4), 15.0 - 1.6, atol=1e-9)
-    np.testing.assert_allclose(ramp.speed_at(2.4), 15.0 - 1.6 - 8.0, atol=1e-9)
-    # cubic distance during the ramp: 15 tau - (8/0.4) tau^3 / 6
-    tau = 0.3
-    np.testing.assert_allclose(
-        ramp.distance_at(1.0 + tau), 15.0 * 1.3 - 20.0 * tau**3 / 6.0, atol=1e-6
-    )
-    # a friction limit caps the total deceleration
-    capped = prof.with_brake(0.0, 12.0, max_deceleration=7.0)
-    np.testing.assert_allclose(capped.speed_at(1.0), 8.0)
+@settings(max_examples=80, deadline=None)
+@given(
+    st.floats(0.0, 30.0),
+    phases,
+    st.lists(st.floats(-2.0, 20.0), min_size=1, max_size=30),
+)
+def test_the_compiled_twin_is_the_numpy_profile_bit_for_bit(v0, ph, times):
+    # profile_at (what the compiled kernels and the scalar lookups run) against speed_at,
+    # distance_at and acceleration_at, on random profiles and at random times, phase starts
+    # and stops included
+    prof = SpeedProfile.from_spec(_speed_spec(v0, ph))
+    table = prof.packed()
+    assert table.shape == (len(prof.phase_table()["t_start"]), len(PHASE_COLUMNS))
+    t = np.array([*times, *prof.phase_table()["t_start"], prof.end_time + 1.0])
+    flat = table.reshape(-1)
+    got = np.array([profile_at(flat, 0, len(table), prof.initial, x) for x in t])
+    assert np.array_equal(got[:, 0], prof.speed_at(t))
+    assert np.array_equal(got[:, 1], prof.distance_at(t))
+    assert np.array_equal(got[:, 2], prof.acceleration_at(t))
+    # and at an offset inside a larger array, as the kernels read it
+    padded = np.concatenate([np.full(7, np.nan), flat])
+    assert profile_at(padded, 7, len(table), prof.initial, t[0]) == tuple(got[0])
+    for x, row in zip(t, got, strict=True):
+        assert prof.speed_distance(x) == (row[0], row[1])
+        assert prof.acceleration_scalar(x) == row[2]
 
 
 def test_vehicle_motion_velocity_and_yaw_rate_are_derivatives():

@@ -52,6 +52,8 @@ MODES = ("auto", "compiled", "interpreted")
 KERNEL_MODULES = (
     "crashviz.model.contact",
     "crashviz.model.impact",
+    "crashviz.sim.motion",
+    "crashviz.sim.brake",
     "crashviz.sim.kinematics",
     "crashviz.sim.sensor",
     "crashviz.sim.cms",

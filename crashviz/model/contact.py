@@ -19,7 +19,8 @@ Static obstacles (library buildings are convex 12-gons, parked vehicles quadrila
 same rule: every kernel takes convex polygons (n, 2) with any n >= 3 vertices, the counts coming
 from the array shapes. :func:`geometric_contact` and :func:`outlines_overlap` accept them from
 Python; :func:`contact_convex` and :func:`overlap_convex` are the ``@njit`` entry points for other
-numba code (a post-crash run-out). The batch API stays quadrilateral-only. For two quadrilaterals
+numba code (a post-crash run-out), :func:`contact_convex_into` and :func:`overlap_convex_into` the
+same with caller-held work arrays. The batch API stays quadrilateral-only. For two quadrilaterals
 every path gives bit-identical results (same floating-point operations in the same order).
 
 Obstacles need not be convex (an L-shaped building): :func:`contact_polygon` and
@@ -920,8 +921,10 @@ def _contact_one(A, B, fout, iout, general):
 
 
 @njit(cache=True)
-def _overlap_pair(o1, o2, A, B):
-    """Separating-axis test for one pair; A (nA, 2), B (nB, 2) are work arrays."""
+def overlap_convex_into(o1, o2, A, B):
+    """:func:`overlap_convex` of convex polygons ``o1`` (nA, 2) and ``o2`` (nB, 2) with the work
+    arrays ``A`` (nA, 2) and ``B`` (nB, 2) instead of allocating them (for compiled loops over
+    many pairs): the same separating-axis test, the same answer."""
     rx, ry, tol = _prepare(o1, o2, A, B)
     return not (_separated(A, B, tol) or _separated(B, A, tol))
 
@@ -932,7 +935,7 @@ def _overlap_kernel(o1, o2, out):
     A = np.empty((o1.shape[1], 2))
     B = np.empty((o2.shape[1], 2))
     for b in range(o1.shape[0]):
-        out[b] = _overlap_pair(o1[b], o2[b], A, B)
+        out[b] = overlap_convex_into(o1[b], o2[b], A, B)
 
 
 @njit(cache=True)
@@ -945,7 +948,7 @@ def overlap_convex(A, B):
     for two quadrilaterals the same answer as :func:`outlines_overlap_batch`. Input is not
     validated (nA, nB >= 3, convex, either orbit direction).
     """
-    return _overlap_pair(A, B, np.empty((A.shape[0], 2)), np.empty((B.shape[0], 2)))
+    return overlap_convex_into(A, B, np.empty((A.shape[0], 2)), np.empty((B.shape[0], 2)))
 
 
 @njit(cache=True)

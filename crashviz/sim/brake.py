@@ -4,14 +4,27 @@ closed form.
 Used by every system that brakes (the CMS after its latency, the driver after an FCW warning
 and their reaction time): the brake starts at ``t_start``, its deceleration rises linearly over
 ``lag`` to ``full`` and is held to standstill, and the total never exceeds the road's grip.
+
+Two execution models, one set of formulas: :class:`BrakedProfile` evaluates with numpy (any
+array shape); its compiled twin :func:`braked_at`, beside it here, evaluates the same pieces
+(:meth:`BrakedProfile.packed`) in the compiled kernels of :mod:`crashviz.sim.kinematics`.
 """
 
 from __future__ import annotations
 
 import bisect
+import functools
 import math
 
 import numpy as np
+from numba import njit
+
+from crashviz.sim.motion import search_right
+
+BRAKE_COLUMNS = ("t_start", "v_start", "d_start", "alpha", "beta", "stop")
+"""Columns of :meth:`BrakedProfile.packed`, per piece: start time [s], speed [m/s] and distance
+since t = 0 [m] at the start, acceleration ``alpha + beta tau`` [m/s^2, m/s^3] at ``tau`` s into
+the piece, and the time [s] into the piece after which the vehicle is at rest (inf if never)."""
 
 
 def ramp(t, t_start: float, lag: float, full: float) -> np.ndarray:
@@ -128,6 +141,18 @@ class BrakedProfile:
         disc = alpha * alpha - 2.0 * beta * v  # beta < 0, v >= 0 -> disc >= alpha^2
         return (-alpha - math.sqrt(disc)) / beta
 
+    def packed(self) -> np.ndarray:
+        """The piece table the compiled twin :func:`braked_at` (and
+        :mod:`crashviz.sim.kinematics`) evaluates: float64 (pieces, 6), C order, columns
+        :data:`BRAKE_COLUMNS`, from the brake start on. Built once per profile, read-only."""
+        return self._packed
+
+    @functools.cached_property
+    def _packed(self) -> np.ndarray:
+        table = np.stack([self._k, self._v, self._d, self._alpha, self._beta, self._stop], axis=1)
+        table.setflags(write=False)
+        return table
+
     def _eval(self, t):
         t = np.asarray(t, dtype=float)
         i = np.clip(np.searchsorted(self._k, t, side="right") - 1, 0, len(self._k) - 1)
@@ -150,3 +175,26 @@ class BrakedProfile:
     def commanded(self, t) -> np.ndarray:
         """The brake's own deceleration [m/s^2] at ``t`` (before the road's limit): :func:`ramp`."""
         return ramp(t, self.t_start, self.lag, self.full)
+
+
+@njit(cache=True, inline="always")
+def braked_at(table, base, n, t):
+    """``(speed, distance)`` at one time ``t`` [s] after the brake start on the
+    :meth:`BrakedProfile.packed` rows (n of them, row-major) that start at ``table[base]``: the
+    compiled twin of :meth:`BrakedProfile.speed_at` and :meth:`~BrakedProfile.distance_at` for
+    ``t > t_start`` (before it both are the case profile's own), the same float64 formulas."""
+    r = base + 6 * search_right(table, base, 6, n, t)
+    tau = t - table[r]
+    if tau < 0.0:
+        tau = 0.0
+    stop = table[r + 5]
+    if tau > stop:
+        tau = stop
+    v0 = table[r + 1]
+    a = table[r + 3]
+    b = table[r + 4]
+    v = v0 + a * tau + 0.5 * b * tau * tau
+    if v < 0.0:
+        v = 0.0
+    d = table[r + 2] + v0 * tau + 0.5 * a * tau * tau + b * tau**3 / 6.0
+    return v, d

@@ -47,7 +47,7 @@ def contact_interval(
     o1 = np.ascontiguousarray(np.broadcast_to(o1, lead + o1.shape[-2:])).reshape(-1, *o1.shape[-2:])
     o2 = np.ascontiguousarray(np.broadcast_to(o2, lead + o2.shape[-2:])).reshape(-1, *o2.shape[-2:])
     w = np.ascontiguousarray(np.broadcast_to(w, lead + (2,))).reshape(-1, 2)
-    enter, leave = _interval_kernel(o1, o2, w)
+    enter, leave = contact_interval_batch(o1, o2, w)
     return enter.reshape(lead), leave.reshape(lead)
 
 
@@ -64,8 +64,12 @@ def _projection(outlines, k, nx, ny):
 
 
 @njit(cache=True)
-def _interval_kernel(o1, o2, w):
-    """Swept SAT: on each edge normal n of either outline, the projections overlap while
+def contact_interval_batch(o1, o2, w):
+    """:func:`contact_interval` on flat batches, compiled (callable from other ``@njit`` code):
+    outlines ``o1`` (B, nA, 2), ``o2`` (B, nB, 2) [m] and the velocity ``w`` (B, 2) [m/s] of
+    outline 2 relative to outline 1; returns ``(t_enter, t_exit)`` (B,) [s].
+
+    Swept SAT: on each edge normal n of either outline, the projections overlap while
     lo <= t (w . n) <= hi; intersect those time intervals over all normals."""
     b = o1.shape[0]
     enter = np.full(b, -np.inf)

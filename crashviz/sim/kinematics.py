@@ -13,13 +13,15 @@ A motion is *packed* (:func:`pack`) into one float64 array::
     [4:7] start x, y, heading  [7:10] end x, y, heading  [10] initial speed  [11] brake start
     then P x 6 (s0, x0, y0, h0, k0, dk), Q x 4 (t0, v0, d0, a), B x 6 (k, v, d, alpha, beta, stop)
 
-with exactly the tables :class:`crashviz.sim.motion.Path`, :class:`crashviz.sim.motion.SpeedProfile` and
-:class:`crashviz.sim.brake.BrakedProfile` build (a corner of the path is no piece: the next piece
-starts with the turned heading, and the end pose has it). The kernels apply the evaluators' own
-formulas (the chord formula for lines and arcs, 16-point Gauss-Legendre quadrature for clothoid
-pieces, the piecewise-constant and piecewise-linear accelerations, the straight extensions
-beyond the path's ends, standstill at zero speed); the results agree with the numpy evaluators to rounding
-(``tests/test_kinematics.py`` checks 1e-12 on every library case). The simulation uses this
+with exactly the tables :meth:`crashviz.sim.motion.Path.packed`,
+:meth:`crashviz.sim.motion.SpeedProfile.packed` and :meth:`crashviz.sim.brake.BrakedProfile.packed`
+return (a corner of the path is no piece: the next piece starts with the turned heading, and the
+end pose has it). The speed profiles are evaluated by their compiled twins beside their numpy
+originals (:func:`crashviz.sim.motion.profile_at`, :func:`crashviz.sim.brake.braked_at`); the path
+here, with the evaluator's own formulas (the chord formula for lines and arcs, 16-point
+Gauss-Legendre quadrature for clothoid pieces, the straight extensions beyond the path's ends);
+the results agree with the numpy evaluators to rounding (``tests/test_kinematics.py`` checks
+1e-12 on every library case). The simulation uses this
 module for every motion it can pack and the numpy evaluators for anything else (a motion object
 of another type), so the one-at-a-time and the batched paths run the same arithmetic.
 """
@@ -27,19 +29,19 @@ of another type), so the one-at-a-time and the batched paths run the same arithm
 from __future__ import annotations
 
 import math
+import weakref
 from typing import Any
 
 import numpy as np
 from numba import njit
 
-from crashviz.model.contact import _overlap_pair, pair_distance
-from crashviz.sim.brake import BrakedProfile
-from crashviz.sim.cms import _interval_kernel
-from crashviz.sim.motion import _GL_W, _GL_X, Path, SpeedProfile
+from crashviz.model.contact import overlap_convex_into, pair_distance
+from crashviz.sim.brake import BrakedProfile, braked_at
+from crashviz.sim.cms import contact_interval_batch
+from crashviz.sim.motion import GL_NODES, GL_WEIGHTS, Path, SpeedProfile, profile_at, search_right
 
 __all__ = ["frames", "min_clearance", "outlines", "pack", "packed_of", "refine_contact", "states"]
 
-_UNSET = object()
 _HEADER = 12
 _P = 6
 _Q = 4
@@ -50,7 +52,10 @@ def pack(path: Any, profile: Any) -> np.ndarray | None:
     """The packed array of a motion on ``path`` (:class:`crashviz.sim.motion.Path`) with ``profile``
     (:class:`crashviz.sim.motion.SpeedProfile`, or :class:`crashviz.sim.brake.BrakedProfile` on one),
     or None for anything else (and for a path without pieces: corners only, no length)."""
-    if type(path) is not Path or not len(path._s0):
+    if type(path) is not Path:
+        return None
+    pieces = path.packed()
+    if not len(pieces):
         return None
     braked = None
     nominal = profile
@@ -58,9 +63,10 @@ def pack(path: Any, profile: Any) -> np.ndarray | None:
         braked, nominal = profile, profile.nominal
     if type(nominal) is not SpeedProfile:
         return None
-    n_p = len(path._s0)
-    n_q = len(nominal._t0)
-    n_b = 0 if braked is None else len(braked._k)
+    phases = nominal.packed()
+    n_p = len(pieces)
+    n_q = len(phases)
+    n_b = 0 if braked is None else len(braked.packed())
     head = np.zeros(_HEADER)
     head[0], head[1], head[2] = n_p, n_q, n_b
     head[3] = path.length
@@ -68,102 +74,45 @@ def pack(path: Any, profile: Any) -> np.ndarray | None:
     head[7], head[8], head[9] = path.end_pose
     head[10] = nominal.initial
     head[11] = -np.inf if braked is None else braked.t_start
-    parts = [
-        head,
-        _table(path, ("_s0", "_x0", "_y0", "_h0", "_k0", "_dk")),
-        _table(nominal, ("_t0", "_v0", "_d0", "_a")),
-    ]
+    parts = [head, pieces.reshape(-1), phases.reshape(-1)]
     if braked is not None:
-        b = braked
-        parts.append(np.stack([b._k, b._v, b._d, b._alpha, b._beta, b._stop], axis=1).ravel())
+        parts.append(braked.packed().reshape(-1))
     return np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
 
 
-def _table(obj: Any, names: tuple[str, ...]) -> np.ndarray:
-    """The row-major table of an evaluator's column arrays, built once per object (the path
-    and the case's speed profile are shared by every braked variant of a run)."""
-    got = getattr(obj, "_packed_table", None)
-    if got is None:
-        got = np.stack([getattr(obj, n) for n in names], axis=1).ravel()
-        obj._packed_table = got
-    return got  # type: ignore[no-any-return]
+_PACKED: weakref.WeakKeyDictionary[Any, np.ndarray | None] = weakref.WeakKeyDictionary()
+""":func:`packed_of`'s cache: motion object -> its packed array (or None), while it lives."""
 
 
 def packed_of(motion: Any) -> np.ndarray | None:
-    """The packed array of a motion object (``path`` and ``profile`` attributes), cached on the
-    object; None when it cannot be packed."""
-    got = getattr(motion, "_packed", _UNSET)
-    if got is not _UNSET:
-        return None if got is None else np.asarray(got)
+    """The packed array of a motion object (``path`` and ``profile`` attributes), None when it
+    cannot be packed; cached per object while it lives (for objects that take weak references
+    and hash by identity; others are packed on every call)."""
+    try:
+        return _PACKED[motion]
+    except (KeyError, TypeError):
+        pass
     path = getattr(motion, "path", None)
     profile = getattr(motion, "profile", None)
     arr = None if path is None or profile is None else pack(path, profile)
     try:
-        motion._packed = arr
-    except AttributeError:
+        _PACKED[motion] = arr
+    except TypeError:
         pass
     return arr
 
 
-@njit(cache=True, inline="always")
-def _right(arr, base, stride, n, x):
-    """searchsorted(column, x, side='right') - 1 clipped to [0, n - 1] on a strided column."""
-    lo = 0
-    hi = n
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if x < arr[base + mid * stride]:
-            hi = mid
-        else:
-            lo = mid + 1
-    i = lo - 1
-    if i < 0:
-        i = 0
-    if i > n - 1:
-        i = n - 1
-    return i
-
-
 @njit(cache=True)
 def _profile(m, t):
-    """(distance, speed) at time t: SpeedProfile.distance_at / speed_at, or BrakedProfile's."""
+    """(distance, speed) at time t: the compiled twins of SpeedProfile's and BrakedProfile's
+    evaluators on the packed tables."""
     n_p = int(m[0])
     n_q = int(m[1])
     n_b = int(m[2])
     if n_b > 0 and t > m[11]:
-        base = _HEADER + _P * n_p + _Q * n_q
-        i = _right(m, base, _B, n_b, t)
-        r = base + _B * i
-        tau = t - m[r]
-        if tau < 0.0:
-            tau = 0.0
-        stop = m[r + 5]
-        if tau > stop:
-            tau = stop
-        v0 = m[r + 1]
-        a = m[r + 3]
-        b = m[r + 4]
-        v = v0 + a * tau + 0.5 * b * tau * tau
-        if v < 0.0:
-            v = 0.0
-        d = m[r + 2] + v0 * tau + 0.5 * a * tau * tau + b * tau**3 / 6.0
+        v, d = braked_at(m, _HEADER + _P * n_p + _Q * n_q, n_b, t)
         return d, v
-    base = _HEADER + _P * n_p
-    i = _right(m, base, _Q, n_q, t)
-    r = base + _Q * i
-    tau = t - m[r]
-    if tau < 0.0:
-        tau = 0.0
-    v0 = m[r + 1]
-    a = m[r + 3]
-    v = v0 + a * tau
-    if v < 0.0:
-        v = 0.0
-    t_stop = v0 / -a if a < 0.0 else np.inf
-    tt = tau if tau < t_stop else t_stop
-    d = m[r + 2] + v0 * tt + 0.5 * a * tt * tt
-    if t < 0.0:
-        d = m[10] * t
+    v, d, _ = profile_at(m, _HEADER + _P * n_p, n_q, m[10], t)
     return d, v
 
 
@@ -179,7 +128,7 @@ def _pose(m, s, glx, glw):
         u = s - length
         h = m[9]
         return m[7] + u * math.cos(h), m[8] + u * math.sin(h), h, 0.0
-    i = _right(m, _HEADER, _P, n_p, s)
+    i = search_right(m, _HEADER, _P, n_p, s)
     r = _HEADER + _P * i
     u = s - m[r]
     x0 = m[r + 1]
@@ -232,7 +181,9 @@ def _states_kernel(m, t, glx, glw):
 def states(packed: np.ndarray, t: np.ndarray) -> np.ndarray:
     """(6, N) ``x, y, heading, vx, vy, yaw_rate`` of a packed motion at times ``t`` (N,):
     :meth:`crashviz.sim.motion.VehicleMotion.state_at`'s values."""
-    return _states_kernel(packed, np.ascontiguousarray(t, dtype=np.float64).ravel(), _GL_X, _GL_W)
+    return _states_kernel(
+        packed, np.ascontiguousarray(t, dtype=np.float64).ravel(), GL_NODES, GL_WEIGHTS
+    )
 
 
 @njit(cache=True, inline="always")
@@ -278,7 +229,7 @@ def _overlap_at(m1, m2, d1, d2, t, glx, glw, st, o1, o2, A, B):
     _state(m2, t, glx, glw, st, 1)
     _corners(d1, st[0, 0], st[1, 0], st[2, 0], o1, 0)
     _corners(d2, st[0, 1], st[1, 1], st[2, 1], o2, 0)
-    return _overlap_pair(o1[0], o2[0], A, B)
+    return overlap_convex_into(o1[0], o2[0], A, B)
 
 
 @njit(cache=True)
@@ -345,7 +296,7 @@ def refine_contact(
     :func:`crashviz.model.contact.first_contact_time` to ``tol``. The outlines must be free at ``t_lo``
     and overlap at ``t_hi`` (ValueError otherwise)."""
     t = _refine_kernel(m1, m2, dim1, dim2, float(t_lo), float(t_hi), float(tol), int(ways),
-                       _GL_X, _GL_W)  # fmt: skip
+                       GL_NODES, GL_WEIGHTS)  # fmt: skip
     if not math.isfinite(t):
         raise ValueError(
             f"refine_contact: the outlines must be free at {t_lo} and overlap at {t_hi}"
@@ -386,13 +337,13 @@ def _frames_kernel(m1, m2, d1, d2, t, j0, glx, glw, fixed, b_st, b_o1, b_o2, b_o
         else:
             _state(m2, t[j], glx, glw, s2, j)
             _corners(d2, s2[0, j], s2[1, j], s2[2, j], o2, j)
-        over[j] = _overlap_pair(o1[j], o2[j], A, B)
+        over[j] = overlap_convex_into(o1[j], o2[j], A, B)
         w[j, 0] = s2[3, j] - s1[3, j]  # vehicle 2's velocity relative to vehicle 1's
         w[j, 1] = s2[4, j] - s1[4, j]
         if stop and over[j]:
             m = j + 1
             break
-    enter, leave = _interval_kernel(o1[j0:m], o2[j0:m], w[j0:m])
+    enter, leave = contact_interval_batch(o1[j0:m], o2[j0:m], w[j0:m])
     for j in range(j0, m):
         e = enter[j - j0]
         x = leave[j - j0]
@@ -437,7 +388,7 @@ def frames(
     else:
         b = tuple(np.ascontiguousarray(x) for x in base)
     return _frames_kernel(  # type: ignore[no-any-return, call-arg]
-        m1, m2, dim1, dim2, t, int(start), _GL_X, _GL_W, -1 if fixed is None else int(fixed),
+        m1, m2, dim1, dim2, t, int(start), GL_NODES, GL_WEIGHTS, -1 if fixed is None else int(fixed),
         *b, bool(stop_at_overlap),
     )  # fmt: skip
 
@@ -492,7 +443,7 @@ def _clearance_kernel(m1, m2, d1, d2, t, o1, o2, over, sub, glx, glw):
         _state(m2, ti, glx, glw, st, 1)
         _corners(d1, st[0, 0], st[1, 0], st[2, 0], q1, 0)
         _corners(d2, st[0, 1], st[1, 1], st[2, 1], q2, 0)
-        di = 0.0 if _overlap_pair(q1[0], q2[0], A, B) else pair_distance(q1, q2, 0)
+        di = 0.0 if overlap_convex_into(q1[0], q2[0], A, B) else pair_distance(q1, q2, 0)
         if di < best:
             best = di
             t_best = ti
@@ -516,5 +467,5 @@ def min_clearance(
     outlines ``o1``, ``o2`` and overlap flags ``over`` (distance 0 where they overlap), the frame
     with the smallest gap refined on ``sub`` sub-steps each side: the procedure and arithmetic
     of :func:`crashviz.sim.simulate.min_clearance` in one compiled pass."""
-    d, tt = _clearance_kernel(m1, m2, dim1, dim2, t, o1, o2, over, int(sub), _GL_X, _GL_W)
+    d, tt = _clearance_kernel(m1, m2, dim1, dim2, t, o1, o2, over, int(sub), GL_NODES, GL_WEIGHTS)
     return float(d), float(tt)

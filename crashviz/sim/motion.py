@@ -38,20 +38,25 @@ gives the case's own (nominal) longitudinal acceleration at any time, :meth:`Spe
 the per-phase start times, start speeds, start distances and accelerations, and
 :meth:`Path.pose_at` / :meth:`Path.curvature_at` evaluate the path at any arc length, so a
 simulation can integrate its own speed (nominal acceleration minus brake deceleration, limited by
-road friction, never below zero) and place the vehicle on the unchanged path.
-:meth:`SpeedProfile.with_brake` builds the braked profile analytically for the common case of a
-constant extra deceleration that ramps up linearly.
+road friction, never below zero) and place the vehicle on the unchanged path. The one brake
+model on a speed profile is :class:`crashviz.sim.brake.BrakedProfile`.
+
+Two execution models, one set of formulas: the evaluators here are numpy (any array shape).
+The simulation's hot path evaluates the same motion in compiled loops
+(:mod:`crashviz.sim.kinematics`) on the tables :meth:`Path.packed` and
+:meth:`SpeedProfile.packed` return; the speed profile's compiled twin, :func:`profile_at`,
+sits beside its numpy original here (``tests/test_motion.py`` checks the two bit for bit on
+random profiles), and :data:`GL_NODES` / :data:`GL_WEIGHTS` are the quadrature both use.
 """
 
 from __future__ import annotations
 
-import bisect
 import functools
-import math
 from typing import Literal
 
 import msgspec
 import numpy as np
+from numba import njit
 
 __all__ = [
     "LineSegment",
@@ -65,6 +70,12 @@ __all__ = [
     "Path",
     "SpeedProfile",
     "VehicleMotion",
+    "GL_NODES",
+    "GL_WEIGHTS",
+    "PIECE_COLUMNS",
+    "PHASE_COLUMNS",
+    "profile_at",
+    "search_right",
 ]
 
 
@@ -168,11 +179,16 @@ class SpeedSpec(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 # Path evaluator
 # --------------------------------------------------------------------------------------------
 
-# Gauss-Legendre nodes on [0, 1] for the clothoid tangent integral.
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
-_GL_X = 0.5 * (_GL_X + 1.0)
-_GL_W = 0.5 * _GL_W
+_GL = np.polynomial.legendre.leggauss(16)
+GL_NODES = 0.5 * (_GL[0] + 1.0)
+"""16 Gauss-Legendre nodes on [0, 1] for the clothoid tangent integral (numpy and compiled)."""
+GL_WEIGHTS = 0.5 * _GL[1]
+"""The weights of :data:`GL_NODES` (they sum to 1)."""
 _CLOTHOID_MAX_TURN = 0.25  # rad of heading change per internal piece (keeps quadrature exact)
+
+PIECE_COLUMNS = ("s0", "x0", "y0", "h0", "k0", "dk")
+"""Columns of :meth:`Path.packed`, per piece: start arc length [m], start position x, y [m],
+start heading [rad], start curvature [1/m], curvature rate [1/m^2] (0 except on clothoids)."""
 
 
 def _chord(u: np.ndarray, k: np.ndarray, h0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -251,6 +267,19 @@ class Path:
     def from_spec(cls, spec: PathSpec) -> Path:
         return cls(spec)
 
+    def packed(self) -> np.ndarray:
+        """The piece table the compiled kernels (:mod:`crashviz.sim.kinematics`) evaluate:
+        float64 (pieces, 6), C order, columns :data:`PIECE_COLUMNS`, one row per piece in order
+        of arc length. A corner has no row (the next piece starts with the turned heading), so
+        a path of corners only has none. Built once per path, read-only."""
+        return self._packed
+
+    @functools.cached_property
+    def _packed(self) -> np.ndarray:
+        table = np.stack([self._s0, self._x0, self._y0, self._h0, self._k0, self._dk], axis=1)
+        table.setflags(write=False)
+        return table
+
     @staticmethod
     def _piece_pose(u, x0, y0, h0, k0, dk):
         """Pose after arc length ``u`` [m] into pieces with the given start values (1-D arrays)."""
@@ -259,12 +288,12 @@ class Path:
         clo = dk != 0.0
         if np.any(clo):
             uc = u[clo][:, None]
-            tau = uc * _GL_X[None, :]
+            tau = uc * GL_NODES[None, :]
             th = h0[clo][:, None] + k0[clo][:, None] * tau + 0.5 * dk[clo][:, None] * tau * tau
             dx = dx.copy()
             dy = dy.copy()
-            dx[clo] = uc[:, 0] * (np.cos(th) @ _GL_W)
-            dy[clo] = uc[:, 0] * (np.sin(th) @ _GL_W)
+            dx[clo] = uc[:, 0] * (np.cos(th) @ GL_WEIGHTS)
+            dy[clo] = uc[:, 0] * (np.sin(th) @ GL_WEIGHTS)
         return x0 + dx, y0 + dy, heading
 
     def _locate(self, s: np.ndarray):
@@ -325,6 +354,10 @@ class Path:
 # --------------------------------------------------------------------------------------------
 # Speed profile evaluator
 # --------------------------------------------------------------------------------------------
+
+PHASE_COLUMNS = ("t_start", "v_start", "d_start", "acceleration")
+"""Columns of :meth:`SpeedProfile.packed`, per phase: start time [s], speed [m/s] and distance
+since t = 0 [m] at the start, acceleration [m/s^2]."""
 
 
 class SpeedProfile:
@@ -409,50 +442,6 @@ class SpeedProfile:
         d = self._d0[i] + v0 * tt + 0.5 * a * tt * tt
         return np.where(t < 0.0, self.initial * t, d)
 
-    def phase_lists(self) -> tuple[list[float], list[float]]:
-        """``phase_table()``'s ``t_start`` and ``acceleration`` as lists of floats (cached; do
-        not modify)."""
-        return self._t0_list, self._a_list
-
-    def speed_distance(self, t: float) -> tuple[float, float]:
-        """``(speed_at(t), distance_at(t))`` for one time, in plain floats: the same arithmetic
-        without numpy's per-call overhead (the brake model asks for it once per act)."""
-        t0 = self._t0_list
-        i = min(max(bisect.bisect_right(t0, t) - 1, 0), len(t0) - 1)
-        tau = max(t - t0[i], 0.0)
-        v0 = self._v0_list[i]
-        a = self._a_list[i]
-        v = max(v0 + a * tau, 0.0)
-        t_stop = v0 / -a if a < 0.0 else math.inf
-        tt = min(tau, t_stop)
-        d = self._d0_list[i] + v0 * tt + 0.5 * a * tt * tt
-        return v, (self.initial * t if t < 0.0 else d)
-
-    def acceleration_scalar(self, t: float) -> float:
-        """:meth:`acceleration_at` for one time, in plain floats (same arithmetic)."""
-        t0 = self._t0_list
-        i = min(max(bisect.bisect_right(t0, t) - 1, 0), len(t0) - 1)
-        tau = max(t - t0[i], 0.0)
-        a = self._a_list[i]
-        moving = (self._v0_list[i] + a * tau > 0.0) or (a > 0.0)
-        return 0.0 if (t < 0.0 or not moving) else a
-
-    @functools.cached_property
-    def _t0_list(self) -> list[float]:
-        return [float(x) for x in self._t0]
-
-    @functools.cached_property
-    def _v0_list(self) -> list[float]:
-        return [float(x) for x in self._v0]
-
-    @functools.cached_property
-    def _d0_list(self) -> list[float]:
-        return [float(x) for x in self._d0]
-
-    @functools.cached_property
-    def _a_list(self) -> list[float]:
-        return [float(x) for x in self._a]
-
     def acceleration_at(self, t) -> np.ndarray:
         """Nominal longitudinal acceleration [m/s^2] at time ``t`` (0 while at rest)."""
         t = np.asarray(t, dtype=float)
@@ -461,50 +450,87 @@ class SpeedProfile:
         moving = (self._v0[i] + a * tau > 0.0) | (a > 0.0)
         return np.where((t < 0.0) | ~moving, 0.0, a)
 
-    def with_brake(
-        self,
-        t_on: float,
-        deceleration: float,
-        *,
-        ramp_time: float = 0.0,
-        max_deceleration: float = np.inf,
-        resolution: float = 1e-3,
-    ) -> SpeedProfile:
-        """A new profile: this one plus an extra deceleration [m/s^2] from ``t_on`` [s].
+    def packed(self) -> np.ndarray:
+        """The phase table the compiled twin :func:`profile_at` (and :mod:`crashviz.sim.kinematics`)
+        evaluates: float64 (phases, 4), C order, columns :data:`PHASE_COLUMNS`, the rows of
+        :meth:`phase_table` (the last one the open constant-speed phase). Built once per
+        profile, read-only."""
+        return self._packed
 
-        The extra deceleration rises linearly from 0 at ``t_on`` to ``deceleration`` at
-        ``t_on + ramp_time`` and then stays; the total deceleration is limited to
-        ``max_deceleration`` (e.g. road friction x G). A linear ramp has no piecewise-constant
-        form, so it is represented by constant-acceleration steps of ``resolution`` seconds
-        (midpoint values, so the speed at the end of the ramp is exact when no limit applies).
-        """
-        table = self.phase_table()
-        breaks = set(float(x) for x in table["t_start"])
-        breaks.add(float(t_on))
-        if ramp_time > 0.0:
-            n = max(1, int(np.ceil(ramp_time / resolution)))
-            breaks.update(float(t_on + ramp_time * i / n) for i in range(n + 1))
-        times = sorted(b for b in breaks if b >= 0.0)
-        phases: list[tuple[float, float]] = []
-        for a_t, b_t in zip(times[:-1], times[1:], strict=False):
-            mid = 0.5 * (a_t + b_t)
-            phases.append(
-                (b_t - a_t, self._braked_acc(mid, t_on, deceleration, ramp_time, max_deceleration))
-            )
-        last = times[-1]
-        phases.append(
-            (1e6, self._braked_acc(last + 0.5, t_on, deceleration, ramp_time, max_deceleration))
-        )
-        return SpeedProfile(self.initial, phases)
+    @functools.cached_property
+    def _packed(self) -> np.ndarray:
+        table = np.stack([self._t0, self._v0, self._d0, self._a], axis=1)
+        table.setflags(write=False)
+        return table
 
-    def _braked_acc(self, t, t_on, decel, ramp, limit) -> float:
-        nominal = float(
-            self._a[np.clip(np.searchsorted(self._t0, t, side="right") - 1, 0, len(self._a) - 1)]
-        )
-        if t <= t_on:
-            return nominal
-        extra = decel if ramp <= 0.0 or t >= t_on + ramp else decel * (t - t_on) / ramp
-        return max(nominal - extra, -limit)
+    def phase_lists(self) -> tuple[list[float], list[float]]:
+        """``phase_table()``'s ``t_start`` and ``acceleration`` as lists of floats, for the brake
+        model's knots (cached; do not modify)."""
+        return self._lists
+
+    @functools.cached_property
+    def _lists(self) -> tuple[list[float], list[float]]:
+        return self._t0.tolist(), self._a.tolist()
+
+    def speed_distance(self, t: float) -> tuple[float, float]:
+        """``(speed_at(t), distance_at(t))`` for one time ``t`` [s], bit for bit, by the compiled
+        twin :func:`profile_at` (no numpy per-call overhead: the brake model asks once per act)."""
+        v, d, _ = profile_at(self._flat, 0, len(self._t0), self.initial, float(t))
+        return v, d
+
+    def acceleration_scalar(self, t: float) -> float:
+        """:meth:`acceleration_at` for one time ``t`` [s], bit for bit, by :func:`profile_at`."""
+        return profile_at(self._flat, 0, len(self._t0), self.initial, float(t))[2]  # type: ignore[no-any-return]
+
+    @functools.cached_property
+    def _flat(self) -> np.ndarray:
+        return self._packed.reshape(-1)
+
+
+@njit(cache=True, inline="always")
+def search_right(arr, base, stride, n, x):
+    """``clip(searchsorted(column, x, side='right') - 1, 0, n - 1)`` on the strided column
+    ``arr[base::stride][:n]`` (sorted): the row of a piece table that holds ``x``, compiled."""
+    lo = 0
+    hi = n
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if x < arr[base + mid * stride]:
+            hi = mid
+        else:
+            lo = mid + 1
+    i = lo - 1
+    if i < 0:
+        i = 0
+    if i > n - 1:
+        i = n - 1
+    return i
+
+
+@njit(cache=True, inline="always")
+def profile_at(table, base, n, initial, t):
+    """``(speed, distance, acceleration)`` at one time ``t`` [s] of the speed profile whose
+    :meth:`SpeedProfile.packed` rows (n of them, row-major) start at ``table[base]``, with
+    ``initial`` speed [m/s]: the compiled twin of :meth:`SpeedProfile.speed_at`,
+    :meth:`~SpeedProfile.distance_at` and :meth:`~SpeedProfile.acceleration_at`, the same
+    float64 operations in the same order (so the same bits)."""
+    r = base + 4 * search_right(table, base, 4, n, t)
+    tau = t - table[r]
+    if tau < 0.0:
+        tau = 0.0
+    v0 = table[r + 1]
+    a = table[r + 3]
+    v = v0 + a * tau
+    if v < 0.0:
+        v = 0.0
+    t_stop = v0 / -a if a < 0.0 else np.inf
+    tt = tau if tau < t_stop else t_stop
+    d = table[r + 2] + v0 * tt + 0.5 * a * tt * tt
+    if t < 0.0:
+        d = initial * t
+    moving = (v0 + a * tau > 0.0) or (a > 0.0)
+    acc = 0.0 if (t < 0.0 or not moving) else a
+    return v, d, acc
 
 
 # --------------------------------------------------------------------------------------------
