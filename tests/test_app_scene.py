@@ -19,7 +19,7 @@ import shapely
 
 from crashviz.app import scene as S
 from crashviz.app.settle import MAP_SETTLE_S, Settle
-from crashviz.app.state import AppState
+from crashviz.app.state import AppState, readouts
 
 
 @pytest.fixture(scope="module")
@@ -183,17 +183,17 @@ def test_a_drag_redraws_the_readouts_every_update_and_the_scene_once_it_settles(
             session.map_show.value = True
         ex, st = session.explorer, session.state
         image = ex.map_image.image.copy()
-        x0, y0 = st.poi
-        a = st.contact_plane_angle
+        x0, y0 = st.explorer.poi
+        a = st.explorer.contact_plane_angle
         n = np.array([-math.sin(a), math.cos(a)])
         for k in range(1, 21):
             h = SimpleNamespace(position=(x0 + 0.02 * k * n[0], y0 + 0.02 * k * n[1], 0.0),
                                 wxyz=S.yaw_wxyz(a))  # fmt: skip
             session._on_gizmo(h)
-            assert st.readouts["delta_v_1"] in session.readouts_md.content
+            assert readouts(st)["delta_v_1"] in session.readouts_md.content
         assert ex.skipped >= 15  # the scene followed at most once a second
         assert np.array_equal(ex.map_image.image, image)  # the map waits for the drag to end
-        final = np.array(st.poi)
+        final = np.array(st.explorer.poi)
         assert wait(lambda: session.map_settle.runs >= 1, 5.0 + MAP_SETTLE_S)
         with session.lock:
             plane = np.asarray(ex.plane.points)[0, :, :2]
@@ -242,18 +242,22 @@ def test_the_replay_opens_at_the_first_time_both_cars_are_drawn_large(replay_sta
 
     s = replay_state
     aspect, fov, h = 16.0 / 9.0, math.radians(50.0), 1080
-    t = opening_time(s, aspect=aspect, fov=fov, image_height=h)
+    t = opening_time(s.replay, s.scenario, aspect=aspect, fov=fov, image_height=h)
     focal = 0.5 * h / math.tan(0.5 * fov)
     shortest = min(v.length for v in s.scenario.vehicles)
 
     def car_px(tk: float) -> float:
-        return shortest * focal / replay_framing(s, tk, aspect=aspect, fov=fov).position[2]
+        return (
+            shortest
+            * focal
+            / replay_framing(s.replay, s.scenario, tk, aspect=aspect, fov=fov).position[2]
+        )
 
-    run = s.replay_runs[s.replay.system]
-    assert s.replay_start() < t < run.time  # before the impact, after the far-apart start
+    run = s.replay.runs[s.replay.system]
+    assert s.replay.start() < t < run.time  # before the impact, after the far-apart start
     assert car_px(t) >= REPLAY_MIN_CAR_PX
     assert car_px(t - 0.05) < REPLAY_MIN_CAR_PX
-    assert car_px(s.replay_start()) < 0.5 * REPLAY_MIN_CAR_PX  # why it does not open at 0
+    assert car_px(s.replay.start()) < 0.5 * REPLAY_MIN_CAR_PX  # why it does not open at 0
 
 
 def test_the_replay_ground_covers_what_the_following_camera_shows(replay_state, server):
@@ -261,20 +265,22 @@ def test_the_replay_ground_covers_what_the_following_camera_shows(replay_state, 
 
     s = replay_state
     aspect, fov = 16.0 / 9.0, math.radians(50.0)
-    rs = ReplayScene.build(server.scene, s, prefix="/test_replay", aspect=aspect, fov=fov)
+    rs = ReplayScene.build(
+        server.scene, s.replay, s.scenario, prefix="/test_replay", aspect=aspect, fov=fov
+    )
     try:
         x0, x1, y0, y1 = rs.ground.extent()
-        for tk in np.arange(s.replay_start(), s.replay_end(), 0.25):
+        for tk in np.arange(s.replay.start(), s.replay.end(), 0.25):
             bx0, bx1, by0, by1 = visible_box(
-                replay_framing(s, float(tk), aspect=aspect, fov=fov), aspect
+                replay_framing(s.replay, s.scenario, float(tk), aspect=aspect, fov=fov), aspect
             )
             assert x0 <= bx0 and bx1 <= x1 and y0 <= by0 and by1 <= y1, tk
         # ray nodes keep their size from frame to frame: updated in place, never rebuilt
         s.select_replay_system("cms-1")
         seen: dict[str, object] = {}
-        for tk in np.arange(s.replay_start(), s.replay_start() + 2.0, 0.1):
+        for tk in np.arange(s.replay.start(), s.replay.start() + 2.0, 0.1):
             s.set_time(float(tk))
-            rs.update(s)
+            rs.update(s.replay)
             for kind, h in (("rays", rs.rays), ("misses", rs.misses)):
                 if h is not None:
                     assert seen.setdefault(kind, h) is h, f"{kind} rebuilt at t = {tk:.1f} s"

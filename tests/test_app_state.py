@@ -16,7 +16,16 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.app.state import SYSTEMS, AppState
+from crashviz.app.editor import (
+    fit_text,
+    recorded_outline,
+    rest_outline,
+    run_out_path,
+    secondary_impacts,
+)
+from crashviz.app.explorer import delta_v_vehicle_axes
+from crashviz.app.replaymodel import SYSTEMS
+from crashviz.app.state import AppState, edits, explain, readouts, reconstruction, replay_readouts
 from crashviz.case.schema import default_case_path, library_dir
 from crashviz.case.tools import collision_outlines, load_case, resolve_contact
 from crashviz.core.units import ms_to_kmh, rad
@@ -72,7 +81,7 @@ def test_broken_case_file_becomes_a_message_naming_file_and_field(tmp_path):
     s = AppState.from_path(bad)
     assert not s.loaded
     assert "broken.toml" in s.case_error and "mass" in s.case_error
-    assert s.case_error in s.readouts["status"]
+    assert s.case_error in readouts(s)["status"]
     # Actions on a broken state are harmless, and a good case recovers the state.
     s.set_poi(1.0, 2.0)
     s.snap_geometric()
@@ -92,25 +101,25 @@ def test_initial_poi_and_readouts_are_the_reconstruction(default_state):
     case = load_case(s.case_path)
     ct = case.collision.contact
     if ct.rule == "manual":
-        assert s.poi == pytest.approx(tuple(ct.poi))
-        assert s.contact_plane_angle == pytest.approx(ct.contact_plane_angle)
-    r = core_impact(s, s.poi, s.contact_plane_angle)
-    assert s.readouts["delta_v_1"] == kmh_text(r.delta_v_abs[0])
-    assert s.readouts["delta_v_2"] == kmh_text(r.delta_v_abs[1])
-    assert s.readouts["deviation_1"] == "+0.0 km/h"
+        assert s.explorer.poi == pytest.approx(tuple(ct.poi))
+        assert s.explorer.contact_plane_angle == pytest.approx(ct.contact_plane_angle)
+    r = core_impact(s, s.explorer.poi, s.explorer.contact_plane_angle)
+    assert readouts(s)["delta_v_1"] == kmh_text(r.delta_v_abs[0])
+    assert readouts(s)["delta_v_2"] == kmh_text(r.delta_v_abs[1])
+    assert readouts(s)["deviation_1"] == "+0.0 km/h"
 
 
 def test_moving_the_poi_changes_delta_v_as_the_core_model_says():
     s = fresh()
-    before = s.readouts["delta_v_1"]
-    x, y = s.poi[0] + 0.6, s.poi[1] - 0.4
+    before = readouts(s)["delta_v_1"]
+    x, y = s.explorer.poi[0] + 0.6, s.explorer.poi[1] - 0.4
     s.set_poi(x, y)
-    r = core_impact(s, (x, y), s.contact_plane_angle)
-    assert s.readouts["delta_v_1"] == kmh_text(r.delta_v_abs[0])
-    assert s.readouts["delta_v_1"] != before
+    r = core_impact(s, (x, y), s.explorer.contact_plane_angle)
+    assert readouts(s)["delta_v_1"] == kmh_text(r.delta_v_abs[0])
+    assert readouts(s)["delta_v_1"] != before
     ref = core_impact(s, *_reconstruction(s))
     expected = ms_to_kmh(r.delta_v_abs[1] - ref.delta_v_abs[1])
-    assert s.readouts["deviation_2"] == f"{expected:+.1f} km/h"
+    assert readouts(s)["deviation_2"] == f"{expected:+.1f} km/h"
 
 
 def _reconstruction(s: AppState):
@@ -123,19 +132,19 @@ def test_contact_plane_in_degrees_restitution_and_friction_reach_the_model():
     s.set_contact_plane_deg(30.0)
     s.set_restitution(0.4)
     s.set_friction(0.9)
-    r = core_impact(s, s.poi, rad(30.0), e=0.4, mu=0.9)
-    assert s.contact_plane_angle == pytest.approx(rad(30.0))
-    assert s.result.delta_v_abs == pytest.approx(r.delta_v_abs)
-    assert s.readouts["energy"] == f"{round(r.energy_loss / 1000.0, 1) + 0.0:.1f} kJ"
+    r = core_impact(s, s.explorer.poi, rad(30.0), e=0.4, mu=0.9)
+    assert s.explorer.contact_plane_angle == pytest.approx(rad(30.0))
+    assert s.explorer.result.delta_v_abs == pytest.approx(r.delta_v_abs)
+    assert readouts(s)["energy"] == f"{round(r.energy_loss / 1000.0, 1) + 0.0:.1f} kJ"
 
 
 def test_out_of_range_parameters_are_refused_with_a_message():
     s = fresh()
-    e0, mu0 = s.restitution, s.friction
+    e0, mu0 = s.explorer.restitution, s.explorer.friction
     s.set_restitution(1.5)
-    assert "Restitution" in s.message and s.restitution == e0
+    assert "Restitution" in s.message and s.explorer.restitution == e0
     s.set_friction(-0.1)
-    assert "Friction" in s.message and s.friction == mu0
+    assert "Friction" in s.message and s.explorer.friction == mu0
     s.set_poi(float("nan"), 0.0)
     assert "POI x" in s.message
     s.set_contact_plane_deg(float("inf"))
@@ -146,16 +155,18 @@ def test_geometric_rule_button_uses_the_contact_module_and_reconstruction_restor
     s = fresh()
     case = load_case(s.case_path)
     c = geometric_contact(*collision_outlines(case))
-    s.set_poi(s.poi[0] + 1.0, s.poi[1] + 1.0)
+    s.set_poi(s.explorer.poi[0] + 1.0, s.explorer.poi[1] + 1.0)
     s.set_friction(1.2)
     s.snap_geometric()
-    assert s.poi == pytest.approx(tuple(c.poi))
-    assert s.contact_plane_angle == pytest.approx(c.contact_plane_angle)
+    assert s.explorer.poi == pytest.approx(tuple(c.poi))
+    assert s.explorer.contact_plane_angle == pytest.approx(c.contact_plane_angle)
     s.snap_reconstruction()
     poi, cpa = _reconstruction(s)
-    assert s.poi == pytest.approx(poi) and s.contact_plane_angle == pytest.approx(cpa)
-    assert s.friction == case.collision.friction
-    assert s.readouts["deviation_1"] == "+0.0 km/h"
+    assert s.explorer.poi == pytest.approx(poi) and s.explorer.contact_plane_angle == pytest.approx(
+        cpa
+    )
+    assert s.explorer.friction == case.collision.friction
+    assert readouts(s)["deviation_1"] == "+0.0 km/h"
 
 
 @settings(max_examples=60)
@@ -169,11 +180,11 @@ def test_any_poi_and_plane_give_a_consistent_readout_never_an_exception(default_
     s.set_poi(x, y)
     s.set_contact_plane_deg(angle)
     assert s.message == ""
-    r = core_impact(s, (x, y), rad(angle), e=s.restitution, mu=s.friction)
-    separating = "No momentum exchange" in s.readouts["status"]
+    r = core_impact(s, (x, y), rad(angle), e=s.explorer.restitution, mu=s.explorer.friction)
+    separating = "No momentum exchange" in readouts(s)["status"]
     assert separating == r.separating
     if r.separating:
-        assert s.readouts["delta_v_1"] == "0.0 km/h"
+        assert readouts(s)["delta_v_1"] == "0.0 km/h"
     s.snap_reconstruction()
 
 
@@ -181,41 +192,43 @@ def test_separating_contact_reads_no_momentum_exchange():
     s = fresh()
     # Find a plane at which the contact separates, with the core model as the oracle.
     for a in np.arange(-180.0, 180.0, 5.0):
-        if core_impact(s, s.poi, rad(a), e=s.restitution, mu=s.friction).separating:
+        if core_impact(
+            s, s.explorer.poi, rad(a), e=s.explorer.restitution, mu=s.explorer.friction
+        ).separating:
             break
     else:
         pytest.fail("no separating plane found for the default case")
     s.set_contact_plane_deg(float(a))
-    assert s.readouts["status"].startswith("No momentum exchange")
-    assert s.readouts["energy"] == "0.0 kJ"
-    assert s.explain["sliding_test"].startswith("vN >= 0")
+    assert readouts(s)["status"].startswith("No momentum exchange")
+    assert readouts(s)["energy"] == "0.0 kJ"
+    assert explain(s)["sliding_test"].startswith("vN >= 0")
 
 
 def test_far_away_poi_is_flagged_outside_the_outlines():
     s = fresh()
-    s.set_poi(s.poi[0] + 500.0, s.poi[1] - 500.0)
-    assert "outside both vehicle outlines" in s.readouts["poi_note"]
+    s.set_poi(s.explorer.poi[0] + 500.0, s.explorer.poi[1] - 500.0)
+    assert "outside both vehicle outlines" in readouts(s)["poi_note"]
     s.snap_reconstruction()
-    assert s.readouts["poi_note"] == ""
+    assert readouts(s)["poi_note"] == ""
 
 
 def test_explain_panel_numbers_are_the_models_intermediates(default_state):
     s = default_state
     s.snap_reconstruction()
-    r = core_impact(s, s.poi, s.contact_plane_angle)
+    r = core_impact(s, s.explorer.poi, s.explorer.contact_plane_angle)
     c1, c2, c3 = r.c
-    assert s.explain["c1"].startswith(f"c1 = {c1:.4e}") and "(eq 17)" in s.explain["c1"]
-    assert f"{c3:.4e}" in s.explain["c3"] and "(eq 19)" in s.explain["c3"]
+    assert explain(s)["c1"].startswith(f"c1 = {c1:.4e}") and "(eq 17)" in explain(s)["c1"]
+    assert f"{c3:.4e}" in explain(s)["c3"] and "(eq 19)" in explain(s)["c3"]
     vT, vN = r.rel_velocity_pre_tn
     # in the unit in force, and in m/s (the unit of the equations' c1-c3 [1/kg] times N s)
-    assert s.explain["vT"].startswith(f"vT = {ms_to_kmh(vT):.3f} km/h ({vT:.3f} m/s)")
-    assert s.explain["vN"].startswith(f"vN = {ms_to_kmh(vN):.3f} km/h ({vN:.3f} m/s)")
+    assert explain(s)["vT"].startswith(f"vT = {ms_to_kmh(vT):.3f} km/h ({vT:.3f} m/s)")
+    assert explain(s)["vN"].startswith(f"vN = {ms_to_kmh(vN):.3f} km/h ({vN:.3f} m/s)")
     T, N = r.impulse_tn
-    assert f"T = (1 + e) T_C = {T:.1f}" in s.explain["T"] and "(eq 22)" in s.explain["T"]
-    assert f"{N:.1f}" in s.explain["N"] and "(eq 23)" in s.explain["N"]
+    assert f"T = (1 + e) T_C = {T:.1f}" in explain(s)["T"] and "(eq 22)" in explain(s)["T"]
+    assert f"{N:.1f}" in explain(s)["N"] and "(eq 23)" in explain(s)["N"]
     tf, nf = r.full_tn
-    sliding_claimed = "so sliding" in s.explain["sliding_test"]
-    assert sliding_claimed == (abs(tf) > s.friction * abs(nf))
+    sliding_claimed = "so sliding" in explain(s)["sliding_test"]
+    assert sliding_claimed == (abs(tf) > s.explorer.friction * abs(nf))
     assert sliding_claimed == r.sliding
 
 
@@ -224,13 +237,19 @@ def test_sensitivity_map_is_zero_at_its_centre_and_matches_scalar_impacts():
     s = fresh()
     m = s.sensitivity_map(n=21, half_size=2.0)
     assert m.deviation_kmh.shape == (21, 21)
-    assert m.xs[10] == pytest.approx(s.poi[0]) and m.ys[10] == pytest.approx(s.poi[1])
+    assert m.xs[10] == pytest.approx(s.explorer.poi[0]) and m.ys[10] == pytest.approx(
+        s.explorer.poi[1]
+    )
     assert m.deviation_kmh[10, 10] == pytest.approx(0.0, abs=1e-9)
-    ref = s.result.delta_v_abs[0]
+    ref = s.explorer.result.delta_v_abs[0]
     rng = np.random.default_rng(7)
     for j, i in rng.integers(0, 21, size=(6, 2)):
         r = core_impact(
-            s, (m.xs[i], m.ys[j]), s.contact_plane_angle, e=s.restitution, mu=s.friction
+            s,
+            (m.xs[i], m.ys[j]),
+            s.explorer.contact_plane_angle,
+            e=s.explorer.restitution,
+            mu=s.explorer.friction,
         )
         assert m.deviation_kmh[j, i] == pytest.approx(ms_to_kmh(r.delta_v_abs[0] - ref), abs=1e-6)
         assert bool(m.separating[j, i]) == r.separating
@@ -241,20 +260,20 @@ def test_sensitivity_map_is_zero_at_its_centre_and_matches_scalar_impacts():
 
 def test_sensitivity_map_relative_to_the_reconstruction_and_other_vehicle():
     s = fresh()
-    s.set_poi(s.poi[0] + 0.5, s.poi[1])
+    s.set_poi(s.explorer.poi[0] + 0.5, s.explorer.poi[1])
     s.set_map_reference("reconstruction")
     s.set_map_vehicle(1)
     m = s.sensitivity_map(n=11, half_size=1.0)
     # The centre is the current POI: its deviation is current minus reconstruction, vehicle 2.
-    expected = ms_to_kmh(s.result.delta_v_abs[1] - s.reference.delta_v_abs[1])
+    expected = ms_to_kmh(s.explorer.result.delta_v_abs[1] - s.explorer.reference.delta_v_abs[1])
     assert m.deviation_kmh[5, 5] == pytest.approx(expected, abs=1e-9)
     s.set_map_vehicle(5)
-    assert "Map vehicle" in s.message and s.map_vehicle == 1
+    assert "Map vehicle" in s.message and s.map.vehicle == 1
 
 
 def test_map_image_rows_follow_y_and_columns_follow_x():
     from crashviz.app.scene import map_image_rgba
-    from crashviz.app.state import SensitivityMap
+    from crashviz.app.sensitivity import SensitivityMap
 
     xs = np.linspace(0.0, 1.0, 4)
     ys = np.linspace(0.0, 1.0, 3)
@@ -282,7 +301,7 @@ def test_replay_runs_are_the_forward_simulation(replay_state):
     case = load_case(replay_state.case_path)
     for system in SYSTEMS:
         direct = simulate(case, system)
-        run = replay_state.replay_runs[system]
+        run = replay_state.replay.runs[system]
         assert run.collision == direct.collision
         np.testing.assert_allclose(run.trajectory.pose, direct.trajectory.pose)
 
@@ -290,33 +309,33 @@ def test_replay_runs_are_the_forward_simulation(replay_state):
 def test_replay_time_is_clamped_and_impact_readouts_appear_at_the_impact(replay_state):
     s = replay_state
     s.select_replay_system("baseline")
-    run = s.replay_runs["baseline"]
+    run = s.replay.runs["baseline"]
     assert run.collision
     s.set_time(-100.0)
-    assert s.replay.time == s.replay_start()
+    assert s.replay.time == s.replay.start()
     s.set_time(run.time - 0.5)
-    assert s.replay_readouts["outcome"].startswith("Impact ahead")
+    assert replay_readouts(s)["outcome"].startswith("Impact ahead")
     s.set_time(run.time + 0.05)
     dv = run.impact.delta_v_abs
-    assert kmh_text(dv[0]) in s.replay_readouts["outcome"]
-    assert kmh_text(dv[1]) in s.replay_readouts["outcome"]
+    assert kmh_text(dv[0]) in replay_readouts(s)["outcome"]
+    assert kmh_text(dv[1]) in replay_readouts(s)["outcome"]
     s.set_time(1e9)
-    assert s.replay.time == s.replay_end()
+    assert s.replay.time == s.replay.end()
 
 
 def test_replay_cms_readouts_follow_the_trajectory(replay_state):
     s = replay_state
     s.select_replay_system("cms-1", ghost="baseline")
     assert s.replay.ghost == "baseline"
-    run = s.replay_runs["cms-1"]
+    run = s.replay.runs["cms-1"]
     tr = run.trajectory
     k = int(np.flatnonzero(tr.brake > 0.0)[0]) if np.any(tr.brake > 0.0) else len(tr.t) // 2
     s.set_time(float(tr.t[k]))
-    assert s.replay_frame() == k
-    assert ("braking" in s.replay_readouts["cms"]) == (tr.brake[k] > 0.0)
+    assert s.replay.frame() == k
+    assert ("braking" in replay_readouts(s)["cms"]) == (tr.brake[k] > 0.0)
     sf = int(tr.sensor_frame[k])
     if sf >= 0:
-        assert ("detected yes" in s.replay_readouts["cms"]) == bool(tr.detected[sf])
+        assert ("detected yes" in replay_readouts(s)["cms"]) == bool(tr.detected[sf])
     s.select_replay_system("nope")
     assert "Unknown system" in s.message
 
@@ -324,7 +343,7 @@ def test_replay_cms_readouts_follow_the_trajectory(replay_state):
 def test_ray_colours_mark_vehicle_hits_and_occluded_rays(replay_state):
     from crashviz.app.replay import RAY_COLOURS, ray_segments
 
-    run = replay_state.replay_runs["cms-1"]
+    run = replay_state.replay.runs["cms-1"]
     tr = run.trajectory
     frames = [k for k in range(len(tr.t)) if tr.sensor_frame[k] >= 0]
     assert frames
@@ -343,15 +362,15 @@ def test_ray_colours_mark_vehicle_hits_and_occluded_rays(replay_state):
 def test_playback_advances_at_the_chosen_speed_and_stops_at_the_end(replay_state):
     s = replay_state
     s.select_replay_system("baseline")
-    s.set_time(s.replay_start())
+    s.set_time(s.replay.start())
     s.set_replay_speed(2.0)
     s.replay.playing = True
     done = s.advance(0.25)
-    assert s.replay.time == pytest.approx(s.replay_start() + 0.5)
+    assert s.replay.time == pytest.approx(s.replay.start() + 0.5)
     assert not done
     while not s.advance(1.0):
         pass
-    assert s.replay.time == s.replay_end() and not s.replay.playing
+    assert s.replay.time == s.replay.end() and not s.replay.playing
     s.set_replay_speed(1.0)
 
 
@@ -384,12 +403,12 @@ def test_gui_fields_gizmo_and_readouts_stay_in_sync(server):
 
     session = Session(server.gui, server.scene, AppConfig())
     s = session.state
-    x0 = s.poi[0]
+    x0 = s.explorer.poi[0]
     # A user typing into "POI x [m]" (viser runs the callbacks on assignment too).
     session.poi_x.value = x0 + 0.5
-    assert s.poi[0] == pytest.approx(x0 + 0.5)
+    assert s.explorer.poi[0] == pytest.approx(x0 + 0.5)
     assert session.explorer.gizmo.position[0] == pytest.approx(x0 + 0.5)
-    assert s.readouts["delta_v_1"] in session.readouts_md.content
+    assert readouts(s)["delta_v_1"] in session.readouts_md.content
 
     # A gizmo drag: position and yaw go to the state and back into the fields.
     class Drag:
@@ -397,12 +416,12 @@ def test_gui_fields_gizmo_and_readouts_stay_in_sync(server):
         wxyz = yaw_wxyz(rad(40.0))
 
     session._on_gizmo(Drag)
-    assert s.poi == pytest.approx((1.25, -0.75))
+    assert s.explorer.poi == pytest.approx((1.25, -0.75))
     assert session.poi_x.value == pytest.approx(1.25) and session.poi_y.value == pytest.approx(
         -0.75
     )
     assert session.cp_deg.value == pytest.approx(40.0)
-    r = core_impact(s, (1.25, -0.75), rad(40.0), e=s.restitution, mu=s.friction)
+    r = core_impact(s, (1.25, -0.75), rad(40.0), e=s.explorer.restitution, mu=s.explorer.friction)
     assert kmh_text(r.delta_v_abs[0]) in session.readouts_md.content
 
     session.close()
@@ -501,7 +520,7 @@ def test_case_dropdown_switches_cases_and_export_button_writes_html(server, tmp_
     assert session.state.scenario.case_id == load_case(lib[other]).id
     assert session.explorer is not None
     session.set_mode("Replay")
-    assert session.replay.scene_handles is not None and session.state.replay_runs
+    assert session.replay.scene_handles is not None and session.state.replay.runs
     session.replay._export(None)
     written = list(tmp_path.glob("crashviz-replay-*.html"))
     assert len(written) == 1 and "__VISER_EMBED_DATA__" in written[0].read_text()
@@ -562,10 +581,10 @@ def impact_with(state: AppState, *, speed=None, direction=None, mass=None, inert
         )
     return impact(
         *states,
-        poi=state.poi,
-        contact_plane_angle=state.contact_plane_angle,
-        restitution=state.restitution,
-        friction=state.friction,
+        poi=state.explorer.poi,
+        contact_plane_angle=state.explorer.contact_plane_angle,
+        restitution=state.explorer.restitution,
+        friction=state.explorer.friction,
     )
 
 
@@ -573,16 +592,17 @@ def test_speed_edit_changes_delta_v_to_the_impact_models_value():
     from crashviz.core.units import kmh_to_ms
 
     s = fresh()
-    before = s.readouts["delta_v_1"]
+    before = readouts(s)["delta_v_1"]
     s.set_speed_kmh(0, 62.0)
     r = impact_with(s, speed={0: kmh_to_ms(62.0)})
-    assert s.readouts["delta_v_1"] == kmh_text(r.delta_v_abs[0]) != before
-    assert s.readouts["delta_v_2"] == kmh_text(r.delta_v_abs[1])
-    assert s.readouts["speed_1"] == "62.0 km/h" and "speed1" in s.readouts["edited"]
+    assert readouts(s)["delta_v_1"] == kmh_text(r.delta_v_abs[0]) != before
+    assert readouts(s)["delta_v_2"] == kmh_text(r.delta_v_abs[1])
+    assert readouts(s)["speed_1"] == "62.0 km/h" and "speed1" in readouts(s)["edited"]
     # the deviation is still against the case as loaded
     ref = core_impact(s, *_reconstruction(s))
     assert (
-        s.readouts["deviation_1"] == f"{ms_to_kmh(r.delta_v_abs[0] - ref.delta_v_abs[0]):+.1f} km/h"
+        readouts(s)["deviation_1"]
+        == f"{ms_to_kmh(r.delta_v_abs[0] - ref.delta_v_abs[0]):+.1f} km/h"
     )
 
 
@@ -604,8 +624,8 @@ def test_direction_mass_inertia_and_pose_edits_reach_the_impact_and_the_run_out(
         inertia={1: 4000.0},
         pose={0: (x - 0.1, y + 0.05, rad(2.0))},
     )
-    assert s.result.delta_v_abs == pytest.approx(r.delta_v_abs, rel=1e-9)
-    assert s.readouts["mass_1"] == "1800 kg" and s.readouts["direction_2"] == "-70.0 deg"
+    assert s.explorer.result.delta_v_abs == pytest.approx(r.delta_v_abs, rel=1e-9)
+    assert readouts(s)["mass_1"] == "1800 kg" and readouts(s)["direction_2"] == "-70.0 deg"
     # the run-out is the reconstruction module's at the same configuration
     rec = (
         reconstruct.from_case(case)
@@ -614,14 +634,14 @@ def test_direction_mass_inertia_and_pose_edits_reach_the_impact_and_the_run_out(
         .with_yaw_inertia(1, 4000.0)
         .with_pose(0, x - 0.1, y + 0.05, rad(2.0))
     )
-    np.testing.assert_allclose(s.post.rest, reconstruct.post_crash(rec).rest, atol=1e-9)
+    np.testing.assert_allclose(s.editor.post.rest, reconstruct.post_crash(rec).rest, atol=1e-9)
     # the outlines moved with the pose: the geometric rule sees the new overlap
-    c = geometric_contact(*(v.outline() for v in s.scenario.vehicles))
-    assert s.contact.poi == pytest.approx(tuple(c.poi))
+    c = geometric_contact(*(v.outline() for v in s.editor.vehicles))
+    assert s.explorer.contact.poi == pytest.approx(tuple(c.poi))
     # away from the case's configuration the explorer (like the simulation, contact mode auto)
     # applies the geometric rule, not the case's recorded POI
-    assert s.poi == pytest.approx(tuple(c.poi)) and s.post.contact_source == "rule"
-    assert s.contact_plane_angle == pytest.approx(c.contact_plane_angle)
+    assert s.explorer.poi == pytest.approx(tuple(c.poi)) and s.editor.post.contact_source == "rule"
+    assert s.explorer.contact_plane_angle == pytest.approx(c.contact_plane_angle)
 
 
 def test_post_crash_paths_rest_and_secondary_impacts_are_the_run_outs():
@@ -633,22 +653,24 @@ def test_post_crash_paths_rest_and_secondary_impacts_are_the_run_outs():
     ro = reconstruct.post_crash(reconstruct.from_case(load_case(path))).runout
     assert ro.impacts
     for i in range(2):
-        p = s.path(i)
+        p = run_out_path(s.editor, i)
         assert 2 <= len(p) <= 400
         np.testing.assert_allclose(p[0], ro.pose[0, i, :2])
         np.testing.assert_allclose(p[-1], ro.rest[i, :2])
         word = "at rest" if ro.at_rest[i] else "still moving"
-        assert s.readouts[f"rest_{i + 1}"].startswith(word)
-        assert f"({ro.rest[i, 0]:.2f}, {ro.rest[i, 1]:.2f}) m" in s.readouts[f"rest_{i + 1}"]
-        corners = s.rest_outline(i)
+        assert readouts(s)[f"rest_{i + 1}"].startswith(word)
+        assert f"({ro.rest[i, 0]:.2f}, {ro.rest[i, 1]:.2f}) m" in readouts(s)[f"rest_{i + 1}"]
+        corners = rest_outline(s.editor, i)
         assert corners.mean(axis=0) == pytest.approx(ro.rest[i, :2], abs=1.0)
-    hits = s.secondary_impacts()
+    hits = secondary_impacts(s.editor)
     assert [(t, p, k) for t, p, k in hits] == [
         (im.t, (im.poi[0], im.poi[1]), im.kind) for im in ro.impacts
     ]
     im = ro.impacts[0]
-    assert f"POI ({im.poi[0]:.2f}, {im.poi[1]:.2f}) m" in s.readouts["secondary"]
-    assert s.readouts["rest_error_1"] == "no recorded rest" and s.recorded_outline(0) is None
+    assert f"POI ({im.poi[0]:.2f}, {im.poi[1]:.2f}) m" in readouts(s)["secondary"]
+    assert (
+        readouts(s)["rest_error_1"] == "no recorded rest" and recorded_outline(s.editor, 0) is None
+    )
 
 
 def test_rest_error_readout_for_a_case_with_recorded_rest(tmp_path):
@@ -663,41 +685,41 @@ def test_rest_error_readout_for_a_case_with_recorded_rest(tmp_path):
         reconstruct.post_crash(reconstruct.from_case(case)).rest, recorded
     )
     for i in range(2):
-        assert s.readouts[f"rest_error_{i + 1}"] == f"{dist[i]:.2f} m, {dh[i]:.1f} deg"
+        assert readouts(s)[f"rest_error_{i + 1}"] == f"{dist[i]:.2f} m, {dh[i]:.1f} deg"
         assert dist[i] > 0.1  # the case's own speeds do not end at the recorded rest
-        assert s.recorded_outline(i).mean(axis=0) == pytest.approx(recorded[i, :2], abs=1.0)
+        assert recorded_outline(s.editor, i).mean(axis=0) == pytest.approx(recorded[i, :2], abs=1.0)
 
 
 def test_fit_to_rest_positions_and_undo_restores(tmp_path):
     s = AppState.from_path(write_rest_case(tmp_path))
-    before = dict(s.readouts)
-    rec0 = s.rec
+    before = dict(readouts(s))
+    rec0 = reconstruction(s)
     s.fit_rest()
-    assert s.message == "" and s.fit_result is not None
-    fitted = s.fit_result.fitted
-    assert s.rec.speed(0) == pytest.approx(fitted["speed1"])
-    assert s.readouts["speed_1"] == kmh_text(fitted["speed1"])
+    assert s.message == "" and s.editor.fit_result is not None
+    fitted = s.editor.fit_result.fitted
+    assert reconstruction(s).speed(0) == pytest.approx(fitted["speed1"])
+    assert readouts(s)["speed_1"] == kmh_text(fitted["speed1"])
     for i in range(2):
-        m, d = s.fit_result.rest_error_m[i], s.fit_result.rest_error_deg[i]
-        assert s.readouts[f"rest_error_{i + 1}"] == f"{m:.2f} m, {d:.1f} deg"
-    assert "Fitted speed 1 =" in s.readouts["fit"]
+        m, d = s.editor.fit_result.rest_error_m[i], s.editor.fit_result.rest_error_deg[i]
+        assert readouts(s)[f"rest_error_{i + 1}"] == f"{m:.2f} m, {d:.1f} deg"
+    assert "Fitted speed 1 =" in readouts(s)["fit"]
     # the fit found (close to) the speeds the rest poses were made with
     assert fitted["speed1"] == pytest.approx(1.04 * rec0.speed(0), rel=0.02)
     s.undo_fit()
-    assert s.rec is rec0
-    assert {k: v for k, v in s.readouts.items() if k != "fit"} == {
+    assert reconstruction(s) == rec0
+    assert {k: v for k, v in readouts(s).items() if k != "fit"} == {
         k: v for k, v in before.items() if k != "fit"
     }
-    assert s.readouts["fit"].startswith("Fit undone")
+    assert readouts(s)["fit"].startswith("Fit undone")
     s.undo_fit()
-    assert "no fit to undo" in s.message and s.rec is rec0
+    assert "no fit to undo" in s.message and reconstruction(s) == rec0
 
 
 def test_fit_without_recorded_rest_says_so():
     s = fresh()
-    rec = s.rec
+    rec = reconstruction(s)
     s.fit_rest()
-    assert "records no rest positions" in s.message and s.rec is rec
+    assert "records no rest positions" in s.message and reconstruction(s) == rec
 
 
 def test_save_writes_a_valid_case_next_to_the_opened_one_and_never_overwrites(tmp_path):
@@ -708,9 +730,11 @@ def test_save_writes_a_valid_case_next_to_the_opened_one_and_never_overwrites(tm
     s.set_speed_kmh(0, 55.0)
     first = s.save_case()
     assert first == tmp_path / "rest_recorded_reconstruction.toml" and s.message == ""
-    assert validate_file(first) == [] and str(first) in s.readouts["save"]
+    assert validate_file(first) == [] and str(first) in readouts(s)["save"]
     saved = load_case(first)
-    assert math.hypot(*saved.collision.vehicles[0].velocity) == pytest.approx(s.rec.speed(0))
+    assert math.hypot(*saved.collision.vehicles[0].velocity) == pytest.approx(
+        reconstruction(s).speed(0)
+    )
     second = s.save_case("")  # empty = next to the case again, a new name
     assert second == tmp_path / "rest_recorded_reconstruction_2.toml"
     text = first.read_text()
@@ -721,7 +745,7 @@ def test_save_writes_a_valid_case_next_to_the_opened_one_and_never_overwrites(tm
 
 def test_bad_configuration_values_keep_the_old_ones_with_a_message():
     s = fresh()
-    before, rec = dict(s.readouts), s.rec
+    before, rec = dict(readouts(s)), reconstruction(s)
     for action, word in (
         (lambda: s.set_mass(0, -1.0), "mass"),
         (lambda: s.set_mass(1, float("nan")), "Mass"),
@@ -734,18 +758,18 @@ def test_bad_configuration_values_keep_the_old_ones_with_a_message():
     ):
         action()
         assert word in s.message, s.message
-        assert s.rec is rec and s.readouts == before
+        assert reconstruction(s) == rec and readouts(s) == before
 
 
 def test_reconstruction_button_undoes_every_edit_and_fit(tmp_path):
     s = AppState.from_path(write_rest_case(tmp_path))
-    before, rec0 = dict(s.readouts), s.rec
+    before, rec0 = dict(readouts(s)), reconstruction(s)
     s.set_speed_kmh(1, 40.0)
     s.set_mass(0, 1500.0)
-    s.set_poi(s.poi[0] + 0.3, s.poi[1])
+    s.set_poi(s.explorer.poi[0] + 0.3, s.explorer.poi[1])
     s.fit_rest()
     s.snap_reconstruction()
-    assert s.rec is rec0 and s.readouts == before and s.readouts["edited"] == ""
+    assert reconstruction(s) == rec0 and readouts(s) == before and readouts(s)["edited"] == ""
 
 
 def test_gui_configuration_fields_edit_the_reconstruction_and_refuse_bad_values(server, tmp_path):
@@ -756,9 +780,9 @@ def test_gui_configuration_fields_edit_the_reconstruction_and_refuse_bad_values(
     s = session.state
     fields = session.config_fields[0]
     fields["speed"].value = 57.0  # a user typing into "Speed 1 [km/h]"
-    assert s.readouts["speed_1"] == "57.0 km/h"
-    assert s.readouts["delta_v_1"] in session.readouts_md.content
-    assert s.readouts["rest_error_1"] in session.postcrash_md.content
+    assert readouts(s)["speed_1"] == "57.0 km/h"
+    assert readouts(s)["delta_v_1"] in session.readouts_md.content
+    assert readouts(s)["rest_error_1"] in session.postcrash_md.content
     assert "57.0 km/h" in session.facts_md.content
     mass = fields["mass"].value
     fields["mass"].value = -3.0
@@ -766,7 +790,7 @@ def test_gui_configuration_fields_edit_the_reconstruction_and_refuse_bad_values(
     assert "mass of vehicle 1" in postcrash_markdown(s)
     session._run(s.fit_rest)  # what "Fit to rest positions" runs
     assert "Fitted speed 1" in session.postcrash_md.content
-    assert fields["speed"].value == pytest.approx(ms_to_kmh(s.rec.speed(0)), abs=1e-3)
+    assert fields["speed"].value == pytest.approx(ms_to_kmh(reconstruction(s).speed(0)), abs=1e-3)
     session.save_path_text.value = str(tmp_path / "from_gui.toml")
     session._run(session._save)
     assert validate_file(tmp_path / "from_gui.toml") == []
@@ -815,28 +839,28 @@ def test_number_field_refuses_typed_text_and_keeps_the_value_in_force(server):
 
     session = Session(server.gui, server.scene, AppConfig())
     s = session.state
-    poi, dv = s.poi, s.readouts["delta_v_1"]
+    poi, dv = s.explorer.poi, readouts(s)["delta_v_1"]
     for bad, why in (("1e9", "within"), ("abc", "not a number")):
         session.poi_x.value = bad  # typed into "POI x [m]"
-        assert s.poi == poi and s.readouts["delta_v_1"] == dv
+        assert s.explorer.poi == poi and readouts(s)["delta_v_1"] == dv
         assert session.poi_x.note.visible and why in session.poi_x.note.content
     session.poi_x.value = "1.23456"
-    assert s.poi == (1.23456, poi[1]) and not session.poi_x.note.visible
+    assert s.explorer.poi == (1.23456, poi[1]) and not session.poi_x.note.visible
     session.close()
 
 
 def test_speed_unit_switch_changes_the_text_not_the_physics():
     s = fresh()
-    r = s.result
-    kmh = s.readouts["delta_v_1"]
+    r = s.explorer.result
+    kmh = readouts(s)["delta_v_1"]
     assert s.set_speed_unit("m/s")
-    assert s.result is r  # nothing rerun
-    assert s.readouts["delta_v_1"] == f"{round(float(r.delta_v_abs[0]), 1):.1f} m/s"
+    assert s.explorer.result is r  # nothing rerun
+    assert readouts(s)["delta_v_1"] == f"{round(float(r.delta_v_abs[0]), 1):.1f} m/s"
     v = math.hypot(*load_case(s.case_path).collision.vehicles[0].velocity)
-    assert s.readouts["speed_1"] == f"{round(v, 1):.1f} m/s"
+    assert readouts(s)["speed_1"] == f"{round(v, 1):.1f} m/s"
     assert not s.set_speed_unit("mph") and "mph" in s.message
     assert s.speed_unit == "m/s"
-    assert s.set_speed_unit("km/h") and s.readouts["delta_v_1"] == kmh
+    assert s.set_speed_unit("km/h") and readouts(s)["delta_v_1"] == kmh
 
 
 def test_speed_fields_follow_the_unit_switch(server):
@@ -848,7 +872,7 @@ def test_speed_fields_follow_the_unit_switch(server):
     f = session.config_fields[0]["speed"]
     assert f.handle.label == "Speed 1 [m/s]" and f.value == pytest.approx(v, abs=1e-12)
     f.value = 10.0  # typed in m/s
-    assert session.state.rec.speed(0) == pytest.approx(10.0)
+    assert reconstruction(session.state).speed(0) == pytest.approx(10.0)
     session.close()
 
 
@@ -857,7 +881,7 @@ def test_momentum_diagram_chains_close_and_the_impulse_joins_p1_to_p1_post(dx):
     from crashviz.app.gui import momentum_diagram, momentum_svg
 
     s = fresh()
-    assert s.set_poi(s.poi[0] + dx, s.poi[1] - 0.5 * dx)
+    assert s.set_poi(s.explorer.poi[0] + dx, s.explorer.poi[1] - 0.5 * dx)
     d = momentum_diagram(s)
     seg = d.segments()
     case = load_case(s.case_path)
@@ -870,7 +894,13 @@ def test_momentum_diagram_chains_close_and_the_impulse_joins_p1_to_p1_post(dx):
     np.testing.assert_allclose(seg["p2"][1], seg["p2'"][1], atol=1e-9 * scale)
     assert d.closure() < 1e-9 * scale
     # p1 + P = p1', with P the core model's impulse
-    r = core_impact(s, s.poi, s.contact_plane_angle, e=s.restitution, mu=s.friction)
+    r = core_impact(
+        s,
+        s.explorer.poi,
+        s.explorer.contact_plane_angle,
+        e=s.explorer.restitution,
+        mu=s.explorer.friction,
+    )
     np.testing.assert_allclose(seg["P"][1] - seg["P"][0], r.impulse, rtol=1e-9)
     np.testing.assert_allclose(seg["P"][1], seg["p1'"][1], atol=1e-9 * scale)
     # and as drawn: the pixel ends of the SVG's lines meet the same way
@@ -893,9 +923,15 @@ def test_momentum_diagram_chains_close_and_the_impulse_joins_p1_to_p1_post(dx):
 def test_delta_v_in_vehicle_axes_is_the_ground_delta_v_turned_by_the_heading(case_name):
     s = AppState.from_path(None if case_name is None else library_dir() / case_name)
     case = load_case(s.case_path)
-    r = core_impact(s, s.poi, s.contact_plane_angle, e=s.restitution, mu=s.friction)
+    r = core_impact(
+        s,
+        s.explorer.poi,
+        s.explorer.contact_plane_angle,
+        e=s.explorer.restitution,
+        mu=s.explorer.friction,
+    )
     for i in range(2):
-        lon, lat = s.delta_v_vehicle_axes(i)
+        lon, lat = delta_v_vehicle_axes(s.explorer, s.editor.vehicles, i)
         # the norm is the core model's delta-v
         assert math.hypot(lon, lat) == pytest.approx(r.delta_v_abs[i], rel=1e-9)
         # turning (lon, lat) by the heading gives the ground-frame delta-v back
@@ -925,12 +961,12 @@ def test_topdown_frame_puts_both_cars_and_their_rest_in_the_free_part_of_the_can
     s = fresh()
     fov = math.radians(50.0)
     frame = explorer_frame(s, size, fov)
-    rests = [s.rest_outline(i) for i in range(2)]
-    for ring in [v.outline() for v in s.scenario.vehicles] + rests:
+    rests = [rest_outline(s.editor, i) for i in range(2)]
+    for ring in [v.outline() for v in s.editor.vehicles] + rests:
         px = _pinhole(frame, ring, size, fov)
         assert px[:, 0].min() > 0 and px[:, 0].max() < size[0] - PANEL_PX
         assert px[:, 1].min() > 0 and px[:, 1].max() < size[1]
-    for v in s.scenario.vehicles:
+    for v in s.editor.vehicles:
         px = _pinhole(frame, v.outline(), size, fov)
         assert px[:, 0].min() > 0 and px[:, 0].max() < size[0] - PANEL_PX
         assert px[:, 1].min() > 0 and px[:, 1].max() < size[1]
@@ -972,15 +1008,15 @@ def test_contour_segments_lie_on_their_level_of_a_linear_field():
 
 
 def test_facts_call_the_librarys_manual_poi_a_synthetic_perturbation():
+    from crashviz.app.casedata import SYNTHETIC_POI_NOTE
     from crashviz.app.gui import facts_markdown
-    from crashviz.app.state import SYNTHETIC_POI_NOTE
 
     manual = AppState.from_path(library_dir() / "05_tap_slide_manual.toml")
     case = load_case(manual.case_path)
     assert case.collision.contact.rule == "manual"
     assert case.provenance["contact"].startswith("SYNTHETIC")
     assert "synthetic perturbation" in facts_markdown(manual)
-    assert manual.readouts["edited"] == ""  # opening a case edits nothing
+    assert readouts(manual)["edited"] == ""  # opening a case edits nothing
     geometric = AppState.from_path(
         library_dir() / "19_scp_nearside_obstructed_slide_geometric.toml"
     )
@@ -1016,54 +1052,56 @@ def test_a_fit_saved_from_the_app_reopens_to_the_rest_poses_shown(tmp_path):
     # the saved case's configuration moved by mm before, and the rest 0.1-1 m with it
     s = AppState.from_path(write_rest_case(tmp_path))
     s.fit_rest()
-    assert s.fit_result is not None and s.message == ""
-    shown = s.post.rest.copy()
+    assert s.editor.fit_result is not None and s.message == ""
+    shown = s.editor.post.rest.copy()
     saved = s.save_case(tmp_path / "fitted.toml")
     assert saved is not None, s.message
     again = AppState.from_path(saved)
     assert again.loaded, again.case_error
-    dist = np.hypot(*(again.post.rest[:, :2] - shown[:, :2]).T)
+    dist = np.hypot(*(again.editor.post.rest[:, :2] - shown[:, :2]).T)
     assert dist.max() <= 1e-3, dist
-    assert np.abs(again.post.rest[:, 2] - shown[:, 2]).max() <= 1e-4
+    assert np.abs(again.editor.post.rest[:, 2] - shown[:, 2]).max() <= 1e-4
     for i in range(2):  # the fitted speeds at full precision
-        assert again.rec.speed(i) == pytest.approx(s.rec.speed(i), rel=1e-12)
-    assert "ends at the edited rest poses" in s.readouts["save"]
+        assert reconstruction(again).speed(i) == pytest.approx(
+            reconstruction(s).speed(i), rel=1e-12
+        )
+    assert "ends at the edited rest poses" in readouts(s)["save"]
     # the recorded rest poses went with it, and the rest error reads the same
-    assert np.array_equal(again.recorded, s.recorded)
+    assert np.array_equal(again.editor.recorded, s.editor.recorded)
     for i in (1, 2):
-        assert again.readouts[f"rest_error_{i}"] == s.readouts[f"rest_error_{i}"]
+        assert readouts(again)[f"rest_error_{i}"] == readouts(s)[f"rest_error_{i}"]
 
 
 def test_rest_poses_typed_in_the_app_are_the_fits_target_and_are_saved(tmp_path):
     from crashviz.analysis import reconstruct
 
     s = AppState.from_path(write_rest_case(tmp_path))
-    target = s.recorded.copy()
+    target = s.editor.recorded.copy()
     case = tmp_path / "no_rest.toml"
     assert s.clear_recorded_rest(0) and s.clear_recorded_rest(1)
-    assert s.recorded is None and "recorded rest" in s.edits()
+    assert s.editor.recorded is None and "recorded rest" in edits(s)
     assert s.save_case(case) is not None
     t = AppState.from_path(case)
-    assert t.recorded is None and t.edits() == []
+    assert t.editor.recorded is None and edits(t) == []
     t.fit_rest()
     assert "records no rest positions" in t.message
     for i in range(2):
         x, y, h = target[i]
         assert t.set_recorded_rest(i, x, y, math.degrees(h))
-    assert np.allclose(t.recorded, target, rtol=0, atol=1e-12)
-    dist, _ = reconstruct.rest_error(t.post.rest, t.recorded)
-    assert t.readouts["rest_error_1"] == f"{dist[0]:.2f} m, {_[0]:.1f} deg"
-    assert t.fit_text == ""  # the "Not fitted" of before has lost its cause
+    assert np.allclose(t.editor.recorded, target, rtol=0, atol=1e-12)
+    dist, _ = reconstruct.rest_error(t.editor.post.rest, t.editor.recorded)
+    assert readouts(t)["rest_error_1"] == f"{dist[0]:.2f} m, {_[0]:.1f} deg"
+    assert fit_text(t.editor, t.speed_unit) == ""  # the "Not fitted" of before has lost its cause
     assert not t.set_recorded_rest(0, float("nan"), 0.0, 0.0) and "Rest x" in t.message
     assert not t.set_recorded_rest(1, 0.0, 5e3, 0.0) and "Rest y" in t.message
-    assert np.allclose(t.recorded, target, rtol=0, atol=1e-12)
+    assert np.allclose(t.editor.recorded, target, rtol=0, atol=1e-12)
     out = t.save_case(tmp_path / "typed_rest.toml")
     assert out is not None
     saved = load_case(out)
-    assert np.array_equal(reconstruct.recorded_rest(saved), t.recorded)
+    assert np.array_equal(reconstruct.recorded_rest(saved), t.editor.recorded)
     assert "entered in crashviz" in saved.provenance["rest"]
     t.snap_reconstruction()  # back to the case as loaded: no rest poses
-    assert t.recorded is None
+    assert t.editor.recorded is None
 
 
 def test_the_fit_varies_what_the_user_ticks(tmp_path):
@@ -1071,25 +1109,45 @@ def test_the_fit_varies_what_the_user_ticks(tmp_path):
     assert s.fit_vary == ("speed1", "speed2")
     assert s.set_fit_vary(["speed2", "friction"])
     assert s.fit_vary == ("speed2", "friction")  # in the fit's order
-    rec0 = s.rec
+    rec0 = reconstruction(s)
     s.fit_rest()
-    assert s.fit_result is not None and s.fit_result.vary == ("speed2", "friction")
-    assert s.rec.speed(0) == rec0.speed(0)  # not ticked: kept
-    assert "friction =" in s.fit_text and "speed 2 =" in s.fit_text
+    assert s.editor.fit_result is not None and s.editor.fit_result.vary == ("speed2", "friction")
+    assert reconstruction(s).speed(0) == rec0.speed(0)  # not ticked: kept
+    assert "friction =" in fit_text(s.editor, s.speed_unit) and "speed 2 =" in fit_text(
+        s.editor, s.speed_unit
+    )
     assert s.set_fit_vary([])
     s.fit_rest()
     assert "tick at least one" in s.message
     assert not s.set_fit_vary(["mass1"]) and "unknown quantity" in s.message
 
 
+def test_a_fit_of_poi_and_friction_moves_the_explorers_values_and_undo_moves_them_back(tmp_path):
+    # the explorer is the one owner of POI, plane, e and mu: a fit that varies them changes what
+    # the explorer holds and the impact it shows, and its undo gives them back
+    s = AppState.from_path(write_rest_case(tmp_path))
+    poi0, mu0 = s.explorer.poi, s.explorer.friction
+    assert s.set_fit_vary(["poi", "friction"])
+    s.fit_rest()
+    assert s.message == "", s.message
+    fitted = s.editor.fit_result.fitted
+    assert s.explorer.poi == pytest.approx(tuple(fitted["poi"]))
+    assert s.explorer.friction == pytest.approx(fitted["friction"])
+    assert {"poi", "friction"} <= set(edits(s))
+    r = core_impact(s, s.explorer.poi, s.explorer.contact_plane_angle, mu=s.explorer.friction)
+    assert readouts(s)["delta_v_1"] == kmh_text(r.delta_v_abs[0])
+    s.undo_fit()
+    assert s.explorer.poi == poi0 and s.explorer.friction == mu0 and edits(s) == []
+
+
 def test_restitution_and_friction_refuse_values_outside_their_sliders():
-    from crashviz.app.state import LIMITS
+    from crashviz.app.checks import LIMITS
 
     s = fresh()
-    mu = s.friction
+    mu = s.explorer.friction
     assert not s.set_friction(19.0) and "Friction must be between 0 and 1.5" in s.message
-    assert not s.set_friction(float("inf")) and s.friction == mu
-    assert s.set_friction(LIMITS["friction"][1]) and s.friction == 1.5
+    assert not s.set_friction(float("inf")) and s.explorer.friction == mu
+    assert s.set_friction(LIMITS["friction"][1]) and s.explorer.friction == 1.5
     assert not s.set_restitution(1.01) and s.set_restitution(0.0)
 
 
@@ -1099,16 +1157,16 @@ def test_slider_boxes_refuse_with_the_note_and_the_note_goes_with_its_cause(serv
     monkeypatch.setattr(gui, "REVERT_S", 0.05)
     session = gui.Session(server.gui, server.scene, gui.AppConfig())
     s = session.state
-    mu, dv = s.friction, s.readouts["delta_v_1"]
+    mu, dv = s.explorer.friction, readouts(s)["delta_v_1"]
     f = session.friction
     f.handle.value = 19.0  # what the box sends for a typed "1e9"
-    assert s.friction == mu and s.readouts["delta_v_1"] == dv
+    assert s.explorer.friction == mu and readouts(s)["delta_v_1"] == dv
     assert (
         f.note.visible and "Not taken" in f.note.content and f"In force: {mu:g}" in f.note.content
     )
     assert wait_for(lambda: f.handle.value == mu)  # the slider shows the value in force again
     f.handle.value = 0.6
-    assert s.friction == 0.6 and not f.note.visible
+    assert s.explorer.friction == 0.6 and not f.note.visible
     # a refused typed number: its note stays while it is the last thing done ...
     session.poi_x.value = "abc"
     assert session.poi_x.note.visible
@@ -1117,11 +1175,11 @@ def test_slider_boxes_refuse_with_the_note_and_the_note_goes_with_its_cause(serv
     # ... and goes with the next action elsewhere (here Reconstruction), text back in force
     session._user(s.snap_reconstruction)
     assert not session.poi_x.note.visible
-    assert session.poi_x.handle.value == gui.number_text(s.poi[0], 4)
+    assert session.poi_x.handle.value == gui.number_text(s.explorer.poi[0], 4)
     f.handle.value = -1.0
     assert f.note.visible
     session._user(lambda: session.set_view("3D"))
-    assert not f.note.visible and f.handle.value == s.friction
+    assert not f.note.visible and f.handle.value == s.explorer.friction
     session.close()
 
 
@@ -1144,20 +1202,22 @@ def test_open_with_an_empty_or_unchanged_path_says_so_and_keeps_the_edits(server
     s = session.state
     assert session.case_path_text.value == str(path)  # as given
     s.set_speed_kmh(0, 47.0)
-    rec = s.rec
+    rec = reconstruction(s)
     session.case_path_text.value = ""
     session._user(session._open_typed)
-    assert s.rec is rec and s.case_path == path  # not the default case
+    assert reconstruction(s) == rec and s.case_path == path  # not the default case
     assert session.case_error_md.visible and "empty" in session.case_error_md.content
     assert "speed1" in session.case_error_md.content
     session.case_path_text.value = str(path)
     session._user(session._open_typed)
-    assert session.state.rec is rec and "already open" in session.case_error_md.content
+    assert reconstruction(session.state) == rec and "already open" in session.case_error_md.content
     session._user(session.state.snap_reconstruction)  # the note goes with the next action
     assert not session.case_error_md.visible
     # without edits the same path reads the file again (it may have changed on disk)
     session._user(session._open_typed)
-    assert session.state.rec is not rec and "again from disk" in session.case_error_md.content
+    assert (
+        reconstruction(session.state) != rec and "again from disk" in session.case_error_md.content
+    )
     session.close()
 
 
@@ -1207,6 +1267,6 @@ def test_the_unit_switch_covers_every_speed_in_the_panel_and_the_map_legend(serv
     for where, text in texts.items():
         assert "km/h" not in text, where
     assert "m/s" in texts["map legend"] and "m/s" in texts["explain"]
-    m = session.state.sensitivity_map(centre=session.state.map_centre)
+    m = session.state.sensitivity_map(centre=session.state.map.centre)
     assert f"({m.reference_kmh / 3.6:.1f} m/s)" in texts["map legend"]
     session.close()

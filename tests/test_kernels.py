@@ -100,7 +100,7 @@ for name in ("04_tap_slide_geometric", "15_scp_farside_obstructed_slide_manual",
 case = load_case(library_dir() / "04_tap_slide_geometric.toml")
 fit(from_case(case), recorded_rest(case), vary=("speed1", "speed2"))
 state = AppState.from_path(None)
-state.sensitivity_map(centre=state.map_centre)
+state.sensitivity_map(centre=state.map.centre)
 run_validation()
 misses = sorted(n for n, d in kernels.dispatchers() if sum(d.stats.cache_misses.values()))
 print("\\n".join(misses))

@@ -28,7 +28,7 @@ from crashviz.app.replay import (
     table_markdown,
 )
 from crashviz.app.speedunit import speed_text
-from crashviz.app.state import AppState
+from crashviz.app.state import AppState, readouts, replay_readouts, replay_table
 from crashviz.case.tools import impact_states, load_case, resolve_contact
 from crashviz.model.contact import geometric_contact
 from crashviz.model.impact import impact
@@ -57,14 +57,14 @@ def _frame(run, t: float) -> int:
 def test_ttc_is_the_systems_only_for_a_detected_object_and_otherwise_ground_truth(state, case):
     for system in ("cms-1", "cms-2"):
         state.select_replay_system(system)
-        run = state.replay_runs[system]
+        run = state.replay.runs[system]
         tr = run.trajectory
         # the default case is obstructed: 2 s before the impact (or the trigger) nothing is seen
         t = (run.time if run.time is not None else run.trigger_time) - 2.0
         state.set_time(t)
-        k = state.replay_frame()
+        k = state.replay.frame()
         assert not tr.detected[tr.sensor_frame[k]]
-        text = state.replay_readouts["sensor"]
+        text = replay_readouts(state)["sensor"]
         assert text.startswith("detected no") and "sees no TTC" in text
         # the TTC quoted is the ground truth: the swept TTC of the true outlines, computed here
         # from the case's own motions (before the trigger the run drives them unchanged)
@@ -80,43 +80,43 @@ def test_ttc_is_the_systems_only_for_a_detected_object_and_otherwise_ground_trut
         # once detected the TTC is the one the system acts on, still named ground truth
         det = next(e.t for e in run.events if e.kind == "detected" and e.t > t)
         state.set_time(det)
-        text = state.replay_readouts["sensor"]
+        text = replay_readouts(state)["sensor"]
         assert text.startswith("detected yes, TTC ") and "ground truth" in text
 
 
 # ------------------------------------------------------------------------------------ brake
 def test_cms2_impact_frame_shows_the_brake_as_simulated(state):
     state.select_replay_system("cms-2")
-    run = state.replay_runs["cms-2"]
+    run = state.replay.runs["cms-2"]
     tr = run.trajectory
     assert run.collision and run.trigger_time is not None
     state.set_time(run.time)
-    k = state.replay_frame()
+    k = state.replay.frame()
     assert tr.phase[k] == 1  # the collision configuration frame, whose brake is NaN
     assert math.isnan(tr.brake[k])
-    text = state.replay_readouts["brake"]
+    text = replay_readouts(state)["brake"]
     m = re.match(r"braking (\d+\.\d) m/s\^2 at the impact", text)
     assert m, text
     # law: just before first contact vehicle 2 slows down at the brake deceleration quoted
     pre = np.flatnonzero(tr.phase == 0)[-12:-2]
     rate = -np.diff(tr.speed[pre, 1]) / np.diff(tr.t[pre])
     np.testing.assert_allclose(rate, float(m.group(1)), atol=0.06)
-    assert "not braking" not in state.replay_readouts["cms"]
+    assert "not braking" not in replay_readouts(state)["cms"]
     # after the impact: the run-out's wheels, still with the brake at the impact
     state.set_time(run.time + 0.3)
-    assert state.replay_readouts["brake"].startswith(text)
-    assert "run-out: " in state.replay_readouts["brake"]
+    assert replay_readouts(state)["brake"].startswith(text)
+    assert "run-out: " in replay_readouts(state)["brake"]
 
 
 # ----------------------------------------------------------------------------------- events
 def test_replay_events_list_detected_and_lost(state):
     state.select_replay_system("cms-1")
-    run = state.replay_runs["cms-1"]
+    run = state.replay.runs["cms-1"]
     kinds = [e.kind for e in run.events if e.kind in ("detected", "lost")]
     assert kinds[:3] == ["detected", "lost", "detected"]
     lost = next(e for e in run.events if e.kind == "lost")
     state.set_time(lost.t + 0.01)
-    assert f"lost 1 {lost.t:.2f} s" in state.replay_readouts["events"]
+    assert f"lost 1 {lost.t:.2f} s" in replay_readouts(state)["events"]
     assert "lost 1" in replay_markdown(state)
 
 
@@ -129,14 +129,14 @@ def test_delta_v_note_quotes_what_each_path_computes(state, case):
     exp = impact(*impact_states(case), poi=poi, contact_plane_angle=cpa,
                  restitution=c.restitution, friction=c.friction)  # fmt: skip
     exp_txt = [speed_text(v) for v in exp.delta_v_abs]
-    assert state.readouts["delta_v_1"] == exp_txt[0]  # the explorer's own readout
+    assert readouts(state)["delta_v_1"] == exp_txt[0]  # the explorer's own readout
 
     # baseline: its collision poses are the case's configuration, so (contact mode auto) the
     # simulation applies the case's recorded POI and plane: the explorer's impact
     state.select_replay_system("baseline")
-    run = state.replay_runs["baseline"]
+    run = state.replay.runs["baseline"]
     state.set_time(run.time)
-    note = state.replay_readouts["dv_note"]
+    note = replay_readouts(state)["dv_note"]
     sim_part, exp_part = note.split("Explorer (case configuration")
     for i in range(2):
         assert f"{names[i]} {exp_txt[i]}" in sim_part
@@ -146,9 +146,9 @@ def test_delta_v_note_quotes_what_each_path_computes(state, case):
     # CMS in vehicle 2 changes the crash: the geometric rule at the simulation's own collision
     # configuration (the run's configuration frame), evaluated here independently
     state.select_replay_system("cms-2")
-    run = state.replay_runs["cms-2"]
+    run = state.replay.runs["cms-2"]
     state.set_time(run.time)
-    note = state.replay_readouts["dv_note"]
+    note = replay_readouts(state)["dv_note"]
     tr = run.trajectory
     pose = tr.pose[int(np.flatnonzero(tr.phase == 1)[0])]
     con = geometric_contact(*(case.vehicles[i].outline(*pose[i]) for i in range(2)))
@@ -165,10 +165,10 @@ def test_delta_v_note_quotes_what_each_path_computes(state, case):
 
 # ------------------------------------------------------------------------------------ table
 def test_baseline_vs_system_table_matches_each_run(state):
-    rows = {r["system"]: r for r in state.replay_table()}
+    rows = {r["system"]: r for r in replay_table(state)}
     assert set(PAPER_SYSTEMS) <= set(rows)
     for system in PAPER_SYSTEMS:
-        run, row = state.replay_runs[system], rows[system]
+        run, row = state.replay.runs[system], rows[system]
         if not run.collision:
             assert row["outcome"] == "avoided" and row["delta_v_1"] == "-"
             continue
@@ -181,13 +181,13 @@ def test_baseline_vs_system_table_matches_each_run(state):
 
 def test_every_replay_speed_follows_the_unit(state):
     state.select_replay_system("baseline")
-    run = state.replay_runs["baseline"]
+    run = state.replay.runs["baseline"]
     state.set_time(run.time)
-    assert "km/h" in state.replay_readouts["speeds"]
+    assert "km/h" in replay_readouts(state)["speeds"]
     state.speed_unit = "m/s"
     try:
-        md = replay_markdown(state)  # refresh() renders this: it notices the unit changed
-        r = state.replay_readouts
+        md = replay_markdown(state)  # refresh() renders this: a function of the unit in force
+        r = replay_readouts(state)
         assert "km/h" not in r["speeds"] + r["outcome"] + r["dv_note"]
         assert speed_text(run.impact.delta_v_abs[0], "m/s") in r["outcome"]
         assert "km/h" not in md and "m/s" in md
@@ -227,9 +227,9 @@ def test_camera_frames_both_vehicles_and_the_occluder_two_seconds_before_impact(
     state, system, aspect
 ):
     state.select_replay_system(system)
-    run = state.replay_runs[system]
+    run = state.replay.runs[system]
     t = (run.time if run.time is not None else run.trigger_time + 1.0) - 2.0
-    fr = replay_framing(state, t, aspect=aspect, fov=math.radians(50.0))
+    fr = replay_framing(state.replay, state.scenario, t, aspect=aspect, fov=math.radians(50.0))
     # straight down (the tilt is below a degree)
     d = np.subtract(fr.look_at, fr.position)
     assert math.degrees(math.acos(-d[2] / np.linalg.norm(d))) < 1.0
@@ -255,13 +255,15 @@ def test_camera_frames_both_vehicles_and_the_occluder_two_seconds_before_impact(
         ring = np.asarray(part.exterior.coords)
         ndc = _project(fr, aspect, np.c_[ring, np.zeros(len(ring))])
         assert np.all(np.abs(ndc) <= 1.0) and np.all(ndc[:, 0] <= x_free)
-    assert len(framed_points(state, t)) > 8  # outlines plus the occluder part
+    assert (
+        len(framed_points(state.replay, state.scenario, t)) > 8
+    )  # outlines plus the occluder part
 
 
 # ------------------------------------------------------------------------------------- plot
 def test_plot_has_the_time_cursor_and_a_marker_at_every_event(state):
     state.select_replay_system("cms-2")
-    run = state.replay_runs["cms-2"]
+    run = state.replay.runs["cms-2"]
     cursor = run.time - 1.234
     data = plot_series(run, cursor)
     x = data[0]
@@ -311,13 +313,13 @@ def test_rays_that_hit_nothing_are_fainter_than_the_grid_and_look_different():
 # ----------------------------------------------------------------------------------- export
 def test_export_carries_the_readouts_the_table_and_the_plot(state):
     state.select_replay_system("cms-2", ghost="baseline")
-    run = state.replay_runs["cms-2"]
+    run = state.replay.runs["cms-2"]
     state.set_time(run.time + 0.1)
     html = export_html(state, fps=2.0)
     panel = html[html.index("<div id='crashviz-readouts'") :]
     for text in ("Baseline vs system", "CMS in vehicle 2", "braking", "Explorer (case config"):
         assert text in panel
-    for row in state.replay_table():
+    for row in replay_table(state):
         assert f"<td>{row['label']}</td><td>{row['outcome']}</td>" in panel
     svg = panel[panel.index("<svg") : panel.index("</svg>")]
     for label in ("speed [km/h]", "brake start", "impact", "triggered"):

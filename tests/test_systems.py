@@ -93,16 +93,17 @@ def test_study_with_an_unknown_system_is_a_usage_error(tmp_path, capsys):
 
 
 def test_app_replay_offers_and_plays_the_fcw():
-    from crashviz.app.state import SYSTEM_LABELS, AppState
+    from crashviz.app.replaymodel import SYSTEM_LABELS
+    from crashviz.app.state import AppState, replay_readouts
 
     s = AppState.from_path(None)
     assert s.ensure_replay(), s.message
-    assert SYSTEM_LABELS["fcw-1"] == "FCW in vehicle 1" and "fcw-2" in s.replay_runs
+    assert SYSTEM_LABELS["fcw-1"] == "FCW in vehicle 1" and "fcw-2" in s.replay.runs
     s.select_replay_system("fcw-1")
-    run = s.replay_runs["fcw-1"]
+    run = s.replay.runs["fcw-1"]
     assert run.trigger_time is not None and any(e.kind == "warning" for e in run.events)
     s.set_time(run.trigger_time + 0.05)
-    text = s.replay_readouts["cms"]
+    text = replay_readouts(s)["cms"]
     assert text.startswith("FCW in ") and f"warned at {run.trigger_time:.2f} s" in text
 
 

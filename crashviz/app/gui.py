@@ -25,6 +25,9 @@ from typing import Any
 import numpy as np
 
 from crashviz.analysis import kernels
+from crashviz.app.casedata import shown_path
+from crashviz.app.checks import LIMITS
+from crashviz.app.editor import FIT_NAMES, recorded_outline, rest_outline
 from crashviz.app.replay import ReplayPanel
 from crashviz.app.scene import (
     IMPULSE_COLOUR,
@@ -41,7 +44,7 @@ from crashviz.app.scene import (
 )
 from crashviz.app.settle import MAP_SETTLE_S, Settle
 from crashviz.app.speedunit import SPEED_UNITS, speed_value
-from crashviz.app.state import FIT_NAMES, LIMITS, AppState, shown_path
+from crashviz.app.state import AppState, edits, explain, readouts, reconstruction
 from crashviz.case.schema import case_files, library_dir
 from crashviz.core.htmltext import esc
 from crashviz.core.resources import MissingResource
@@ -57,7 +60,7 @@ READOUT_ROWS = (
 """Rows of the explorer's readout table, the key ones (delta-v, post-crash speed) first: the
 table opens the panel. *Delta-v long / lat* is the delta-v in the vehicle's own axes (ISO 8855:
 + forward / + to the left; a frontal hit gives a negative longitudinal value), see
-:meth:`crashviz.app.state.AppState.delta_v_vehicle_axes`."""
+:func:`crashviz.app.explorer.delta_v_vehicle_axes`."""
 
 PANEL_FONT_PX = 16
 """Smallest font size [CSS px] of the panel's text, readouts and fields: readable from the back
@@ -351,10 +354,10 @@ def readouts_markdown(state: AppState) -> str:
     viser renders markdown with raw HTML enabled, so text from the case (vehicle names, titles,
     validation messages quoting the file) goes through :func:`crashviz.core.htmltext.esc`.
     """
-    r = state.readouts
     if not state.loaded:
         # the error itself is shown once, next to the case controls
         return "_No case loaded: open a case file (the error is shown under the case controls)._"
+    r = readouts(state)
     lines = [f"**{esc(r.get('status', ''))}**", ""]
     if r.get("poi_note"):
         lines += [f"_{esc(r['poi_note'])}_", ""]
@@ -390,7 +393,7 @@ CONFIG_FIELDS = (
 def config_values(state: AppState, i: int) -> dict[str, float]:
     """The values in force the configuration fields of vehicle ``i`` show (the reconstruction;
     the speed in :attr:`AppState.speed_unit`); the fields round them for display only."""
-    rec = state.rec
+    rec = reconstruction(state)
     if rec is None:
         return {}
     st = rec.states[i]
@@ -417,7 +420,7 @@ heading), empty when none is recorded."""
 def rest_values(state: AppState, i: int) -> dict[str, float]:
     """The recorded rest pose of vehicle ``i`` as its fields show it (heading in degrees,
     wrapped); empty when the vehicle has none."""
-    r = state.recorded
+    r = None if state.editor is None else state.editor.recorded
     if r is None or not np.all(np.isfinite(r[i])):
         return {}
     return {
@@ -447,7 +450,7 @@ def facts_markdown(state: AppState) -> str:
     are in force; edited values also show the case's own."""
     if not state.loaded:
         return ""
-    r = state.readouts
+    r = readouts(state)
     sc = state.scenario
     case_id = f" ({esc(sc.case_id)})" if sc is not None else ""
     lines = [f"**{esc(r.get('title', ''))}**{case_id}", ""]
@@ -469,18 +472,19 @@ def facts_markdown(state: AppState) -> str:
 def postcrash_markdown(state: AppState) -> str:
     """The post-crash phase: rest poses, recorded rest and rest error, secondary impacts, the
     last fit and save, and the message of a refused value."""
-    if not state.loaded:
+    if state.editor is None:
         return ""
-    r = state.readouts
+    r = readouts(state)
+    recorded = state.editor.recorded
     lines = [f"**Post-crash phase** {esc(r.get('postcrash', ''))}", ""]
     if "rest_1" in r:
         lines += ["| | 1 | 2 |", "|---|---|---|"]
         lines.append(f"| Rest | {r['rest_1']} | {r['rest_2']} |")
-        if state.recorded is not None:
+        if recorded is not None:
             lines.append(f"| Recorded rest | {r['recorded_1']} | {r['recorded_2']} |")
             lines.append(f"| Rest error | {r['rest_error_1']} | {r['rest_error_2']} |")
         lines += ["", f"Secondary impacts: {esc(r.get('secondary', 'none'))}"]
-        if state.recorded is None:
+        if recorded is None:
             lines += ["", "_The case records no rest positions._"]
     if r.get("fit"):
         lines += ["", esc(r["fit"])]
@@ -493,7 +497,7 @@ def postcrash_markdown(state: AppState) -> str:
 
 def explain_markdown(state: AppState) -> str:
     """The Explain panel: the paper's intermediate quantities with the current numbers."""
-    e = state.explain
+    e = explain(state)
     if not e:
         return "_No impact computed._"
     keys = (
@@ -523,14 +527,14 @@ def frame_points(state: AppState) -> np.ndarray:
     """The ground points [m] (N, 2) the explorer's default camera frames: both outlines at the
     configuration and the POI; for a case that records rest poses also the simulated and
     recorded rest outlines, so the rest error is in view."""
-    sc = state.scenario
-    if sc is None:
+    ex, ed = state.explorer, state.editor
+    if ex is None or ed is None:
         return np.zeros((1, 2))
-    pts = [np.asarray(state.poi, dtype=float)[None]]
-    pts += [v.outline() for v in sc.vehicles]
-    if state.recorded is not None:
+    pts = [np.asarray(ex.poi, dtype=float)[None]]
+    pts += [v.outline() for v in ed.vehicles]
+    if ed.recorded is not None:
         for i in range(2):
-            for ring in (state.rest_outline(i), state.recorded_outline(i)):
+            for ring in (rest_outline(ed, i), recorded_outline(ed, i)):
                 if ring is not None:
                     pts.append(np.asarray(ring, dtype=float))
     return np.concatenate(pts, axis=0)
@@ -546,13 +550,13 @@ def explorer_frame(state: AppState, image_size: tuple[int, int], fov: float) -> 
     too (the run-out in view) unless that would draw a car shorter than :data:`MIN_CAR_PX`."""
     core = frame_points(state)
     frame = topdown_frame(core, image_size=image_size, fov=fov)
-    sc = state.scenario
-    rests = [state.rest_outline(i) for i in range(2)] if sc is not None else []
+    ed = state.editor
+    rests = [rest_outline(ed, i) for i in range(2)] if ed is not None else []
     rests = [np.asarray(r, dtype=float) for r in rests if r is not None]
-    if sc is None or not rests:
+    if ed is None or not rests:
         return frame
     wide = topdown_frame(np.concatenate([core, *rests]), image_size=image_size, fov=fov)
-    shortest = min(v.length for v in sc.vehicles) * wide.px_per_m
+    shortest = min(v.length for v in ed.vehicles) * wide.px_per_m
     return wide if shortest >= MIN_CAR_PX * image_size[0] / 1920.0 else frame
 
 
@@ -591,11 +595,12 @@ class MomentumDiagram:
 
 def momentum_diagram(state: AppState) -> MomentumDiagram | None:
     """The momentum vectors of the current result (None without one)."""
-    r, sc = state.result, state.scenario
-    if r is None or sc is None:
+    ex, ed = state.explorer, state.editor
+    r = None if ex is None else ex.result
+    if r is None or ed is None:
         return None
-    m = np.array([v.mass for v in sc.vehicles], dtype=float)[:, None]
-    v_pre = np.array([v.velocity for v in sc.vehicles], dtype=float)
+    m = np.array([v.mass for v in ed.vehicles], dtype=float)[:, None]
+    v_pre = np.array([v.velocity for v in ed.vehicles], dtype=float)
     v_post = np.asarray(r.velocity_post, dtype=float)
     return MomentumDiagram(m * v_pre, m * v_post, np.asarray(r.impulse, dtype=float))
 
@@ -852,8 +857,17 @@ class Session:
             self._guarded(lambda: self.set_speed_unit(self.unit_dropdown.value))
         )
         st = self.state_proxy
-        self._bind_number(self.poi_x, lambda v: st().set_poi(v, st().poi[1]))
-        self._bind_number(self.poi_y, lambda v: st().set_poi(st().poi[0], v))
+
+        def poi_at(k: int, v: float) -> bool:
+            ex = st().explorer
+            if ex is None:
+                return False  # no case loaded: no POI to move
+            xy = list(ex.poi)
+            xy[k] = v
+            return st().set_poi(*xy)
+
+        self._bind_number(self.poi_x, lambda v: poi_at(0, v))
+        self._bind_number(self.poi_y, lambda v: poi_at(1, v))
         self._bind_number(self.cp_deg, lambda v: st().set_contact_plane_deg(v))
         self._bind_slider(self.restitution, lambda v: st().set_restitution(v))
         self._bind_slider(self.friction, lambda v: st().set_friction(v))
@@ -976,7 +990,8 @@ class Session:
         def place(key: str) -> Callable[[float], bool]:
             def apply(v: float) -> bool:
                 vals = [v if k == key else f[k].in_force for k in keys]
-                post = st().post
+                ed = st().editor
+                post = None if ed is None else ed.post
                 if any(a is None for a in vals) and post is not None:
                     rx, ry, rh = (float(a) for a in post.rest[i])
                     start = (rx, ry, float(deg(wrap_angle(rh))))
@@ -1021,7 +1036,7 @@ class Session:
         return name
 
     # ------------------------------------------------------------------ event plumbing
-    def _guarded(self, action: Callable[[], None], *, source: _NotedField | None = None):
+    def _guarded(self, action: Callable[[], object], *, source: _NotedField | None = None):
         """An ``on_update`` callback that ignores the server's own assignments (a user action,
         :meth:`_user`; ``source``: the field it comes from)."""
 
@@ -1102,8 +1117,8 @@ class Session:
         open while it has edits, opens nothing and says so: a click must not drop the edits
         (*Reconstruction* goes back to the case as loaded)."""
         text = str(self.case_path_text.value).strip()
-        edits = self.state.edits() if self.state.loaded else []
-        kept = f" Your edits ({', '.join(edits)}) stay." if edits else ""
+        changed = edits(self.state)
+        kept = f" Your edits ({', '.join(changed)}) stay." if changed else ""
         if not text:
             self.open_note = (
                 "Case file is empty: type the path of a case file (or choose a case under "
@@ -1113,10 +1128,10 @@ class Session:
         p = self._typed_case_path(text)
         current = self.state.case_path
         same = current is not None and _same_file(p, current)
-        if same and self.state.loaded and edits:
+        if same and self.state.loaded and changed:
             self.open_note = (
                 f"{text} is the case already open: not reopened, so your edits "
-                f"({', '.join(edits)}) stay. Reconstruction goes back to the case as loaded."
+                f"({', '.join(changed)}) stay. Reconstruction goes back to the case as loaded."
             )
             return
         self._open(p, given=text)
@@ -1264,12 +1279,13 @@ class Session:
                 )
             else:
                 self.case_error_md.content = ""
-            if s.loaded:
-                self.poi_x.show(s.poi[0])
-                self.poi_y.show(s.poi[1])
-                self.cp_deg.show(float(deg(s.contact_plane_angle)))
-                self.restitution.show(s.restitution)
-                self.friction.show(s.friction)
+            ex = s.explorer
+            if ex is not None:
+                self.poi_x.show(ex.poi[0])
+                self.poi_y.show(ex.poi[1])
+                self.cp_deg.show(float(deg(ex.contact_plane_angle)))
+                self.restitution.show(ex.restitution)
+                self.friction.show(ex.friction)
                 for i, fields in enumerate(self.config_fields):
                     for key, value in config_values(s, i).items():
                         fields[key].show(value)
@@ -1311,11 +1327,11 @@ class Session:
             self.map_legend.content = html_block(legend_html(None, "", unit=unit))
             return
         show = bool(self.map_show.value) and self.mode == "Explorer"
-        m = self.state.sensitivity_map(centre=self.state.map_centre) if show else None
+        m = self.state.sensitivity_map(centre=self.state.map.centre) if show else None
         self.explorer.show_map(m, show)
         sc = self.state.scenario
         assert sc is not None  # loaded, checked above
-        name = sc.vehicles[self.state.map_vehicle].name
+        name = sc.vehicles[self.state.map.vehicle].name
         self.map_legend.content = (
             html_block(legend_html(m, name, contour_step=self.explorer.contour_step, unit=unit))
             if show

@@ -1,18 +1,19 @@
 """Replay: baseline versus CMS runs of the forward simulation, in the scene and as offline HTML.
 
-The runs come from :func:`crashviz.sim.simulate.simulate` through :meth:`AppState.ensure_replay`; this
-module only draws them. :class:`ReplayScene` draws one frame (vehicles, ghost, sensor rays) into
-any viser ``SceneApi``; :class:`ReplayPanel` is the GUI of one session; :func:`export_html`
-records the replay with viser's scene serializer into one self-contained HTML file.
+The runs and the cursor are the replay model's (:class:`crashviz.app.replaymodel.ReplayModel`,
+runs from :func:`crashviz.sim.simulate.simulate`); this module only draws them.
+:class:`ReplayScene` draws one frame (vehicles, ghost, sensor rays) into any viser ``SceneApi``;
+:class:`ReplayPanel` is the GUI of one session; :func:`export_html` records the replay with
+viser's scene serializer into one self-contained HTML file.
 
 Ray colours: red rays end on the other vehicle (a detection), dark grey rays end on an occluder
 (sight blocked); rays that hit nothing within range are thin and pale blue, fainter than the
 ground grid's lines, so they cannot be taken for it.
 
-The camera (:func:`replay_framing`, a pure function of the state and the viewport) looks straight
-down and frames both vehicles and the part of every occluder that lies between them at the
-cursor's time, so a sight obstruction is always in view; *Camera follows* keeps it doing so as
-the time moves. The plot (:func:`plot_series`) carries the time cursor and one marker series per
+The camera (:func:`replay_framing`, a pure function of the replay model, the case and the
+viewport) looks straight down and frames both vehicles and the part of every occluder that lies
+between them at the cursor's time, so a sight obstruction is always in view; *Camera follows*
+keeps it doing so as the time moves. The plot (:func:`plot_series`) carries the time cursor and one marker series per
 event kind (detected, lost, the system's act, brake start, impact).
 """
 
@@ -29,6 +30,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import shapely
 
+from crashviz.app.casedata import CollisionSetup
+from crashviz.app.replaymodel import SYSTEM_LABELS, SYSTEMS, ReplayModel
 from crashviz.app.scene import (
     LABEL_SCALE,
     VEHICLE_COLOURS,
@@ -43,7 +46,7 @@ from crashviz.app.scene import (
     topdown_near,
 )
 from crashviz.app.speedunit import speed_value
-from crashviz.app.state import SYSTEM_LABELS, SYSTEMS, AppState
+from crashviz.app.state import AppState, replay_readouts, replay_table
 from crashviz.app.viserhost import stop_server, viser_server
 from crashviz.core.htmltext import esc
 from crashviz.sim import systems
@@ -147,23 +150,19 @@ def visible_box(f: Framing, aspect: float) -> tuple[float, float, float, float]:
 
 
 def replay_ground(
-    state: AppState, *, aspect: float, fov: float, step: float = 0.5
+    rp: ReplayModel, sc: CollisionSetup, *, aspect: float, fov: float, step: float = 0.5
 ) -> tuple[tuple[float, float], float]:
     """Centre and side [m] of a square ground grid covering all the ground the replay's camera
     shows while following any run (its framing every ``step`` seconds, ghost-free), at most
     :data:`GROUND_MAX` on a side."""
-    assert state.scenario is not None and state.replay_runs
+    assert rp.runs
     boxes = []
-    for system, run in state.replay_runs.items():
-        shadow = AppState(
-            scenario=state.scenario,
-            replay=type(state.replay)(system=system),
-            replay_runs=state.replay_runs,
-        )
+    for system, run in rp.runs.items():
+        shadow = ReplayModel(runs=rp.runs, system=system)
         t = run.trajectory.t
         for tk in np.arange(float(t[0]), float(t[-1]) + step, step):
             boxes.append(
-                visible_box(replay_framing(shadow, float(tk), aspect=aspect, fov=fov), aspect)
+                visible_box(replay_framing(shadow, sc, float(tk), aspect=aspect, fov=fov), aspect)
             )
     b = np.asarray(boxes, dtype=float)
     lo = np.array([b[:, 0].min(), b[:, 2].min()])
@@ -174,7 +173,8 @@ def replay_ground(
 
 
 def opening_time(
-    state: AppState,
+    rp: ReplayModel,
+    sc: CollisionSetup,
     *,
     aspect: float,
     fov: float,
@@ -185,15 +185,13 @@ def opening_time(
     """The earliest cursor time [s] at which :func:`replay_framing` draws each car at least
     ``min_px`` long on a canvas ``image_height`` [px] tall; the first impact of the primary run
     (its end when it has none) if no earlier time does."""
-    sc = state.scenario
-    assert sc is not None and state.replay_runs
-    run = state.replay_runs[state.replay.system]
+    run = rp.runs[rp.system]
     t = run.trajectory.t
     last = float(run.time) if run.time is not None else float(t[-1])
     focal = 0.5 * image_height / math.tan(0.5 * fov)
     shortest = min(v.length for v in sc.vehicles)
     for tk in np.arange(float(t[0]), last + 1e-9, step):
-        f = replay_framing(state, float(tk), aspect=aspect, fov=fov)
+        f = replay_framing(rp, sc, float(tk), aspect=aspect, fov=fov)
         if shortest * focal / f.position[2] >= min_px:
             return float(tk)
     return last
@@ -219,7 +217,8 @@ class ReplayScene:
     def build(
         cls,
         scene: viser.SceneApi,
-        state: AppState,
+        rp: ReplayModel,
+        sc: CollisionSetup,
         *,
         prefix: str = "/replay",
         world: bool = False,
@@ -229,13 +228,11 @@ class ReplayScene:
         """The replay's nodes; ``world``: also the road and the occluders (the app shares the
         explorer's). The ground grid covers what the following camera shows
         (:func:`replay_ground` for a viewport of ``aspect`` and vertical ``fov`` [rad])."""
-        sc = state.scenario
-        assert sc is not None
         extra: list = []
         if world:
             extra += add_road(scene, sc.road, prefix=f"{prefix}/road")
             extra += add_occluders(scene, sc.occluders, prefix=f"{prefix}/occluders")
-        centre, size = replay_ground(state, aspect=aspect, fov=fov)
+        centre, size = replay_ground(rp, sc, aspect=aspect, fov=fov)
         ground = add_ground(scene, centre, size, name=f"{prefix}/ground")
         cars = [
             add_car(scene, f"{prefix}/car{i + 1}", v, VEHICLE_COLOURS[i])
@@ -256,18 +253,17 @@ class ReplayScene:
             for i, v in enumerate(sc.vehicles)
         ]
         out = cls(scene, cars, ghost, None, extra, labels, None, prefix, ground)
-        out.update(state)
+        out.update(rp)
         return out
 
-    def update(self, state: AppState) -> None:
+    def update(self, rp: ReplayModel) -> None:
         """Draw the frame at the cursor (nothing is sent when the frame shown is the same)."""
-        if not state.replay_runs:
+        if not rp.runs:
             return
-        view = state.replay
-        run = state.replay_runs[view.system]
-        k = state.replay_frame(view.system)
-        kg = state.replay_frame(view.ghost) if view.ghost is not None else None
-        key = (view.system, view.ghost, k, kg)
+        run = rp.runs[rp.system]
+        k = rp.frame(rp.system)
+        kg = rp.frame(rp.ghost) if rp.ghost is not None else None
+        key = (rp.system, rp.ghost, k, kg)
         if key == self._frame_key:
             return
         self._frame_key = key
@@ -275,8 +271,8 @@ class ReplayScene:
         for i, car in enumerate(self.cars):
             car.set_pose(float(pose[i, 0]), float(pose[i, 1]), float(pose[i, 2]))
             self.labels[i].position = (float(pose[i, 0]), float(pose[i, 1]), LABEL_Z)
-        if view.ghost is not None and kg is not None:
-            gpose = state.replay_runs[view.ghost].trajectory.pose[kg]
+        if rp.ghost is not None and kg is not None:
+            gpose = rp.runs[rp.ghost].trajectory.pose[kg]
             for i, car in enumerate(self.ghost_cars):
                 car.visible = True
                 car.set_pose(float(gpose[i, 0]), float(gpose[i, 1]), float(gpose[i, 2]))
@@ -314,14 +310,14 @@ class ReplayScene:
         handle.visible = True
         return handle
 
-    def set_visible(self, visible: bool, state: AppState) -> None:
+    def set_visible(self, visible: bool, rp: ReplayModel) -> None:
         self._frame_key = None  # the next update redraws (and shows the rays again)
         for h in (*self.cars, *self.labels, *self.paths):
             h.visible = visible
         if self.ground is not None:
             self.ground.visible = visible
         for h in self.ghost_cars:
-            h.visible = visible and state.replay.ghost is not None
+            h.visible = visible and rp.ghost is not None
         for rh in (self.rays, self.misses):
             if rh is not None:
                 rh.visible = visible and rh.visible
@@ -489,18 +485,17 @@ def occluders_between(outlines, occluders) -> list[np.ndarray]:
     return out
 
 
-def framed_points(state: AppState, t: float | Sequence[float]) -> np.ndarray:
+def framed_points(rp: ReplayModel, sc: CollisionSetup, t: float | Sequence[float]) -> np.ndarray:
     """Ground points (n, 2) [m] the replay camera must show at time ``t`` (or at each of
     several times): both vehicles' outlines in the primary run (and the ghost run) and the
     occluder parts between them."""
-    sc = state.scenario
-    assert sc is not None and state.replay_runs
-    runs = [state.replay.system] + ([state.replay.ghost] if state.replay.ghost else [])
+    assert rp.runs
+    runs = [rp.system] + ([rp.ghost] if rp.ghost else [])
     pts = []
     for tk in np.atleast_1d(np.asarray(t, dtype=float)):
         outlines = []
         for system in runs:
-            tr = state.replay_runs[system].trajectory
+            tr = rp.runs[system].trajectory
             k = int(np.searchsorted(tr.t, tk + 1e-9, side="right")) - 1
             k = min(max(k, 0), len(tr.t) - 1)
             for i, v in enumerate(sc.vehicles):
@@ -510,7 +505,8 @@ def framed_points(state: AppState, t: float | Sequence[float]) -> np.ndarray:
 
 
 def replay_framing(
-    state: AppState,
+    rp: ReplayModel,
+    sc: CollisionSetup,
     t: float | Sequence[float],
     *,
     aspect: float,
@@ -522,7 +518,7 @@ def replay_framing(
     """The straight-down camera that shows :func:`framed_points` at time ``t`` in a viewport
     of ``aspect`` (width / height) and vertical ``fov`` [rad], keeping the right ``inset`` of
     the width free (the control panel), with ``margin`` around and at least ``min_size`` m."""
-    pts = framed_points(state, t)
+    pts = framed_points(rp, sc, t)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     centre = 0.5 * (lo + hi)
     half = np.maximum(0.5 * (hi - lo), 0.5 * min_size) * (1.0 + margin)
@@ -555,8 +551,9 @@ def apply_framing(client, framing: Framing) -> bool:
 
 # ---------------------------------------------------------------------------------- readouts
 def table_markdown(state: AppState) -> str:
-    """The baseline-vs-system table of the case (:meth:`AppState.replay_table`) as markdown."""
-    rows = state.replay_table()
+    """The baseline-vs-system table of the case (:func:`crashviz.app.state.replay_table`) as
+    markdown."""
+    rows = replay_table(state)
     if not rows or state.scenario is None:
         return ""
     n1, n2 = (esc(v.name) for v in state.scenario.vehicles)
@@ -576,8 +573,7 @@ def table_markdown(state: AppState) -> str:
 
 def replay_markdown(state: AppState) -> str:
     """The replay readouts at the cursor as markdown (names escaped: viser renders raw HTML)."""
-    state.sync_replay_readouts()
-    r = state.replay_readouts
+    r = replay_readouts(state)
     if not r:
         return f"_{esc(state.message or 'No replay yet.')}_"
     lines = [
@@ -651,7 +647,7 @@ class ReplayPanel:
         self._update_plot()
 
     def _jump_to_impact(self) -> None:
-        run = self.state.replay_runs.get(self.state.replay.system)
+        run = self.state.replay.runs.get(self.state.replay.system)
         if run is not None and run.time is not None:
             self.state.set_time(run.time)
         elif run is not None:
@@ -667,8 +663,8 @@ class ReplayPanel:
         if not s.ensure_replay():
             self.session._run(lambda: None)
             return
-        if s.replay.time >= s.replay_end() - 1e-9:
-            s.set_time(s.replay_start())
+        if s.replay.time >= s.replay.end() - 1e-9:
+            s.set_time(s.replay.start())
         s.replay.playing = True
         self.play.label = "Pause"
         # A fresh event per playback: a paused loop that has not woken up yet must not resume.
@@ -714,7 +710,7 @@ class ReplayPanel:
                 if with_panel or done:
                     s.refresh()
                 elif self.scene_handles is not None and s.mode == "Replay":
-                    self.scene_handles.update(self.state)
+                    self.scene_handles.update(self.state.replay)
                     if self.follow.value:
                         self.frame_camera()
                 return not done
@@ -768,17 +764,18 @@ class ReplayPanel:
         self.folder.visible = active
         for f in (s.explorer_folder, s.config_folder, s.explain_folder, s.map_folder):
             f.visible = not active
-        if active and s.state.loaded and s.state.ensure_replay():
-            self.time.min = round(s.state.replay_start(), 2)
-            self.time.max = round(s.state.replay_end(), 2)
+        sc, rp = s.state.scenario, s.state.replay
+        if active and sc is not None and s.state.ensure_replay():
+            self.time.min = round(rp.start(), 2)
+            self.time.max = round(rp.end(), 2)
             if self.scene_handles is None:
                 aspect, fov, height = self.viewport()
                 # a new case's replay opens with both cars framed large enough to see
-                s.state.set_time(opening_time(s.state, aspect=aspect, fov=fov, image_height=height))
-                self.scene_handles = ReplayScene.build(s.scene, s.state, aspect=aspect, fov=fov)
+                s.state.set_time(opening_time(rp, sc, aspect=aspect, fov=fov, image_height=height))
+                self.scene_handles = ReplayScene.build(s.scene, rp, sc, aspect=aspect, fov=fov)
                 self._update_plot()
         if self.scene_handles is not None:
-            self.scene_handles.set_visible(active, s.state)
+            self.scene_handles.set_visible(active, rp)
         if s.explorer is not None:  # the replay draws its own, larger ground
             s.explorer.site.ground.visible = not (active and self.scene_handles is not None)
         if active:  # a top-down view: flat light (the explorer sets its own when it is back)
@@ -805,13 +802,14 @@ class ReplayPanel:
         returns the framing applied, or None."""
         s = self.session
         client = s.client
-        if client is None or not s.state.replay_runs:
+        sc, rp = s.state.scenario, s.state.replay
+        if client is None or sc is None or not rp.runs:
             return None
         try:
             aspect, fov = float(client.camera.aspect), float(client.camera.fov)
         except AssertionError:  # the client has not reported its camera yet
             return None
-        framing = replay_framing(s.state, s.state.replay.time, aspect=aspect, fov=fov)
+        framing = replay_framing(rp, sc, rp.time, aspect=aspect, fov=fov)
         handles = self.scene_handles
         if handles is not None and handles.ground is not None:
             _, _, height = self.viewport()
@@ -830,10 +828,10 @@ class ReplayPanel:
         s = self.state
         self.info.content = replay_markdown(s)
         self.table.content = table_markdown(s)
-        if s.replay_runs:
+        if s.replay.runs:
             self.time.value = round(s.replay.time, 2)
         if self.scene_handles is not None and self.session.mode == "Replay":
-            self.scene_handles.update(s)
+            self.scene_handles.update(s.replay)
             self._update_plot()
             if self.follow.value:
                 self.frame_camera()
@@ -842,9 +840,9 @@ class ReplayPanel:
         """Draw or update the plot: data with the cursor at the replay time, series and axes
         in the speed unit (sent only when something changed)."""
         s = self.state
-        if not s.replay_runs or s.scenario is None:
+        if not s.replay.runs or s.scenario is None:
             return
-        run = s.replay_runs[s.replay.system]
+        run = s.replay.runs[s.replay.system]
         key = (s.replay.system, s.speed_unit, round(s.replay.time, 3))
         if key == self._plot_key and self.plot is not None:
             return
@@ -880,7 +878,7 @@ def plot_svg(state: AppState, system: str | None = None) -> str:
     from matplotlib.figure import Figure
 
     assert state.scenario is not None
-    run = state.replay_runs[system or state.replay.system]
+    run = state.replay.runs[system or state.replay.system]
     unit = state.speed_unit
     t, v1, v2, d1, d2 = plot_data(run, unit)
     names = [v.name for v in state.scenario.vehicles]
@@ -914,10 +912,9 @@ def plot_svg(state: AppState, system: str | None = None) -> str:
 def readouts_html(state: AppState) -> str:
     """The replay panel's readouts (at the cursor), the event log, the delta-v note and the
     baseline-vs-system table as one HTML block (every text escaped)."""
-    state.sync_replay_readouts()
-    r = state.replay_readouts
+    r = replay_readouts(state)
     assert state.scenario is not None
-    run = state.replay_runs[state.replay.system]
+    run = state.replay.runs[state.replay.system]
     n1, n2 = (esc(v.name) for v in state.scenario.vehicles)
     parts = [
         f"<h3>{esc(state.scenario.title)}</h3>",
@@ -940,7 +937,7 @@ def readouts_html(state: AppState) -> str:
             for k in ("label", "outcome", "speed_1", "speed_2", "delta_v_1", "delta_v_2")
         )
         + "</tr>"
-        for row in state.replay_table()
+        for row in replay_table(state)
     )
     parts.append(
         f"<p><b>Baseline vs system</b> (1: {n1}, 2: {n2}; delta-v of the first impact)</p>"
@@ -969,12 +966,12 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
     serializer records one pose update per frame with ``insert_sleep`` between frames, and
     ``as_html`` embeds the recording and viser's client into one file that plays offline.
     """
-    assert state.replay_runs and state.scenario is not None
-    view = state.replay
+    sc, view = state.scenario, state.replay
+    assert view.runs and sc is not None
     server = viser_server()
     try:
         server.scene.set_up_direction("+z")
-        run = state.replay_runs[view.system]
+        run = view.runs[view.system]
         t = run.trajectory.t
         centre = tuple(np.mean(run.trajectory.pose[:, :, :2].reshape(-1, 2), axis=0))
         # A fixed top-down view (an export cannot follow): the vehicles and the occluder
@@ -982,24 +979,20 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
         t_ref = run.time if run.time is not None else float(t[-1])
         times = np.linspace(max(float(t[0]), t_ref - 3.0), t_ref, 7)
         framing = replay_framing(
-            state, times.tolist(), aspect=16.0 / 9.0, fov=server.initial_camera.fov
+            view, sc, times.tolist(), aspect=16.0 / 9.0, fov=server.initial_camera.fov
         )
         server.initial_camera.near = topdown_near(framing.position[2])
         set_lighting(server.scene, True)
         server.initial_camera.position = framing.position
         server.initial_camera.look_at = framing.look_at
-        # A copy of the state so the export's cursor does not move the user's replay.
-        shadow = AppState(
-            scenario=state.scenario,
-            replay=type(view)(system=view.system, ghost=view.ghost, time=float(t[0])),
-            replay_runs=state.replay_runs,
-        )
+        # A copy of the replay so the export's cursor does not move the user's.
+        shadow = ReplayModel(runs=view.runs, system=view.system, ghost=view.ghost, time=float(t[0]))
         rs = ReplayScene.build(
-            server.scene, shadow, world=True, aspect=16.0 / 9.0, fov=server.initial_camera.fov
+            server.scene, shadow, sc, world=True, aspect=16.0 / 9.0, fov=server.initial_camera.fov
         )
         server.scene.add_label(
             "/replay/title",
-            f"{state.scenario.title}: {SYSTEM_LABELS[view.system]}"
+            f"{sc.title}: {SYSTEM_LABELS[view.system]}"
             + (f" (ghost: {SYSTEM_LABELS[view.ghost]})" if view.ghost else ""),
             position=(float(centre[0]), float(centre[1]), 6.0),
             font_screen_scale=LABEL_SCALE,
@@ -1007,7 +1000,7 @@ def export_html(state: AppState, *, fps: float = 20.0) -> str:
         serializer = server.get_scene_serializer()
         step = 1.0 / fps
         for tk in np.arange(float(t[0]), float(t[-1]) + 1e-9, step):
-            shadow.replay.time = float(tk)
+            shadow.time = float(tk)
             rs.update(shadow)
             serializer.insert_sleep(step)
         html = serializer.as_html()

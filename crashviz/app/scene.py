@@ -37,8 +37,18 @@ import numpy as np
 import shapely
 
 from crashviz.app.carmesh import CAR_HEIGHT, PART_NAMES, car_vertices, load_car_parts
+from crashviz.app.casedata import Vehicles
+from crashviz.app.editor import (
+    Editor,
+    recorded_outline,
+    rest_outline,
+    run_out_path,
+    secondary_impacts,
+)
+from crashviz.app.explorer import Explorer, tangent
+from crashviz.app.sensitivity import SensitivityMap
 from crashviz.app.speedunit import speed_value
-from crashviz.app.state import AppState, SensitivityMap
+from crashviz.app.state import AppState
 from crashviz.core.htmltext import esc
 from crashviz.core.units import kmh_to_ms
 
@@ -1336,11 +1346,11 @@ class ExplorerScene:
         prefix: str = "/explorer",
         layers: Layers = PLAN,
     ) -> ExplorerScene:
-        sc = state.scenario
-        assert sc is not None
+        sc, ex, ed = state.scenario, state.explorer, state.editor
+        assert sc is not None and ex is not None and ed is not None
         L = layers
         set_lighting(scene, L.flat)
-        site = Site.build(scene, sc, state.poi, L)
+        site = Site.build(scene, sc, ex.poi, L)
         cars = [
             add_car(
                 scene,
@@ -1351,17 +1361,17 @@ class ExplorerScene:
                 base=L.car,
                 scale=L.car_scale(),
             )
-            for i, v in enumerate(sc.vehicles)
+            for i, v in enumerate(ed.vehicles)
         ]
         labels = [
             scene.add_label(
                 f"{prefix}/label{i + 1}",
                 f"{i + 1}: {v.name}",
-                position=(*label_position(state, i), L.label),
+                position=(*label_position(ed.vehicles, i), L.label),
                 anchor="bottom-center",
                 font_screen_scale=LABEL_SCALE,
             )
-            for i, v in enumerate(sc.vehicles)
+            for i, v in enumerate(ed.vehicles)
         ]
         outlines = [
             add_lines(
@@ -1372,7 +1382,7 @@ class ExplorerScene:
                 LINE_PX["outline"],
                 z=L.outline,
             )
-            for i, v in enumerate(sc.vehicles)
+            for i, v in enumerate(ed.vehicles)
         ]
         arrows_pre = FlatArrows(
             scene,
@@ -1429,8 +1439,8 @@ class ExplorerScene:
             scale=GIZMO_SCALE,
             active_axes=(True, True, False),
             depth_test=False,
-            position=(*state.poi, L.gizmo),
-            wxyz=yaw_wxyz(state.contact_plane_angle),
+            position=(*ex.poi, L.gizmo),
+            wxyz=yaw_wxyz(ex.contact_plane_angle),
         )
         out = cls(
             scene,
@@ -1465,27 +1475,27 @@ class ExplorerScene:
         server sends); the caller redraws once more when the drag has settled (the GUI's settle
         refresh, :mod:`crashviz.app.settle`, calls this with ``move_gizmo=True``).
         """
-        sc = state.scenario
-        if sc is None:
+        ex, ed = state.explorer, state.editor
+        if ex is None or ed is None:
             return
         now = time.monotonic()
         if not move_gizmo and now - self._drawn_at < DRAG_SCENE_INTERVAL:
             self.skipped += 1
             return
         self._drawn_at = now
-        r = state.result
-        cog = np.array([v.position for v in sc.vehicles])
-        v_pre = np.array([v.velocity for v in sc.vehicles])
+        r = ex.result
+        cog = np.array([v.position for v in ed.vehicles])
+        v_pre = np.array([v.velocity for v in ed.vehicles])
         self.arrows_pre.points = _arrows3(cog, cog + ARROW_TIME * v_pre, 0.0)
-        poi = np.asarray(state.poi, dtype=float)
+        poi = np.asarray(ex.poi, dtype=float)
         if r is not None:
             v_post = np.asarray(r.velocity_post, dtype=float)
             post = _arrows3(cog, cog + ARROW_TIME * v_post, 0.0)
             self.arrows_post.points = post
             self.arrows_rim.points = rim_points(post)
-            dv1 = np.asarray(r.impulse, dtype=float) / sc.vehicles[0].mass
+            dv1 = np.asarray(r.impulse, dtype=float) / ed.vehicles[0].mass
             self.impulse.points = _arrows3(poi[None], poi[None] + ARROW_TIME * dv1[None], 0.0)
-        t = np.array(state.tangent())
+        t = np.array(tangent(ex))
         ends = np.array([poi - PLANE_HALF * t, poi + PLANE_HALF * t])
         self.plane.points = _segments3(ends, 0.0)
         self._drawn["plane"] = ends
@@ -1494,15 +1504,13 @@ class ExplorerScene:
         )
         if move_gizmo:
             self.gizmo.position = (float(poi[0]), float(poi[1]), self.layers.gizmo)
-            self.gizmo.wxyz = yaw_wxyz(state.contact_plane_angle)
-        self._update_configuration(state)
-        self._update_post_crash(state)
+            self.gizmo.wxyz = yaw_wxyz(ex.contact_plane_angle)
+        self._update_configuration(ex, ed)
+        self._update_post_crash(ed)
 
-    def _update_configuration(self, state: AppState) -> None:
+    def _update_configuration(self, ex: Explorer, ed: Editor) -> None:
         """Cars, labels and the overlap follow edited poses (sent only when they change)."""
-        sc = state.scenario
-        assert sc is not None
-        for i, v in enumerate(sc.vehicles):
+        for i, v in enumerate(ed.vehicles):
             pose = (float(v.position[0]), float(v.position[1]), float(v.heading))
             if self._poses[i] != pose:
                 self._poses[i] = pose
@@ -1514,8 +1522,8 @@ class ExplorerScene:
             key = (self._poses[i], self._poses[1 - i])
             if self._label_at[i] != key:
                 self._label_at[i] = key
-                self.labels[i].position = (*label_position(state, i), self.layers.label)
-        c = state.contact
+                self.labels[i].position = (*label_position(ed.vehicles, i), self.layers.label)
+        c = ex.contact
         if c is not self._contact:
             self._contact = c
             ring = None
@@ -1527,27 +1535,27 @@ class ExplorerScene:
                 self.overlap.points = _segments3(ring, 0.0, closed=True)
             self._shown["overlap"] = ok
 
-    def _update_post_crash(self, state: AppState) -> None:
+    def _update_post_crash(self, ed: Editor) -> None:
         """Paths to rest, rest outlines, recorded rest outlines and secondary impacts."""
         for i in range(2):
-            path = state.path(i)
+            path = run_out_path(ed, i)
             self._shown[f"path{i}"] = len(path) >= 2
             drawn = simplify_polyline(path) if len(path) >= 2 else np.zeros((0, 2))
             self._drawn[f"path{i}"] = drawn
             if len(path) >= 2:
                 self.paths[i].points = _segments3(drawn, 0.0)
-            ring = state.rest_outline(i)
+            ring = rest_outline(ed, i)
             self._shown[f"rest{i}"] = ring is not None
             self._drawn[f"rest{i}"] = np.zeros((0, 2)) if ring is None else np.asarray(ring)
             if ring is not None:
                 self.rest_outlines[i].points = _segments3(ring, 0.0, closed=True)
-            rec = state.recorded_outline(i)
+            rec = recorded_outline(ed, i)
             self._shown[f"recorded{i}"] = rec is not None
             self._drawn[f"recorded{i}"] = np.zeros((0, 2)) if rec is None else np.asarray(rec)
-            if rec is not None and self._recorded_drawn[i] is not state.recorded:
+            if rec is not None and self._recorded_drawn[i] is not ed.recorded:
                 self.recorded_outlines[i].points = dashed_ring(rec, 0.0)
-                self._recorded_drawn[i] = state.recorded
-        hits = state.secondary_impacts()
+                self._recorded_drawn[i] = ed.recorded
+        hits = secondary_impacts(ed)
         self._shown["secondary"] = bool(hits)
         pts = np.array([p for _, p, _ in hits], dtype=float).reshape(-1, 2)
         self._drawn["secondary"] = pts
@@ -1808,15 +1816,13 @@ class ExplorerScene:
                 extra.remove()
 
 
-def label_position(state: AppState, i: int) -> tuple[float, float]:
+def label_position(vehicles: Vehicles, i: int) -> tuple[float, float]:
     """Where vehicle ``i``'s name label goes (x, y) [m]: beyond its CoG on the side away from
     the other vehicle (half a car length out), so labels never sit over the contact zone between
     them; it does not move while the POI is dragged."""
-    sc = state.scenario
-    assert sc is not None
-    v = sc.vehicles[i]
+    v = vehicles[i]
     c = np.asarray(v.position, dtype=float)
-    d = c - np.asarray(sc.vehicles[1 - i].position, dtype=float)
+    d = c - np.asarray(vehicles[1 - i].position, dtype=float)
     n = float(np.hypot(*d))
     u = d / n if n > 1e-6 else np.array([math.cos(v.heading), math.sin(v.heading)])
     p = c + 0.5 * v.length * u

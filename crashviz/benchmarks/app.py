@@ -48,9 +48,10 @@ def run(quick: bool = False) -> dict[str, float]:
     try:
         session = Session(server.gui, server.scene, AppConfig())
         state = session.state
-        if not state.loaded:
+        ex, ed = state.explorer, state.editor
+        if ex is None or ed is None:
             raise BenchError(f"app: the default case did not load: {state.case_error}")
-        x0, y0 = state.poi
+        x0, y0 = ex.poi
         offsets = itertools.cycle([(dx * 0.05, dy * 0.05) for dx in range(-5, 6) for dy in (-1, 1)])
 
         def explorer_update() -> None:
@@ -71,13 +72,13 @@ def run(quick: bool = False) -> dict[str, float]:
         # The map stays centred where it was drawn while the POI moves (and is cached on its
         # inputs), so a POI move alone would time a cache hit: each repeat turns the contact
         # plane by a new small angle, which the map's cache key holds, so it is recomputed.
-        plane0 = state.contact_plane_angle
+        plane0 = ex.contact_plane_angle
         turns = itertools.cycle([1e-4 * k for k in range(1, 22)])
 
         def map_update() -> None:
             dx, dy = next(offsets)
-            state.poi = (x0 + dx, y0 + dy)
-            state.contact_plane_angle = plane0 + next(turns)
+            ex.poi = (x0 + dx, y0 + dy)
+            ex.contact_plane_angle = plane0 + next(turns)
             session.refresh_map()
 
         def timed_map() -> float:
@@ -90,10 +91,10 @@ def run(quick: bool = False) -> dict[str, float]:
                     session.map_show.value = False
 
         def batch_only() -> None:
-            state.contact_plane_angle = plane0 + next(turns)
+            ex.contact_plane_angle = plane0 + next(turns)
             state.sensitivity_map()
 
-        if state.post is None:
+        if ed.post is None:
             raise BenchError(f"app: no post-crash phase on the default case: {state.message}")
         out = {
             "explorer_update_ms": 1000.0 * median_time(explorer_update, repeats=repeats),
@@ -101,14 +102,12 @@ def run(quick: bool = False) -> dict[str, float]:
             "sensitivity_map_ms": timed_map(),
             "sensitivity_batch_ms": 1000.0 * median_time(batch_only, repeats=repeats),
         }
-        state.contact_plane_angle = plane0
+        ex.contact_plane_angle = plane0
         out.update(_drag(session, repeats))
         session.set_mode("Replay")
-        if not state.replay_runs:
+        if not state.replay.runs:
             raise BenchError("app: the replay has no simulated runs to play")
-        times = itertools.cycle(
-            list(state.replay_runs[state.replay.system].trajectory.t[:: max(1, 10)])
-        )
+        times = itertools.cycle(list(state.replay.runs[state.replay.system].trajectory.t[::10]))
 
         def replay_frame() -> None:
             with session.lock:
@@ -126,13 +125,13 @@ def run(quick: bool = False) -> dict[str, float]:
 def _drag(session: Session, repeats: int) -> dict[str, float]:
     """``drag_update_ms`` and ``drag_settle_ms``: a drag of the POI gizmo along the contact
     plane's normal with the sensitivity map on, one update per call as viser delivers them."""
-    state = session.state
+    ex = session.state.explorer
     with session.lock:
         session.map_show.value = True  # a user ticking *Show map* (the callback redraws)
-    if session.explorer is None or session.explorer.map_image is None:
+    if ex is None or session.explorer is None or session.explorer.map_image is None:
         raise BenchError("app: the sensitivity map did not draw")
-    x0, y0 = state.poi
-    angle = state.contact_plane_angle
+    x0, y0 = ex.poi
+    angle = ex.contact_plane_angle
     steps = itertools.cycle(
         [0.02 * k for k in range(-10, 11)] + [0.02 * k for k in range(9, -10, -1)]
     )
@@ -162,7 +161,7 @@ def _replay_ticks(session: Session, seconds: float = 3.0) -> float:
     replay time from the replay's start, the panel every PANEL_INTERVAL as while playing."""
     panel = session.replay
     state = session.state
-    state.set_time(state.replay_start())
+    state.set_time(state.replay.start())
     state.replay.playing = True
     every = max(1, round(PANEL_INTERVAL / FRAME_INTERVAL))
     times = []

@@ -44,8 +44,8 @@ def test_dragging_the_gizmo_moves_the_poi_and_the_delta_v(app, browser_context, 
         assert _wait(lambda: len(app.sessions) == 1), "no session for the tab"
         (session,) = app.sessions.values()
         state = session.state
-        poi0 = tuple(state.poi)
-        a = state.contact_plane_angle
+        poi0 = tuple(state.explorer.poi)
+        a = state.explorer.contact_plane_angle
         normal = np.array([-math.sin(a), math.cos(a)])  # the gizmo's local y axis
         start_row = delta_v_row(poi0)
         page.wait_for_function("t => document.body.innerText.includes(t)", arg=start_row)
@@ -99,8 +99,8 @@ def test_dragging_the_gizmo_moves_the_poi_and_the_delta_v(app, browser_context, 
         page.mouse.up()
 
         expected = (float(poi0[0] + DRAG * normal[0]), float(poi0[1] + DRAG * normal[1]))
-        assert _wait(lambda: math.dist(state.poi, expected) < 0.05), (
-            f"dragged POI {state.poi} is not the expected {expected} (start {poi0})"
+        assert _wait(lambda: math.dist(state.explorer.poi, expected) < 0.05), (
+            f"dragged POI {state.explorer.poi} is not the expected {expected} (start {poi0})"
         )
         # The page shows the dragged POI and the core model's delta-v for it.
         box_x = field_input(page, "POI x [m]")
@@ -110,7 +110,7 @@ def test_dragging_the_gizmo_moves_the_poi_and_the_delta_v(app, browser_context, 
         assert abs(float(box_x.input_value()) - poi0[0]) > 0.5
         page.wait_for_timeout(500)  # drag throttling: let the final update land
         with session.lock:
-            final = tuple(state.poi)
+            final = tuple(state.explorer.poi)
         row = delta_v_row(final)
         assert row != start_row
         page.wait_for_function("t => document.body.innerText.includes(t)", arg=row)

@@ -18,6 +18,7 @@ import pytest
 
 from crashviz.analysis import reconstruct
 from crashviz.app.gui import PANEL_FONT_PX
+from crashviz.app.state import reconstruction
 from crashviz.case.schema import default_case_path
 from crashviz.case.tools import load_case, resolve_contact
 from tests.browser.conftest import (
@@ -156,7 +157,7 @@ def test_the_friction_box_refuses_what_the_slider_cannot_take(tab):
     box.press_sequentially("1e9")  # Mantine drops the "e": the server gets 1, then 19
     box.press("Enter")
     wait_text(page, "Not taken: Friction must be between 0 and 1.5 (got 19)")
-    mu = state.friction
+    mu = state.explorer.friction
     assert 0.0 <= mu <= 1.5
     # the readouts are the model's at the friction in force, and the box shows it again
     case = load_case(default_case_path())
@@ -164,14 +165,14 @@ def test_the_friction_box_refuses_what_the_slider_cannot_take(tab):
     from crashviz.case.tools import impact_states
     from crashviz.model.impact import impact
 
-    r = impact(*impact_states(case), poi=poi, contact_plane_angle=state.contact_plane_angle,
+    r = impact(*impact_states(case), poi=poi, contact_plane_angle=state.explorer.contact_plane_angle,
                restitution=case.collision.restitution, friction=mu)  # fmt: skip
-    assert state.result.delta_v_abs == pytest.approx(r.delta_v_abs, rel=1e-12)
+    assert state.explorer.result.delta_v_abs == pytest.approx(r.delta_v_abs, rel=1e-12)
     assert wait_until(lambda: float(box.input_value()) == pytest.approx(mu, abs=0.005))
     # the note goes with its cause: the next action elsewhere
     page.get_by_role("button", name="Reconstruction").click()
     wait_gone(page, "Not taken")
-    assert state.friction == case.collision.friction
+    assert state.explorer.friction == case.collision.friction
 
 
 def test_not_taken_notes_clear_after_reconstruction(tab):
@@ -213,27 +214,31 @@ def test_open_with_an_empty_case_file_keeps_the_edits(tab):
     page.get_by_role("button", name="Open case file").click()
     wait_text(page, "Case file is empty")
     assert "speed1" in page.inner_text("body")
-    assert session.state.rec.edited == {"speed1"}
+    assert reconstruction(session.state).edited == {"speed1"}
     assert "57.0 km/h" in page.inner_text("body")  # the edit is still in force
 
 
 def test_recorded_rest_poses_typed_in_are_drawn_and_give_the_rest_error(tab):
     page, session = tab(1400, 900)
     state = session.state
-    assert state.recorded is None  # the default case records none
+    assert state.editor.recorded is None  # the default case records none
     target = (2.5, -9.0, 150.0)
     for label, value in zip(("Rest x 1 [m]", "Rest y 1 [m]", "Rest heading 1 [deg]"), target,
                             strict=True):  # fmt: skip
         type_number(page, label, value)
     wait_text(page, "Recorded rest")
-    assert wait_until(lambda: state.recorded is not None and state.recorded[0, 2] != 0.0)
-    assert np.allclose(state.recorded[0], (2.5, -9.0, math.radians(150.0)), rtol=0, atol=1e-12)
-    dist, dh = reconstruct.rest_error(state.post.rest, state.recorded)
+    assert wait_until(
+        lambda: state.editor.recorded is not None and state.editor.recorded[0, 2] != 0.0
+    )
+    assert np.allclose(
+        state.editor.recorded[0], (2.5, -9.0, math.radians(150.0)), rtol=0, atol=1e-12
+    )
+    dist, dh = reconstruct.rest_error(state.editor.post.rest, state.editor.recorded)
     wait_text(page, f"{dist[0]:.2f} m, {dh[0]:.1f} deg")
     assert wait_until(lambda: session.explorer.recorded_outlines[0].visible)
     page.get_by_role("button", name="Clear rest 1").click()
     wait_gone(page, "Recorded rest")
-    assert state.recorded is None
+    assert state.editor.recorded is None
 
 
 def test_case_file_shows_no_machine_path(open_tab):
@@ -271,7 +276,7 @@ def test_screenshots_at_1920x1080_of_the_explorer_the_fit_panel_and_the_replay(t
     button = page.get_by_role("button", name="Fit to rest positions")
     button.scroll_into_view_if_needed()
     button.click()
-    assert wait_until(lambda: session.state.fit_result is not None, timeout=120.0)
+    assert wait_until(lambda: session.state.editor.fit_result is not None, timeout=120.0)
     page.get_by_text("Rest error", exact=True).first.scroll_into_view_if_needed()
     page.wait_for_timeout(2000)
     dismiss_notices(page)

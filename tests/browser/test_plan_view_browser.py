@@ -454,8 +454,8 @@ def _drag_rate(page, session) -> tuple[float, int, float]:
     :data:`MEASURE_S`; (readouts per second, mouse moves, median server ms per update)."""
     cam = page.evaluate(CAMERA_JS)
     st = session.state
-    poi = np.asarray(st.poi, dtype=float)
-    a = st.contact_plane_angle
+    poi = np.asarray(st.explorer.poi, dtype=float)
+    a = st.explorer.contact_plane_angle
     n = np.array([-math.sin(a), math.cos(a)])
     z = float(session.explorer.gizmo.position[2])
 
@@ -503,7 +503,7 @@ def test_a_gizmo_drag_keeps_up_and_the_replay_plays_smoothly(tab, delta_v_row):
     # once the drag has settled the page shows the core model's numbers for the POI reached
     assert wait_until(lambda: not session.map_settle.pending and session.map_settle.runs > 0)
     with session.lock:
-        final = tuple(session.state.poi)
+        final = tuple(session.state.explorer.poi)
     page.wait_for_function("t => document.body.innerText.includes(t)", arg=delta_v_row(final))
 
     # the replay, played from its start
@@ -513,7 +513,7 @@ def test_a_gizmo_drag_keeps_up_and_the_replay_plays_smoothly(tab, delta_v_row):
     fps_attempts = []
     for _ in range(2):
         with session.lock:
-            session.state.set_time(session.state.replay_start())
+            session.state.set_time(session.state.replay.start())
             session.refresh()
         page.wait_for_timeout(1500)
         ticks = _timed(session, "_frame", session.replay)

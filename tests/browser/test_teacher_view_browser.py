@@ -151,7 +151,7 @@ def test_legend_names_every_element_and_the_momentum_diagram_closes(tab):
     assert lines["P"][:2] == pytest.approx(lines["p1"][2:], abs=0.02)
     assert lines["P"][2:] == pytest.approx(lines["p1'"][2:], abs=0.02)
     # the impulse in N s and the delta-v in the vehicle's axes are shown
-    r = session.state.result
+    r = session.state.explorer.result
     wait_text(page, f"{math.hypot(*r.impulse):.0f} N s on vehicle 1")
     assert "Delta-v long / lat" in page.inner_text("body")
 
@@ -199,7 +199,7 @@ def test_a_case_switch_in_replay_shows_the_new_cases_replay(tab):
     other = load_case(session.config.library[OTHER_CASE])
     assert wait_until(lambda: session.state.scenario.case_id == other.id)
     assert wait_until(
-        lambda: session.replay.scene_handles is not None and session.state.replay_runs, 90
+        lambda: session.replay.scene_handles is not None and session.state.replay.runs, 90
     )
     assert session.mode == "Replay"
     assert "No replay yet" not in page.inner_text("body")
@@ -249,18 +249,18 @@ def test_typed_numbers_are_refused_with_a_message_or_used_exactly(tab):
         wait_text(page, why)
         assert "Not taken" in page.inner_text("body")
         assert row in page.inner_text("body")  # the delta-v readout is unchanged
-        assert session.state.poi[0] == poi[0]
+        assert session.state.explorer.poi[0] == poi[0]
         # the field shows the value in force again
         assert wait_until(lambda: box.input_value() == shown), box.input_value()
     for bad, why in (("", "empty: type a number"), ("nan", "'nan' is not a number")):
         type_number(page, "POI x [m]", bad)
         wait_text(page, why)
         assert wait_until(lambda: box.input_value() == shown)
-        assert session.state.poi[0] == poi[0]
+        assert session.state.explorer.poi[0] == poi[0]
     x = 1.23456
     type_number(page, "POI x [m]", x)
     wait_text(page, expected_delta_v_row((x, poi[1]), case))
-    assert session.state.poi[0] == x  # exactly what was typed, not 1.23 or 1.2346
+    assert session.state.explorer.poi[0] == x  # exactly what was typed, not 1.23 or 1.2346
     assert box.input_value() == "1.23456"
     assert wait_until(lambda: "Not taken" not in page.inner_text("body"))
 
