@@ -31,6 +31,12 @@ SYSTEM_LABELS = {
 }
 
 
+def check_systems(system: str, ghost: str | None = None) -> None:
+    """Refuse a system (or ghost) that is not one of :data:`SYSTEMS`."""
+    if system not in SYSTEMS or (ghost is not None and ghost not in SYSTEMS):
+        raise Refused(f"Unknown system {system!r} / {ghost!r} (known: {', '.join(SYSTEMS)})")
+
+
 @dataclass
 class ReplayModel:
     """The runs (``runs``: system -> :class:`crashviz.sim.simulate.SimResult`, empty until
@@ -68,8 +74,7 @@ class ReplayModel:
 
     def select(self, system: str, ghost: str | None = None) -> None:
         """The run to replay and, optionally, a second one drawn as a ghost."""
-        if system not in SYSTEMS or (ghost is not None and ghost not in SYSTEMS):
-            raise Refused(f"Unknown system {system!r} / {ghost!r} (known: {', '.join(SYSTEMS)})")
+        check_systems(system, ghost)
         self.system = system
         self.ghost = None if ghost == system else ghost
 

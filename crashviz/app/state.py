@@ -32,10 +32,10 @@ from pathlib import Path
 
 from crashviz.analysis import reconstruct
 from crashviz.app.casedata import CollisionSetup, Vehicles, scenario_from_case, synthetic_poi_note
-from crashviz.app.checks import Refused, error_text
+from crashviz.app.checks import Refused, check_finite, error_text
 from crashviz.app.editor import FIT_NAMES, FIT_VARY, Editor, editor_readouts, loaded_reconstruction
 from crashviz.app.explorer import Explorer, explain_readouts, explorer_readouts
-from crashviz.app.replaymodel import ReplayModel, delta_v_note
+from crashviz.app.replaymodel import ReplayModel, check_systems, delta_v_note
 from crashviz.app.replaymodel import replay_readouts as _replay_readouts
 from crashviz.app.replaymodel import replay_table as _replay_table
 from crashviz.app.sensitivity import SensitivityMap, SensitivityModel
@@ -344,12 +344,21 @@ class AppState:
         return True
 
     def select_replay_system(self, system: str, ghost: str | None = None) -> bool:
-        """User action: the run to replay and, optionally, a second one drawn as a ghost."""
-        return self.ensure_replay() and self._replay(lambda: self.replay.select(system, ghost))
+        """User action: the run to replay and, optionally, a second one drawn as a ghost
+        (checked before the runs are simulated)."""
+        return (
+            self._replay(lambda: check_systems(system, ghost))
+            and self.ensure_replay()
+            and self._replay(lambda: self.replay.select(system, ghost))
+        )
 
     def set_time(self, t: float) -> bool:
         """User action: move the replay cursor to ``t`` [s, case time axis] (clamped)."""
-        return self.ensure_replay() and self._replay(lambda: self.replay.set_time(t))
+        return (
+            self._replay(lambda: check_finite(("Time", t)))
+            and self.ensure_replay()
+            and self._replay(lambda: self.replay.set_time(t))
+        )
 
     def set_replay_speed(self, speed: float) -> bool:
         """User action: playback speed (1 = real time), 0.05 .. 10."""
