@@ -248,15 +248,16 @@ time.sleep = stop
 assert main(["--plugin", sys.argv[1], "view", "--port", "0"]) == 0
 
 # the app the command served is the one a page gets: it offers and replays the plug-in
-from crashviz.app.state import SYSTEM_LABELS, AppState
+from crashviz.app.replaymodel import SYSTEM_LABELS
+from crashviz.app.state import AppState, replay_readouts
 
 s = AppState.from_path(None)
 assert s.ensure_replay(), s.message
 s.select_replay_system("haptic-2")
-run = s.replay_runs["haptic-2"]
+run = s.replay.runs["haptic-2"]
 assert any(e.kind == "warning-haptic" for e in run.events)
 s.set_time(run.trigger_time + 0.05)
-print(SYSTEM_LABELS["haptic-2"], "|", run.trigger_time, "|", s.replay_readouts["cms"])
+print(SYSTEM_LABELS["haptic-2"], "|", run.trigger_time, "|", replay_readouts(s)["cms"])
 """
 
 
