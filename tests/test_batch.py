@@ -14,7 +14,7 @@ from crashviz.analysis.study.runs import make_specs, run_spec, run_specs
 from crashviz.analysis.study.sweep import NOMINAL, parse_sweep
 from crashviz.case.schema import library_dir
 from crashviz.core.params import SensorParams
-from crashviz.sim.batch import _Batch, _Grid, simulate_batch
+from crashviz.sim.batch import detections, simulate_batch
 from crashviz.sim.simulate import SimParams, scenario, simulate_scenario
 from crashviz.sim.systems import SenseInput
 from crashviz.sim.systems.base import ray_sensor
@@ -110,10 +110,7 @@ def test_detection_kernel_is_the_full_scan_on_random_frames(library):
                 SenseInput(st[0, 0], st[0, 1], st[0, 2], sc.vehicles[0].cog_to_front, other,
                            sc.occluders), p,
             ).detected  # fmt: skip
-            b = _Batch(sc)
-            fr = type("F", (), {"st": st, "o1": None, "o2": other})()
-            g = _Grid(0.0, list(sc.motions), fr, None, len(t))  # type: ignore[arg-type]
-            det = b.detections(g, 0, [p])[0]
+            det = detections(sc, 0, st[0], other, [p])[0]
             np.testing.assert_array_equal(det, full)
             checked += int(full.sum())
     assert checked > 50  # the vehicle is really seen in many of those frames

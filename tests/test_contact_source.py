@@ -1,6 +1,6 @@
 """One impact source (issue 23, item 1): the forward simulation and the reconstruction's
 post-crash phase take the first impact's POI and contact plane from one decision
-(:func:`crashviz.sim.simulate.choose_contact`), so at a case's own configuration they run the same
+(:func:`crashviz.sim.stages.choose_contact`), so at a case's own configuration they run the same
 impact and the same run-out; ``--contact rule`` is the geometric rule; ``case`` carries the
 recorded contact rigidly with the vehicles."""
 
@@ -19,14 +19,9 @@ from crashviz.case.tools import case_impact, load_case
 from crashviz.cli.main import main
 from crashviz.core.resources import library_dir
 from crashviz.model.contact import geometric_contact
-from crashviz.sim.simulate import (
-    HEADING_TOL,
-    POSE_TOL,
-    SimParams,
-    case_contact,
-    choose_contact,
-    simulate,
-)
+from crashviz.sim.scenario import case_contact
+from crashviz.sim.simulate import SimParams, simulate
+from crashviz.sim.stages import HEADING_TOL, POSE_TOL, choose_contact
 
 LIBRARY = sorted(library_dir().glob("*.toml"))
 MANUAL = [p for p in LIBRARY if load_case(p).collision.contact.rule == "manual"]

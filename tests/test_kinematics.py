@@ -29,7 +29,7 @@ from crashviz.sim.motion import (
     SpeedSpec,
     VehicleMotion,
 )
-from crashviz.sim.simulate import _Motion
+from crashviz.sim.stages import PathMotion
 
 
 def _numpy_states(m, t):
@@ -48,7 +48,7 @@ def test_every_library_motion_matches_the_numpy_evaluators(library):
     for case in library:
         for i in range(2):
             m = case.motion(i)
-            for motion in (m, _Motion(m.path, BrakedProfile(m.profile, 2.5, 0.2, 8.0, 7.5))):
+            for motion in (m, PathMotion(m.path, BrakedProfile(m.profile, 2.5, 0.2, 8.0, 7.5))):
                 packed = kinematics.packed_of(motion)
                 assert packed is not None
                 got = kinematics.states(packed, t)
@@ -98,7 +98,7 @@ def test_random_motions_match_the_numpy_evaluators(segs, v0, ph, t_on, lag, full
     )
     m = VehicleMotion(Path(path), SpeedProfile.from_spec(spec))
     t = np.linspace(-0.5, 12.0, 400)
-    for motion in (m, _Motion(m.path, BrakedProfile(m.profile, t_on, lag, full, 7.8))):
+    for motion in (m, PathMotion(m.path, BrakedProfile(m.profile, t_on, lag, full, 7.8))):
         got = kinematics.states(kinematics.packed_of(motion), t)
         ref = _numpy_states(motion, t)
         scale = max(1.0, float(np.max(np.abs(ref))))
@@ -258,7 +258,7 @@ def test_smallest_gap_equals_the_full_scan_on_avoided_library_runs(library):
             eq = spec.vehicle
             braked = spec.intervene(motions[eq].profile, r.trigger_time, SimParams(),
                                     sc.road_friction)  # fmt: skip
-            motions[eq] = _Motion(motions[eq].path, braked)
+            motions[eq] = PathMotion(motions[eq].path, braked)
             t = np.arange(int(r.horizon / 0.01 + 1e-9) + 1) * 0.01
             fr = kinematics.frames(
                 *(kinematics.packed_of(m) for m in motions),

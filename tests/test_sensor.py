@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from crashviz.core.units import deg, rad
 from crashviz.model.vehicle import outline_world
+from crashviz.sim.batch import detection_kernel
 from crashviz.sim.sensor import SensorParams, cast_rays, mount_point_world, scan_vehicle
 
 
@@ -224,7 +225,6 @@ def test_batched_detection_with_non_convex_occluders_equals_the_full_scan():
     """crashviz.sim.batch's detection kernel (the other vehicle seen first by >= 1 ray) against the
     full scan, with an L and a U as occluders and origins and targets around and inside their
     notches."""
-    from crashviz.sim.batch import _detect_kernel
 
     rng = np.random.default_rng(3)
     occ = [L_SHAPE, U_SHAPE + [20.0, 0.0]]
@@ -244,7 +244,7 @@ def test_batched_detection_with_non_convex_occluders_equals_the_full_scan():
     offsets = params.ray_offsets()
     step = (offsets[-1] - offsets[0]) / (len(offsets) - 1)
     table = np.ascontiguousarray(np.concatenate(occ))
-    det = _detect_kernel(
+    det = detection_kernel(
         np.ascontiguousarray(origin[None]),
         np.zeros(1, dtype=np.int64),
         np.ascontiguousarray((heading + offsets[0])[None]),

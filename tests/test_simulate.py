@@ -17,13 +17,13 @@ from crashviz.case.schema import library_dir
 from crashviz.case.tools import case_impact, load_case
 from crashviz.core.units import G
 from crashviz.model.vehicle import Vehicle
+from crashviz.sim.brake import BrakedProfile
 from crashviz.sim.cms import CMSParams, time_to_collision
 from crashviz.sim.motion import LineSegment, PathSpec, SpeedProfile, SpeedSpec, VehicleMotion
+from crashviz.sim.result import EVENT_KINDS
 from crashviz.sim.sensor import SensorParams
 from crashviz.sim.simulate import (
-    EVENT_KINDS,
     SYSTEMS,
-    BrakedProfile,
     Scenario,
     SimParams,
     params_from_mapping,

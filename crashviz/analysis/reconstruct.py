@@ -52,20 +52,20 @@ from crashviz.case.tools import (
     validate_case,
     validate_file,
 )
+from crashviz.core.params import SimParams
 from crashviz.core.units import wrap_angle
 from crashviz.model.impact import ImpactResult, VehicleState
 from crashviz.model.vehicle import Vehicle
 from crashviz.sim.motion import ArcSegment, LineSegment, PathSpec, Segment, SpeedSpec
 from crashviz.sim.runout import RunOut, WheelSetting
-from crashviz.sim.simulate import (
+from crashviz.sim.scenario import scenario
+from crashviz.sim.simulate import params_from_mapping
+from crashviz.sim.stages import (
     ContactChoice,
-    SimParams,
     choose_contact,
     driver_deceleration,
     impact_at,
-    params_from_mapping,
     run_out_after,
-    scenario,
     wheel_settings,
 )
 
@@ -256,7 +256,7 @@ class PostCrash:
     (:class:`crashviz.model.impact.ImpactResult`, None when the geometric rule applied and the
     outlines do not overlap), ``runout`` (:class:`crashviz.sim.runout.RunOut`; its ``impacts`` are
     the secondary ones), ``wheels`` the wheel settings it ran with, ``contact`` the
-    :class:`crashviz.sim.simulate.ContactChoice` that applied (POI, plane and their ``source``),
+    :class:`crashviz.sim.stages.ContactChoice` that applied (POI, plane and their ``source``),
     ``rest`` (2, 3) the final poses."""
 
     impact: ImpactResult | None
@@ -291,7 +291,7 @@ def _configuration(rec: Reconstruction) -> list[tuple[float, ...]]:
 
 def applied_contact(rec: Reconstruction, contact: str = "auto") -> ContactChoice:
     """The POI and plane :func:`post_crash` applies to ``rec`` in contact mode ``contact``
-    (:func:`crashviz.sim.simulate.choose_contact`, the forward simulation's decision)."""
+    (:func:`crashviz.sim.stages.choose_contact`, the forward simulation's decision)."""
     poses = [(c[0], c[1], c[2]) for c in _configuration(rec)]
     sc = _scenario(rec.case)
     return choose_contact(rec.vehicles, poses, sc.case_contact, contact, _override(rec))
@@ -308,11 +308,11 @@ def post_crash(
     secondary impact (the case's occluders, road friction, penetration time and wheel settings;
     ``params`` the simulation settings, default the case's ``[simulation]`` table).
 
-    The POI and plane come from :func:`crashviz.sim.simulate.choose_contact` in mode ``contact``
+    The POI and plane come from :func:`crashviz.sim.stages.choose_contact` in mode ``contact``
     (``auto``, ``case``, ``rule``; default ``params.contact``), with the reconstruction's own
-    where they were edited. The impact is :func:`crashviz.sim.simulate.impact_at` and the run-out
-    :func:`crashviz.sim.simulate.run_out_after` from ``collision.time`` with the wheels of
-    :func:`crashviz.sim.simulate.wheel_settings` at ``collision.first_contact_time``: the calls the
+    where they were edited. The impact is :func:`crashviz.sim.stages.impact_at` and the run-out
+    :func:`crashviz.sim.stages.run_out_after` from ``collision.time`` with the wheels of
+    :func:`crashviz.sim.stages.wheel_settings` at ``collision.first_contact_time``: the calls the
     forward simulation makes, so the baseline of a case and this at the case's own
     configuration run the same impact and the same run-out."""
     case = rec.case
@@ -338,7 +338,7 @@ _SCENARIOS: dict[int, Any] = {}
 
 
 def _scenario(case: Case):
-    """The case's :class:`crashviz.sim.simulate.Scenario` (motions and occluders), built once."""
+    """The case's :class:`crashviz.sim.scenario.Scenario` (motions and occluders), built once."""
     key = id(case)
     hit = _SCENARIOS.get(key)
     if hit is None or hit[0] is not case:

@@ -31,10 +31,10 @@ from crashviz.sim.simulate import (
     Scenario,
     SimParams,
     scenario,
-    scenario_run_out,
     simulate_many,
     simulate_scenario,
 )
+from crashviz.sim.stages import scenario_run_out
 from crashviz.sim.systems import DEFAULT_STUDY as SYSTEMS
 
 

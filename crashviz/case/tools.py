@@ -8,7 +8,7 @@ The schema (:mod:`crashviz.case.schema`) only holds and checks data; this module
   :func:`load_case`, :func:`loads_case`, :func:`load_cases`, :func:`validate_file`,
   :func:`validate_paths` are :mod:`crashviz.case.schema`'s with this validation;
 - :func:`collision_from_motion` (first contact by the simulation's own search,
-  :func:`crashviz.sim.simulate.first_contact`) and :func:`complete_case` for hand-written cases;
+  :func:`crashviz.sim.stages.first_contact_bracket`) and :func:`complete_case` for hand-written cases;
 - the impact on the case's collision configuration: :func:`resolve_contact`,
   :func:`impact_states`, :func:`collision_outlines`, :func:`case_impact`.
 """
@@ -37,7 +37,7 @@ from crashviz.model.contact import (
     outlines_overlap,
 )
 from crashviz.model.impact import ImpactResult, VehicleState, impact
-from crashviz.sim.simulate import first_contact_bracket
+from crashviz.sim.stages import first_contact_bracket
 
 __all__ = [
     "CaseError",
@@ -227,7 +227,7 @@ def collision_from_motion(
     vehicles: list[Vehicle], motions, t_end: float, penetration_time: float = PENETRATION_TIME
 ) -> tuple[float, list[CollisionVehicle]] | None:
     """First contact and the collision configuration from the pre-crash motion, by the forward
-    simulation's procedure: :func:`crashviz.sim.simulate.first_contact_bracket` on a 5 ms grid from
+    simulation's procedure: :func:`crashviz.sim.stages.first_contact_bracket` on a 5 ms grid from
     t = 0 to ``t_end`` [s] (with its guard for grazes shorter than a frame), bisection
     (:func:`crashviz.model.contact.first_contact_time`) in the bracket, then both poses moved on
     by ``penetration_time`` [s] with :func:`crashviz.model.contact.advance_pose` at the CoG velocities

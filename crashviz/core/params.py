@@ -232,7 +232,7 @@ class SimParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True
     simulation on the case time axis; None means the case's collision time plus ``extra_time``
     (a braked vehicle reaches the conflict zone later, so we look past the original crash).
     ``runout_limit``: longest post-crash run-out. ``contact``: where the first impact's POI and
-    contact plane come from (:func:`crashviz.sim.simulate.choose_contact`). ``record``: build the
+    contact plane come from (:func:`crashviz.sim.stages.choose_contact`). ``record``: build the
     replay time series (off for studies, where only the result matters; not a user parameter).
     ``plugged``: the values of components that system modules register
     (:func:`register_component`), read with :meth:`part`; only the ones a run sets are stored.

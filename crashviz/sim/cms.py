@@ -23,13 +23,6 @@ from numba import njit
 from crashviz.core.params import CMSParams
 from crashviz.sim.brake import ramp
 
-# The CMS parameters, their defaults and their sources are declared once, in crashviz.core.params.
-_DEFAULTS = CMSParams()
-DEFAULT_TTC_THRESHOLD = _DEFAULTS.ttc_threshold
-DEFAULT_DECELERATION = _DEFAULTS.deceleration
-DEFAULT_LATENCY = _DEFAULTS.latency
-DEFAULT_LAG = _DEFAULTS.lag
-
 
 def contact_interval(
     outline1: np.ndarray, velocity1: np.ndarray, outline2: np.ndarray, velocity2: np.ndarray

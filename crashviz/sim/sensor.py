@@ -10,7 +10,10 @@ Defaults are the paper's example sensor, the Ibeo "ScaLa" LiDAR: 150 m range, 14
 
 Everything is batch-first: a leading axis ``N`` of frames (time steps). The hot loop is one numba
 kernel that culls each polygon to the rays inside its angular extent before testing edges, so a
-5 s run at 10 ms with 145 rays costs about a millisecond.
+5 s run at 10 ms with 145 rays costs about a millisecond. The ray arithmetic is three compiled
+functions, :func:`polygon_bearings`, :func:`rays_in_view` and :func:`ray_hit_distance`: the
+full scan (:func:`cast_rays`) and the batched detection of :mod:`crashviz.sim.batch` both call
+them, so the two see the same hits, bit for bit.
 """
 
 from __future__ import annotations
@@ -24,9 +27,6 @@ from numba import njit
 from crashviz.core.params import SensorParams
 
 # The sensor's parameters and their defaults are declared once, in crashviz.core.params.
-DEFAULT_RANGE = SensorParams().range
-DEFAULT_OPENING = SensorParams().opening
-DEFAULT_RAYS = SensorParams().rays
 _DEFAULT = SensorParams()
 
 
@@ -159,10 +159,74 @@ def cast_rays(
 
 
 @njit(cache=True)
+def polygon_bearings(vx, vy, nv, ang):
+    """The per-origin geometry of a polygon for the ray culling: ``vx``, ``vy`` its ``nv``
+    vertices relative to the ray origin; writes each vertex's bearing [rad] into ``ang`` and
+    returns ``(near, longest)``, the nearest vertex's distance and the longest edge [m]."""
+    near = np.inf
+    longest = 0.0
+    for k in range(nv):
+        k2 = k + 1 if k + 1 < nv else 0
+        near = min(near, math.hypot(vx[k], vy[k]))
+        longest = max(longest, math.hypot(vx[k2] - vx[k], vy[k2] - vy[k]))
+        ang[k] = math.atan2(vy[k], vx[k])
+    return near, longest
+
+
+@njit(cache=True)
+def rays_in_view(ang, nv, near, longest, mid, step, n_rays, a0, max_range):
+    """``(out_of_range, i0, i1)``: whether a polygon (:func:`polygon_bearings`' ``ang``, ``near``,
+    ``longest``) is beyond ``max_range`` for every ray, else the rays ``i0..i1`` of the fan
+    (first ray at ``a0``, ``n_rays`` at ``step``, middle ray at ``mid``) that can hit it.
+
+    Out of range: every point of an edge is at least (nearest vertex - edge / 2) away. Angular
+    culling: the polygon's vertex bearings relative to the fan's middle; when the polygon spans
+    less than pi as seen from the origin, only the rays inside [lo, hi] (one ray of margin each
+    side) can hit it, otherwise (it surrounds or straddles the rear) every ray is tested."""
+    lo = np.inf
+    hi = -np.inf
+    for k in range(nv):
+        rel = ang[k] - mid
+        rel = (rel + math.pi) % (2.0 * math.pi) - math.pi
+        lo = min(lo, rel)
+        hi = max(hi, rel)
+    if near - 0.5 * longest > max_range:
+        return True, 0, -1
+    i0 = 0
+    i1 = n_rays - 1
+    if hi - lo < math.pi and near > 1e-9 and step > 0.0:
+        base = mid - a0  # angle of the middle ray above ray 0
+        i0 = max(0, int(math.floor((lo + base) / step)) - 1)
+        i1 = min(n_rays - 1, int(math.ceil((hi + base) / step)) + 1)
+    return False, i0, i1
+
+
+@njit(cache=True)
+def ray_hit_distance(vx, vy, nv, dx, dy, max_range, best):
+    """The closest hit distance [m] below ``best`` and within ``max_range`` of the ray from the
+    origin in direction (``dx``, ``dy``) (unit) on a polygon (``nv`` vertices ``vx``, ``vy``
+    relative to the origin, closed implicitly); ``best`` itself when it hits nothing closer. A
+    ray parallel to an edge does not see that edge (a grazing ray)."""
+    for k in range(nv):
+        k2 = k + 1 if k + 1 < nv else 0
+        ex = vx[k2] - vx[k]
+        ey = vy[k2] - vy[k]
+        denom = dx * ey - dy * ex
+        if denom == 0.0:
+            continue
+        t = (vx[k] * ey - vy[k] * ex) / denom
+        u = (vx[k] * dy - vy[k] * dx) / denom
+        if t >= 0.0 and 0.0 <= u <= 1.0 and t <= max_range and t < best:
+            best = t
+    return best
+
+
+@njit(cache=True)
 def _cast_kernel(origin, a0, step, n_rays, table_m, table_s, kind, first, count, max_range):
     """Closest hit per ray. Rays of frame f have angles a0[f] + i * step, i = 0..n_rays-1.
     Polygon p has ``count[p]`` vertices from ``first[p]`` in the static (kind 0) or the moving
-    (kind 1, per frame) vertex table."""
+    (kind 1, per frame) vertex table. Each polygon is culled (:func:`rays_in_view`) before its
+    edges are tested (:func:`ray_hit_distance`)."""
     n_frames = origin.shape[0]
     n_poly = kind.shape[0]
     dist = np.full((n_frames, n_rays), np.inf)
@@ -171,6 +235,7 @@ def _cast_kernel(origin, a0, step, n_rays, table_m, table_s, kind, first, count,
     dy = np.empty(n_rays)
     vx_ = np.empty(64)
     vy_ = np.empty(64)
+    ang = np.empty(64)
     for f in range(n_frames):
         ox = origin[f, 0]
         oy = origin[f, 1]
@@ -184,6 +249,7 @@ def _cast_kernel(origin, a0, step, n_rays, table_m, table_s, kind, first, count,
             if nv > vx_.shape[0]:
                 vx_ = np.empty(nv)
                 vy_ = np.empty(nv)
+                ang = np.empty(nv)
             for k in range(nv):
                 if kind[p] == 0:
                     vx_[k] = table_s[first[p] + k, 0] - ox
@@ -191,46 +257,15 @@ def _cast_kernel(origin, a0, step, n_rays, table_m, table_s, kind, first, count,
                 else:
                     vx_[k] = table_m[f, first[p] + k, 0] - ox
                     vy_[k] = table_m[f, first[p] + k, 1] - oy
-            # Out of range: every point of an edge is at least (nearest vertex - edge / 2) away.
-            # Angular culling: the polygon's vertex angles relative to the fan's middle. When the
-            # polygon spans less than pi as seen from the origin, only rays inside [lo, hi] can
-            # hit it; otherwise (it surrounds or straddles the rear) test every ray.
-            lo = np.inf
-            hi = -np.inf
-            near = np.inf
-            longest = 0.0
-            for k in range(nv):
-                k2 = k + 1 if k + 1 < nv else 0
-                r = math.hypot(vx_[k], vy_[k])
-                near = min(near, r)
-                longest = max(longest, math.hypot(vx_[k2] - vx_[k], vy_[k2] - vy_[k]))
-                rel = math.atan2(vy_[k], vx_[k]) - mid
-                rel = (rel + math.pi) % (2.0 * math.pi) - math.pi
-                lo = min(lo, rel)
-                hi = max(hi, rel)
-            if near - 0.5 * longest > max_range:
+            near, longest = polygon_bearings(vx_, vy_, nv, ang)
+            out, i0, i1 = rays_in_view(ang, nv, near, longest, mid, step, n_rays, a0[f], max_range)
+            if out:
                 continue
-            i0 = 0
-            i1 = n_rays - 1
-            if hi - lo < math.pi and near > 1e-9 and step > 0.0:
-                base = mid - a0[f]  # angle of the middle ray above ray 0
-                i0 = max(0, int(math.floor((lo + base) / step)) - 1)
-                i1 = min(n_rays - 1, int(math.ceil((hi + base) / step)) + 1)
             for i in range(i0, i1 + 1):
-                best = dist[f, i]
-                for k in range(nv):
-                    k2 = k + 1 if k + 1 < nv else 0
-                    ex = vx_[k2] - vx_[k]
-                    ey = vy_[k2] - vy_[k]
-                    denom = dx[i] * ey - dy[i] * ex
-                    if denom == 0.0:
-                        continue  # parallel: a grazing ray does not see the edge
-                    t = (vx_[k] * ey - vy_[k] * ex) / denom
-                    u = (vx_[k] * dy[i] - vy_[k] * dx[i]) / denom
-                    if t >= 0.0 and 0.0 <= u <= 1.0 and t <= max_range and t < best:
-                        best = t
-                        hit[f, i] = p
-                dist[f, i] = best
+                best = ray_hit_distance(vx_, vy_, nv, dx[i], dy[i], max_range, dist[f, i])
+                if best < dist[f, i]:
+                    dist[f, i] = best
+                    hit[f, i] = p
     return dist, hit
 
 

@@ -42,7 +42,7 @@ from crashviz import __version__
 # the file helpers live in crashviz.analysis.study.store; imported from here by earlier code and tests
 from crashviz.analysis.study.store import (  # noqa: F401
     StudyError,
-    _jsonable,
+    jsonable,
     open_store,
     present_flags,
     read_rows,
@@ -274,7 +274,7 @@ def execute(
     if not collect:
         return None
     have = rows_by_key(store, (s.key for s in specs))
-    return [_jsonable(have[s.key]) if s.key in have else None for s in specs]  # type: ignore[misc]
+    return [jsonable(have[s.key]) if s.key in have else None for s in specs]  # type: ignore[misc]
 
 
 class _Line:

@@ -43,22 +43,22 @@ class StudyError(InputError):
     """A study input or output file is unusable (message names the file)."""
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
     """Row value -> JSON value; NaN and inf become null (JSON has no NaN)."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
+        return {k: jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if hasattr(x, "item") and callable(x.item):  # numpy scalar
-        return _jsonable(x.item())
+        return jsonable(x.item())
     return x
 
 
 def row_line(row: Mapping[str, Any]) -> str:
     """One JSON-lines record (no newline) of a row."""
-    return json.dumps(_jsonable(dict(row)), separators=(",", ":"), allow_nan=False)
+    return json.dumps(jsonable(dict(row)), separators=(",", ":"), allow_nan=False)
 
 
 def read_rows(path: Path, *, repair: bool = False) -> dict[str, Row]:
