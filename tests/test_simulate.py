@@ -3,6 +3,7 @@ avoidance with closed-form stopping, run-out laws, determinism, settings and CLI
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -100,6 +101,20 @@ def test_contact_shorter_than_a_frame_is_found():
     # 30 ms later the corners are apart again: no overlap for the geometric rule, no impulse
     assert r.impact is None and not r.contact.contact
     assert r.to_dict()["impact"] is None
+
+
+def test_a_motion_the_compiled_kinematics_cannot_pack_is_refused():
+    # every stage runs the compiled motion (there is no numpy path): a motion object that is not
+    # a path with a speed profile is refused with a message naming its type, not simulated
+    class Drifting:
+        def state_at(self, t):
+            t = np.asarray(t, dtype=float)
+            z = np.zeros_like(t)
+            return t, z, z, z + 1.0, z, z
+
+    sc = crossing()
+    with pytest.raises(TypeError, match="Drifting"):
+        simulate(dataclasses.replace(sc, motions=(Drifting(), sc.motions[1])), "baseline", FAST)
 
 
 def test_no_conflict_means_no_collision():
