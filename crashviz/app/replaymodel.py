@@ -168,7 +168,7 @@ def delta_v_note(
     """Where the replay's delta-v comes from and how it compares with the explorer's
     ``reference`` (the impact at the case's reconstructed configuration, POI ``poi`` [m] and
     plane ``angle`` [rad]): the simulation takes the POI and plane of
-    :func:`crashviz.sim.simulate.choose_contact` at its own first-contact configuration (first
+    :func:`crashviz.sim.stages.choose_contact` at its own first-contact configuration (first
     contact + the penetration time): the case's recorded ones where that is the case's
     configuration (then it is the explorer's impact), the geometric rule elsewhere; both
     numbers, in ``unit``."""

@@ -466,6 +466,6 @@ def min_clearance(
     """``(distance, time)`` of the smallest gap between the outlines over frames ``t`` with
     outlines ``o1``, ``o2`` and overlap flags ``over`` (distance 0 where they overlap), the frame
     with the smallest gap refined on ``sub`` sub-steps each side: the procedure and arithmetic
-    of :func:`crashviz.sim.simulate.min_clearance` in one compiled pass."""
+    of :func:`crashviz.sim.stages.min_clearance` in one compiled pass."""
     d, tt = _clearance_kernel(m1, m2, dim1, dim2, t, o1, o2, over, int(sub), GL_NODES, GL_WEIGHTS)
     return float(d), float(tt)
