@@ -135,7 +135,7 @@ def test_bench_fails_instead_of_reporting_zero(capsys, tmp_path, monkeypatch):
     monkeypatch.setattr(resources, "_extracted", {resources.LIBRARY_PACKAGE: tmp_path})
     code, err = run_cli(capsys, "bench", "--only", "study", "--quick")
     out = run_cli.stdout  # type: ignore[attr-defined]
-    assert code == 1 and "study" in err and "study_library_cases" not in out
+    assert code == 1 and "study" in err and "study_library_cases" not in out, err
 
 
 # ------------------------------------------------------------------------ argparse's own errors

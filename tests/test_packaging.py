@@ -38,7 +38,7 @@ def test_package_data_covers_the_validation_set():
     # would fail `crashviz validation`
     cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     patterns = cfg["package-data"]["crashviz.analysis.validation"]
-    folder = ROOT / "crashviz" / "validation"
+    folder = ROOT / "crashviz" / "analysis" / "validation"
     data = [f for f in folder.rglob("*") if f.is_file() and f.suffix not in (".py", ".pyc")]
     assert any(f.name == "crash_tests.toml" for f in data)
     for f in data:

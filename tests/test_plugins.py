@@ -282,7 +282,7 @@ def test_an_intervention_that_is_not_one_is_named(tmp_path):
     p.write_text(NOT_AN_INTERVENTION)
     r = crashviz("--plugin", str(p), "simulate", CASE, "--system", "haptic-1", "--json")
     assert r.returncode != 0
-    assert "system haptic-1: intervene gave a float, not an Intervention" in r.stderr
+    assert "system haptic-1: intervene gave a float, not a braked profile" in r.stderr
 
 
 OWN_PROFILE = (
@@ -319,18 +319,14 @@ register_per_vehicle(
 )
 
 
-def test_an_intervention_of_its_own_drives_the_vehicle(tmp_path):
-    # the motion of an intervention that is not a BrakedProfile is evaluated in Python: the same
-    # brake, delegated, gives the compiled run's result
+def test_an_intervention_of_its_own_is_refused_with_one_line(tmp_path):
+    # the compiled motion evaluates the package's brake model only: an object of its own that
+    # has every attribute of the protocol is still named, with where to get a braked profile
     p = tmp_path / "own.py"
     p.write_text(OWN_PROFILE)
-    a, b = (crashviz("--plugin", str(p), "simulate", CASE, "--system", s, "--json")
-            for s in ("haptic-1", "own-1"))  # fmt: skip
-    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
-    ra, rb = json.loads(a.stdout), json.loads(b.stdout)
-    assert [e["kind"] for e in ra["events"]] == [e["kind"] for e in rb["events"]]
-    assert [e["t"] for e in ra["events"]] == pytest.approx([e["t"] for e in rb["events"]], abs=1e-6)
-    assert ra["impacts"][0]["delta_v"] == pytest.approx(rb["impacts"][0]["delta_v"], abs=1e-6)
+    r = crashviz("--plugin", str(p), "simulate", CASE, "--system", "own-1", "--json")
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert "system own-1: intervene gave a Delayed, not a braked profile" in r.stderr
 
 
 def test_a_decision_cannot_log_a_pipeline_event():

@@ -286,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return int(args._run(args) or 0)
-    except UsageError as exc:
+    except (UsageError, systems.StageError) as exc:
         print(f"crashviz {args.command}: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:

@@ -352,10 +352,10 @@ def intervene(
     run.t_act = float(t[k_t])
     if braked is None:
         braked = spec.intervene(run.motions[eq].profile, run.t_act, params, sc.road_friction)
-    # isinstance of a protocol is slow (per run): the package's own brake model is checked first
-    if type(braked) is not BrakedProfile and not isinstance(braked, Intervention):
-        raise TypeError(
-            f"system {spec.name}: intervene gave a {type(braked).__name__}, not an Intervention"
+    if type(braked) is not BrakedProfile:  # the one brake model the compiled motion evaluates
+        raise systems.StageError(
+            f"system {spec.name}: intervene gave a {type(braked).__name__}, not a braked profile "
+            "(crashviz.sim.systems.braked_profile)"
         )
     run.braked = braked
     run.motions = list(run.motions)

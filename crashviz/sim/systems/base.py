@@ -39,6 +39,11 @@ class Detections:
     detected: np.ndarray
 
 
+class StageError(TypeError):
+    """A system's stage gave something the pipeline cannot run (e.g. an intervention that is not
+    a braked profile); ``str()`` is one line naming the system. The CLI prints it as it is."""
+
+
 @runtime_checkable
 class Intervention(Protocol):
     """What the pipeline reads from an intervention stage's result: the equipped vehicle's speed
@@ -52,8 +57,10 @@ class Intervention(Protocol):
       ``rest_time`` [s]: the event ``rest`` (inf if the vehicle never stops).
     - ``commanded(t)`` [m/s^2]: the brake's own deceleration, the replay's brake trace.
 
-    :func:`braked_profile` (the package's one brake model, :class:`BrakedProfile`) is one; the
-    motion of any other is evaluated in Python instead of the compiled kernels. The batched study
+    :func:`braked_profile` (the package's one brake model, :class:`BrakedProfile`) builds the
+    one the pipeline runs: the motion after the act is evaluated by the compiled kernels, which
+    know that model's closed form, so another implementation is refused by the intervene stage
+    (a TypeError naming the system). The batched study
     (:mod:`crashviz.sim.batch`) shares one simulation among the variants whose interventions have
     equal ``t_start``, ``lag``, ``full`` and ``limit`` at the same act frame, so an intervention
     must be determined by those values and the case's profile."""
