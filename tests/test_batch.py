@@ -33,6 +33,7 @@ def _same(a, b) -> bool:
     return a == b
 
 
+@pytest.mark.slow
 def test_batched_rows_equal_one_at_a_time_rows_on_every_library_case(library):
     # 4 system-parameter variants (shared pre-crash motion, sensor configurations that differ)
     # plus 2 with a case variation each; grid points that repeat a sensor configuration or a

@@ -81,11 +81,13 @@ def test_first_contact_is_the_first_touch_checked_with_shapely(library):
         t_fc = case.collision.first_contact_time
 
         def polys(t, case=case, motions=motions):
-            return [shapely.Polygon(case.outline(i, *motions[i].pose_at(t))) for i in range(2)]
+            """Both outlines at time ``t`` (a scalar or an array of times), as shapely
+            polygons: one per time, built and tested against each other in one array call."""
+            return [shapely.polygons(case.outline(i, *motions[i].pose_at(t))) for i in range(2)]
 
-        for t in np.linspace(0.0, t_fc - 1e-4, 200):
-            a, b = polys(t)
-            assert not a.intersects(b), (case.id, t)
+        ts = np.linspace(0.0, t_fc - 1e-4, 200)
+        early = shapely.intersects(*polys(ts))
+        assert not early.any(), (case.id, ts[early])
         a, b = polys(t_fc)
         assert a.distance(b) < 1e-6, case.id
         a, b = polys(t_fc + 1e-3)
@@ -237,6 +239,7 @@ def test_cases_summary_command_prints_the_computed_mix(library):
     assert _cli("cases", str(BROKEN)).returncode == 2
 
 
+@pytest.mark.slow
 def test_generator_is_deterministic_and_matches_the_committed_files():
     from crashviz.case.generate import (
         build_case,
@@ -271,6 +274,7 @@ def test_complete_case_recomputes_a_library_configuration():
         )
 
 
+@pytest.mark.slow
 def test_the_hand_written_example_in_the_docs_completes_and_validates(tmp_path):
     doc = (ROOT / "docs" / "cases.md").read_text()
     block = doc.split("## Writing a case by hand")[1].split("```toml\n")[1].split("```")[0]

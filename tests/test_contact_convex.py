@@ -28,6 +28,10 @@ from crashviz.model.contact import (
 )
 from crashviz.model.vehicle import outline_world
 
+# The njit function below is compiled on its first call in each process (cache=False): with
+# pytest-xdist (--dist loadgroup) one worker runs this whole module, so it is compiled once.
+pytestmark = pytest.mark.xdist_group("contact-convex")
+
 
 @njit(cache=False)
 def _pairs_convex(o1, o2, fout, iout, ov):

@@ -36,6 +36,11 @@ U_SHAPE = np.array([[0, 0], [9, 0], [9, 8], [6, 8], [6, 3], [3, 3], [3, 8], [0, 
 SHAPES = {"L": L_SHAPE, "U": U_SHAPE}
 
 
+# The njit function below is compiled on its first call in each process (cache=False): with
+# pytest-xdist (--dist loadgroup) one worker runs this whole module, so it is compiled once.
+pytestmark = pytest.mark.xdist_group("contact-polygon")
+
+
 @njit(cache=False)
 def _from_njit(a, p, fout, iout):
     """Both entry points called from other njit code (as the run-out calls them)."""
@@ -76,19 +81,33 @@ def angle_diff(a: float, b: float) -> float:
     return min(d, math.pi - d)
 
 
-def check_against_shapely(a: np.ndarray, p: np.ndarray, fout, iout, ov) -> bool:
-    """Assert the rule's result equals shapely's; True when the overlap had an area."""
-    sa, sp = shapely.Polygon(a), shapely.Polygon(p)
-    inter = sa.intersection(sp)
-    gap = sa.distance(sp)
-    if gap > 1e-6 or inter.area > 1e-6:  # away from touching, where tolerances decide
-        assert ov == sa.intersects(sp) == bool(iout[0])
-    if inter.area <= 1e-6:
+def shapely_reference(a: np.ndarray, p: np.ndarray) -> np.recarray:
+    """shapely's answers for the pairs ``a[k]``, ``p[k]`` (stacked outlines, ``(n, m, 2)``): one
+    record per pair with ``intersects``, the ``gap`` between them, the overlap ``area`` and its
+    centroid ``cx, cy`` (NaN without an overlap), each from one vectorised shapely call."""
+    sa, sp = shapely.polygons(a), shapely.polygons(p)
+    inter = shapely.intersection(sa, sp)
+    centroid = shapely.centroid(inter)
+    solid = ~shapely.is_empty(centroid)
+    c = np.full((len(inter), 2), np.nan)
+    c[solid] = shapely.get_coordinates(centroid[solid])
+    return np.rec.fromarrays(
+        [shapely.intersects(sa, sp), shapely.distance(sa, sp), shapely.area(inter), *c.T],
+        names="intersects,gap,area,cx,cy",
+    )
+
+
+def check_against_shapely(fout, iout, ov, ref) -> bool:
+    """Assert the rule's result equals shapely's (``ref``: the pair's record of
+    :func:`shapely_reference`); True when the overlap had an area."""
+    if ref.gap > 1e-6 or ref.area > 1e-6:  # away from touching, where tolerances decide
+        assert ov == bool(ref.intersects) == bool(iout[0])
+    if ref.area <= 1e-6:
         return False
     assert CASE_NAMES[iout[1]] != "none"
-    assert abs(fout[3] - inter.area) <= 1e-9 * max(inter.area, 1.0)
-    scale = max(math.sqrt(inter.area), 1.0)
-    assert math.hypot(fout[0] - inter.centroid.x, fout[1] - inter.centroid.y) <= 1e-9 * scale
+    assert abs(fout[3] - ref.area) <= 1e-9 * max(ref.area, 1.0)
+    scale = max(math.sqrt(ref.area), 1.0)
+    assert math.hypot(fout[0] - ref.cx, fout[1] - ref.cy) <= 1e-9 * scale
     return True
 
 
@@ -107,19 +126,21 @@ def test_car_against_non_convex_polygons_matches_shapely(shape: str) -> None:
     with_area = 0
     wrong_before = 0  # placements the convex separating-axis test got wrong
     cases: set[str] = set()
+    cars, buildings = [], []
     for trial in range(1500):
         theta = rng.uniform(-math.pi, math.pi)
         off = rng.uniform(-1e3, 1e3, 2)
-        p = rigid(base if trial % 2 else base[::-1], theta, *off)
+        buildings.append(rigid(base if trial % 2 else base[::-1], theta, *off))
         local = rng.uniform([-2.0, -2.0], [12.0, 12.0])
         x, y = rigid(local[None], theta, *off)[0]
-        a = outline_world(4.5, 1.8, 3.4, x, y, rng.uniform(-math.pi, math.pi))
+        cars.append(outline_world(4.5, 1.8, 3.4, x, y, rng.uniform(-math.pi, math.pi)))
+    refs = shapely_reference(np.array(cars), np.array(buildings))
+    for a, p, ref in zip(cars, buildings, refs, strict=True):
         fout, iout, ov = polygon_rule(a, p)
-        if check_against_shapely(a, p, fout, iout, ov):
+        if check_against_shapely(fout, iout, ov, ref):
             with_area += 1
             cases.add(CASE_NAMES[iout[1]])
-        sa, sp = shapely.Polygon(a), shapely.Polygon(p)
-        if not overlap_convex(a, p) and sa.intersection(sp).area > 1e-6:
+        if not overlap_convex(a, p) and ref.area > 1e-6:
             wrong_before += 1
     assert with_area > 300
     assert wrong_before > 0  # the sample contains the placements the issue is about
@@ -140,7 +161,7 @@ def test_non_convex_law_matches_shapely(shape, flip, x, y, heading, theta):
     cx, cy = rigid(np.array([[x, y]]), theta, 0.0, 0.0)[0]
     a = outline_world(4.5, 1.8, 3.4, cx, cy, heading)
     fout, iout, ov = polygon_rule(a, p)
-    check_against_shapely(a, p, fout, iout, ov)
+    check_against_shapely(fout, iout, ov, shapely_reference(a[None], p[None])[0])
 
 
 def test_car_across_both_prongs_of_a_u():

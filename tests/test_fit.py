@@ -297,6 +297,7 @@ def test_crashviz_fit_works_on_each_shipped_case(capsys, case_id):
     assert all(d["identifiable"].values()) and d["identifiability_note"] == ""
 
 
+@pytest.mark.slow
 def test_uncertainty_scales_with_the_measurement_error():
     case = _library("21_scp_nearside_full_manual")
     rec = from_case(case)

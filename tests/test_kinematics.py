@@ -168,12 +168,25 @@ def _poly(v, m, tt):
     return shapely.Polygon(v.outline(x, y, h))
 
 
+def _polys(v, m, ts):
+    """Vehicle ``v``'s outlines on motion ``m`` at the times ``ts``, one shapely polygon each
+    (the same corners as :func:`_poly` at each time, built in one array operation)."""
+    x, y, h = m.state_at(np.asarray(ts, dtype=float))[:3]
+    return shapely.polygons(v.outline(x, y, h))
+
+
+def _first_touch_shapely(v1, v2, m1, m2, ts) -> int | None:
+    """The index of the first of the times ``ts`` at which shapely sees the outlines intersect
+    (None: at none of them)."""
+    hits = shapely.intersects(_polys(v1, m1, ts), _polys(v2, m2, ts))
+    return int(np.argmax(hits)) if hits.any() else None
+
+
 def _touch_time_shapely(v1, v2, m1, m2, lo, hi, n=20001):
     """The first of n grid times in [lo, hi] at which shapely sees the outlines intersect."""
-    for tt in np.linspace(lo, hi, n):
-        if _poly(v1, m1, tt).intersects(_poly(v2, m2, tt)):
-            return float(tt)
-    return math.nan
+    ts = np.linspace(lo, hi, n)
+    k = _first_touch_shapely(v1, v2, m1, m2, ts)
+    return math.nan if k is None else float(ts[k])
 
 
 @pytest.mark.parametrize("y2", [-50.0, -53.0, -55.0])  # corner hits a side, fronts, a graze
@@ -191,11 +204,7 @@ def test_first_contact_is_where_shapely_first_sees_the_outlines_touch(y2):
     p1, p2 = kinematics.packed_of(m1), kinematics.packed_of(m2)
     # a coarse bracket from shapely, then the compiled search inside it
     grid = np.arange(0.0, 10.0, 0.01)
-    hit = None
-    for k, tt in enumerate(grid):
-        if _poly(car, m1, tt).intersects(_poly(car, m2, tt)):
-            hit = k
-            break
+    hit = _first_touch_shapely(car, car, m1, m2, grid)
     assert hit is not None and hit > 0
     lo, hi = float(grid[hit - 1]), float(grid[hit])
     t_fc = kinematics.refine_contact(p1, p2, dims[0], dims[1], lo, hi, tol=1e-10)
@@ -240,6 +249,7 @@ def _clearance_by_full_scan(sc, motions, t, sub=64):
     return (float(ds[j]), float(ts[j])) if ds[j] < d[k] else (float(d[k]), float(t[k]))
 
 
+@pytest.mark.slow
 def test_smallest_gap_equals_the_full_scan_on_avoided_library_runs(library):
     from crashviz.core.params import SimParams
     from crashviz.sim import systems

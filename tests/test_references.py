@@ -32,6 +32,7 @@ _SKIP_DIRS = {
     ".mypy_cache",
     ".hypothesis",
     ".venv",
+    ".numba-cache",
     "build",
     "dist",
     "results",

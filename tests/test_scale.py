@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -54,6 +53,7 @@ def _count(path: Path) -> int:
     return ds.dataset(parts, format="parquet").count_rows() if parts else 0
 
 
+@pytest.mark.slow
 def test_sigkilled_study_resumes_on_the_parquet_store(case_dir, tmp_path):
     sweep = tmp_path / "sweep.toml"
     sweep.write_text(
@@ -111,12 +111,20 @@ def test_sigkilled_study_resumes_on_the_parquet_store(case_dir, tmp_path):
     assert json.loads(json.dumps(again)) == s
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def _scheduler_address(path: Path, timeout: float = 60.0) -> str:
+    """The address of the dask scheduler that writes ``path`` (``--scheduler-file``). It binds
+    port 0, so the kernel picks a free port: test processes running side by side (pytest-xdist)
+    never race for one."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            return json.loads(path.read_text())["address"]
+        except (OSError, ValueError, KeyError):  # not written yet, or half written
+            time.sleep(0.05)
+    raise TimeoutError(f"the dask scheduler wrote no address to {path}")
 
 
+@pytest.mark.slow
 def test_dask_sweep_survives_a_killed_worker(case_dir, tmp_path):
     from distributed import Client
 
@@ -130,8 +138,6 @@ def test_dask_sweep_survives_a_killed_worker(case_dir, tmp_path):
                     workers=2, progress=False)  # fmt: skip
     assert local is not None and all(r is not None and r["error"] is None for r in local)
 
-    port = _free_port()
-    addr = f"tcp://127.0.0.1:{port}"
     env = _env()
     procs: list[subprocess.Popen] = []
     log = tmp_path / "dask.log"
@@ -139,8 +145,10 @@ def test_dask_sweep_survives_a_killed_worker(case_dir, tmp_path):
     try:
         procs.append(subprocess.Popen(
             [sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1",
-             "--port", str(port), "--no-dashboard"],
+             "--port", "0", "--scheduler-file", str(tmp_path / "scheduler.json"),
+             "--no-dashboard"],
             env=env, stdout=sink, stderr=sink, start_new_session=True))  # fmt: skip
+        addr = _scheduler_address(tmp_path / "scheduler.json")
         for _ in range(2):
             procs.append(subprocess.Popen(
                 [sys.executable, "-m", "dask", "worker", addr, "--nthreads", "1",

@@ -495,6 +495,7 @@ def test_truncated_last_line_is_redone_and_a_corrupt_line_is_an_error(case_dir, 
         read_rows(runs)
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_without_losing_or_duplicating_runs(case_dir, tmp_path):
     sweep = tmp_path / "sweep.toml"
     sweep.write_text(

@@ -24,15 +24,23 @@ from tests.browser.conftest import REPO, ViewServer, _open_app
 DEFAULT_CASE_ID = "15_scp_farside_obstructed_slide_manual"
 OTHER_CASE_ID = "01_tap_slide_geometric"
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+# One xdist worker runs the whole module (--dist loadgroup), so the wheel and its venv are built
+# once; the other worker meanwhile runs the rest of the suite.
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.timeout(900),
+    pytest.mark.xdist_group("installed-wheel"),
+]
 
 
 def _clean_env() -> dict[str, str]:
-    """Our environment without anything that could point Python at the source tree."""
+    """Our environment without anything that could point Python at the source tree (scripts/test
+    sets NUMBA_CACHE_DIR to the checkout's .numba-cache/: the installed package caches its
+    kernels beside itself, as a user's does)."""
     return {
         k: v
         for k, v in os.environ.items()
-        if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP", "VIRTUAL_ENV")
+        if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP", "VIRTUAL_ENV", "NUMBA_CACHE_DIR")
     }
 
 

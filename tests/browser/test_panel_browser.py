@@ -248,6 +248,7 @@ def test_case_file_shows_no_machine_path(open_tab):
 
 
 # ------------------------------------------------------------------------------ screenshots
+@pytest.mark.slow
 def test_screenshots_at_1920x1080_of_the_explorer_the_fit_panel_and_the_replay(tab, img_dir):
     """The three pictures of the panel at 1920 x 1080 (docs/img/*-1920.png with
     ``CRASHVIZ_UPDATE_SCREENSHOTS=1``): the explorer as it opens (readouts first), the fit panel

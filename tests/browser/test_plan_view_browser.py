@@ -486,6 +486,7 @@ def _drag_rate(page, session) -> tuple[float, int, float]:
     return len(changes) / MEASURE_S, moves, ms
 
 
+@pytest.mark.slow
 def test_a_gizmo_drag_keeps_up_and_the_replay_plays_smoothly(tab, delta_v_row):
     page, session = tab()
     map_on(session)

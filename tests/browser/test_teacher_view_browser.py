@@ -75,6 +75,7 @@ def project(cam, box, pts) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------ views
+@pytest.mark.slow
 def test_top_down_default_frames_both_cars_at_least_150_px_long(tab, img_dir, dismiss):
     page, session = tab(1920, 1080)
     cam = session.client.camera
