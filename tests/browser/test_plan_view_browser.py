@@ -487,6 +487,7 @@ def _drag_rate(page, session) -> tuple[float, int, float]:
 
 
 @pytest.mark.slow
+@pytest.mark.timing  # a rate: scripts/test runs it alone, after the rest
 def test_a_gizmo_drag_keeps_up_and_the_replay_plays_smoothly(tab, delta_v_row):
     page, session = tab()
     map_on(session)
