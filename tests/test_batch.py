@@ -1,4 +1,4 @@
-"""The batched simulation (crashviz.batch, through the study's batch runner) gives the rows the
+"""The batched simulation (crashviz.sim.batch, through the study's batch runner) gives the rows the
 one-at-a-time path gives: every column of the study row, for every library case, over a sweep
 that varies the CMS, FCW and sensor parameters and the case (speed scale, position jitter)."""
 
@@ -9,15 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from crashviz.batch import _Batch, _Grid, simulate_batch
-from crashviz.case import library_dir
-from crashviz.params import SensorParams
-from crashviz.simulate import SimParams, scenario, simulate_scenario
-from crashviz.study import load_study_cases
-from crashviz.study.runs import make_specs, run_spec, run_specs
-from crashviz.study.sweep import NOMINAL, parse_sweep
-from crashviz.systems import SenseInput
-from crashviz.systems.base import ray_sensor
+from crashviz.analysis.study import load_study_cases
+from crashviz.analysis.study.runs import make_specs, run_spec, run_specs
+from crashviz.analysis.study.sweep import NOMINAL, parse_sweep
+from crashviz.case.schema import library_dir
+from crashviz.core.params import SensorParams
+from crashviz.sim.batch import detections, simulate_batch
+from crashviz.sim.simulate import SimParams, scenario, simulate_scenario
+from crashviz.sim.systems import SenseInput
+from crashviz.sim.systems.base import ray_sensor
 
 SYSTEMS = ("baseline", "cms-1", "cms-2", "fcw-1", "fcw-2")
 
@@ -33,6 +33,7 @@ def _same(a, b) -> bool:
     return a == b
 
 
+@pytest.mark.slow
 def test_batched_rows_equal_one_at_a_time_rows_on_every_library_case(library):
     # 4 system-parameter variants (shared pre-crash motion, sensor configurations that differ)
     # plus 2 with a case variation each; grid points that repeat a sensor configuration or a
@@ -110,10 +111,7 @@ def test_detection_kernel_is_the_full_scan_on_random_frames(library):
                 SenseInput(st[0, 0], st[0, 1], st[0, 2], sc.vehicles[0].cog_to_front, other,
                            sc.occluders), p,
             ).detected  # fmt: skip
-            b = _Batch(sc)
-            fr = type("F", (), {"st": st, "o1": None, "o2": other})()
-            g = _Grid(0.0, list(sc.motions), fr, None, len(t))  # type: ignore[arg-type]
-            det = b.detections(g, 0, [p])[0]
+            det = detections(sc, 0, st[0], other, [p])[0]
             np.testing.assert_array_equal(det, full)
             checked += int(full.sum())
     assert checked > 50  # the vehicle is really seen in many of those frames

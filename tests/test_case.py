@@ -14,7 +14,7 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.case import (
+from crashviz.case.schema import (
     DEFAULT_CASE_ID,
     CaseError,
     default_case_path,
@@ -22,7 +22,9 @@ from crashviz.case import (
     library_dir,
     save_case,
 )
-from crashviz.casetools import (
+from crashviz.case.tools import (
+    HEADING_TOL_DEG,
+    POSITION_TOL,
     case_impact,
     collision_outlines,
     complete_case,
@@ -32,7 +34,7 @@ from crashviz.casetools import (
     validate_case,
     validate_file,
 )
-from crashviz.units import deg, wrap_angle
+from crashviz.core.units import deg, wrap_angle
 
 BROKEN = Path(__file__).parent / "data" / "broken_cases"
 ROOT = Path(__file__).resolve().parent.parent
@@ -62,8 +64,8 @@ def test_precrash_motion_reaches_the_collision_configuration(library):
         for i, m in enumerate(case.motions()):
             cv = c.vehicles[i]
             x, y, h = (float(a) for a in m.pose_at(c.time))
-            assert math.hypot(x - cv.position[0], y - cv.position[1]) < 0.01, case.id
-            assert abs(deg(wrap_angle(h - cv.heading))) < 0.1, case.id
+            assert math.hypot(x - cv.position[0], y - cv.position[1]) < POSITION_TOL, case.id
+            assert abs(deg(wrap_angle(h - cv.heading))) < HEADING_TOL_DEG, case.id
             # the stored state is the first-contact state moved on at constant velocity and yaw rate
             x0, y0, h0, vx, vy, w = (float(a) for a in m.state_at(c.first_contact_time))
             dt = c.penetration_time
@@ -81,11 +83,13 @@ def test_first_contact_is_the_first_touch_checked_with_shapely(library):
         t_fc = case.collision.first_contact_time
 
         def polys(t, case=case, motions=motions):
-            return [shapely.Polygon(case.outline(i, *motions[i].pose_at(t))) for i in range(2)]
+            """Both outlines at time ``t`` (a scalar or an array of times), as shapely
+            polygons: one per time, built and tested against each other in one array call."""
+            return [shapely.polygons(case.outline(i, *motions[i].pose_at(t))) for i in range(2)]
 
-        for t in np.linspace(0.0, t_fc - 1e-4, 200):
-            a, b = polys(t)
-            assert not a.intersects(b), (case.id, t)
+        ts = np.linspace(0.0, t_fc - 1e-4, 200)
+        early = shapely.intersects(*polys(ts))
+        assert not early.any(), (case.id, ts[early])
         a, b = polys(t_fc)
         assert a.distance(b) < 1e-6, case.id
         a, b = polys(t_fc + 1e-3)
@@ -96,7 +100,7 @@ def test_first_contact_is_the_first_touch_checked_with_shapely(library):
 
 
 def test_library_mix_is_table_one_like_and_computed(library):
-    from crashviz.contact import geometric_contact
+    from crashviz.model.contact import geometric_contact
 
     counts = {}
     for case in library:
@@ -183,7 +187,7 @@ def test_broken_files_give_the_expected_messages():
 
 
 def test_independent_problems_are_all_listed(tmp_path):
-    from crashviz.case import toml_dumps
+    from crashviz.case.schema import toml_dumps
 
     d = msgspec.to_builtins(load_case(default_case_path()))
     d["vehicles"][0]["foo"] = 1
@@ -237,8 +241,15 @@ def test_cases_summary_command_prints_the_computed_mix(library):
     assert _cli("cases", str(BROKEN)).returncode == 2
 
 
+@pytest.mark.slow
 def test_generator_is_deterministic_and_matches_the_committed_files():
-    from crashviz.casegen import build_case, generate, library_slots, same_file, vehicle_catalogue
+    from crashviz.case.generate import (
+        build_case,
+        generate,
+        library_slots,
+        same_file,
+        vehicle_catalogue,
+    )
 
     files = generate()
     for name, text in files.items():
@@ -265,6 +276,7 @@ def test_complete_case_recomputes_a_library_configuration():
         )
 
 
+@pytest.mark.slow
 def test_the_hand_written_example_in_the_docs_completes_and_validates(tmp_path):
     doc = (ROOT / "docs" / "cases.md").read_text()
     block = doc.split("## Writing a case by hand")[1].split("```toml\n")[1].split("```")[0]
@@ -285,7 +297,7 @@ def test_the_hand_written_example_in_the_docs_completes_and_validates(tmp_path):
 
 
 def test_library_comparison_tolerates_last_digit_noise_and_nothing_else():
-    from crashviz.casegen import same_file
+    from crashviz.case.generate import same_file
 
     name = "15_scp_farside_obstructed_slide_manual.toml"
     text = (library_dir() / name).read_text(encoding="utf-8")
@@ -300,7 +312,7 @@ def test_library_comparison_tolerates_last_digit_noise_and_nothing_else():
 
 def _with_occluder(tmp_path: Path, polygon, index: int = 0) -> Path:
     """The obstructed library case with occluder ``index`` replaced by ``polygon``."""
-    from crashviz.case import toml_dumps
+    from crashviz.case.schema import toml_dumps
 
     d = msgspec.to_builtins(
         load_case(library_dir() / "15_scp_farside_obstructed_slide_manual.toml")
@@ -351,7 +363,7 @@ def test_bad_occluders_are_refused_naming_file_and_field(tmp_path, polygon, mess
 
 def _with_segments(tmp_path: Path, edit) -> Path:
     """The default case with ``edit`` applied to vehicle 1's path segments (a list of dicts)."""
-    from crashviz.case import toml_dumps
+    from crashviz.case.schema import toml_dumps
 
     d = msgspec.to_builtins(load_case(default_case_path()))
     segs = d["precrash"][0]["path"]["segments"]

@@ -1,4 +1,4 @@
-"""The compiled motion (crashviz.kinematics) against the numpy evaluators it replaces in the
+"""The compiled motion (crashviz.sim.kinematics) against the numpy evaluators it replaces in the
 simulation's hot path, and its first-contact search against shapely."""
 
 from __future__ import annotations
@@ -11,11 +11,14 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz import kinematics
-from crashviz.brake import BrakedProfile
-from crashviz.case import library_dir
-from crashviz.contact import REL_TOL
-from crashviz.motion import (
+from crashviz.analysis.study import load_study_cases
+from crashviz.case.schema import library_dir
+from crashviz.model.contact import REL_TOL
+from crashviz.model.vehicle import Vehicle, outline_world
+from crashviz.sim import kinematics
+from crashviz.sim.brake import BrakedProfile
+from crashviz.sim.motion import (
+    PIECE_COLUMNS,
     ArcSegment,
     ClothoidSegment,
     CornerSegment,
@@ -27,9 +30,7 @@ from crashviz.motion import (
     SpeedSpec,
     VehicleMotion,
 )
-from crashviz.simulate import _Motion
-from crashviz.study import load_study_cases
-from crashviz.vehicle import Vehicle, outline_world
+from crashviz.sim.stages import PathMotion
 
 
 def _numpy_states(m, t):
@@ -48,7 +49,7 @@ def test_every_library_motion_matches_the_numpy_evaluators(library):
     for case in library:
         for i in range(2):
             m = case.motion(i)
-            for motion in (m, _Motion(m.path, BrakedProfile(m.profile, 2.5, 0.2, 8.0, 7.5))):
+            for motion in (m, PathMotion(m.path, BrakedProfile(m.profile, 2.5, 0.2, 8.0, 7.5))):
                 packed = kinematics.packed_of(motion)
                 assert packed is not None
                 got = kinematics.states(packed, t)
@@ -98,7 +99,7 @@ def test_random_motions_match_the_numpy_evaluators(segs, v0, ph, t_on, lag, full
     )
     m = VehicleMotion(Path(path), SpeedProfile.from_spec(spec))
     t = np.linspace(-0.5, 12.0, 400)
-    for motion in (m, _Motion(m.path, BrakedProfile(m.profile, t_on, lag, full, 7.8))):
+    for motion in (m, PathMotion(m.path, BrakedProfile(m.profile, t_on, lag, full, 7.8))):
         got = kinematics.states(kinematics.packed_of(motion), t)
         ref = _numpy_states(motion, t)
         scale = max(1.0, float(np.max(np.abs(ref))))
@@ -123,8 +124,9 @@ def test_a_path_with_corners_packs_the_evaluator_s_own_pieces():
         ],
     )
     m = VehicleMotion(Path(spec), SpeedProfile.from_spec(SpeedSpec(10.0)))
-    assert np.all(m.path._len > 0.0)  # a corner adds no (zero-length) piece
-    assert {10.0, 22.0, 28.0} <= set(m.path._s0.tolist())  # the next one starts on it
+    starts = m.path.packed()[:, PIECE_COLUMNS.index("s0")]
+    assert np.all(np.diff([*starts, m.path.length]) > 0.0)  # a corner adds no (zero-length) piece
+    assert {10.0, 22.0, 28.0} <= set(starts.tolist())  # the next one starts on it
     corners = np.array([1.0, 2.2, 2.8])  # s = 10, 22 and 28 m at 10 m/s
     t = np.concatenate([corners, corners - 1e-9, corners + 1e-9, np.linspace(-0.5, 5.0, 301)])
     got = kinematics.states(kinematics.packed_of(m), t)
@@ -168,12 +170,25 @@ def _poly(v, m, tt):
     return shapely.Polygon(v.outline(x, y, h))
 
 
+def _polys(v, m, ts):
+    """Vehicle ``v``'s outlines on motion ``m`` at the times ``ts``, one shapely polygon each
+    (the same corners as :func:`_poly` at each time, built in one array operation)."""
+    x, y, h = m.state_at(np.asarray(ts, dtype=float))[:3]
+    return shapely.polygons(v.outline(x, y, h))
+
+
+def _first_touch_shapely(v1, v2, m1, m2, ts) -> int | None:
+    """The index of the first of the times ``ts`` at which shapely sees the outlines intersect
+    (None: at none of them)."""
+    hits = shapely.intersects(_polys(v1, m1, ts), _polys(v2, m2, ts))
+    return int(np.argmax(hits)) if hits.any() else None
+
+
 def _touch_time_shapely(v1, v2, m1, m2, lo, hi, n=20001):
     """The first of n grid times in [lo, hi] at which shapely sees the outlines intersect."""
-    for tt in np.linspace(lo, hi, n):
-        if _poly(v1, m1, tt).intersects(_poly(v2, m2, tt)):
-            return float(tt)
-    return math.nan
+    ts = np.linspace(lo, hi, n)
+    k = _first_touch_shapely(v1, v2, m1, m2, ts)
+    return math.nan if k is None else float(ts[k])
 
 
 @pytest.mark.parametrize("y2", [-50.0, -53.0, -55.0])  # corner hits a side, fronts, a graze
@@ -191,11 +206,7 @@ def test_first_contact_is_where_shapely_first_sees_the_outlines_touch(y2):
     p1, p2 = kinematics.packed_of(m1), kinematics.packed_of(m2)
     # a coarse bracket from shapely, then the compiled search inside it
     grid = np.arange(0.0, 10.0, 0.01)
-    hit = None
-    for k, tt in enumerate(grid):
-        if _poly(car, m1, tt).intersects(_poly(car, m2, tt)):
-            hit = k
-            break
+    hit = _first_touch_shapely(car, car, m1, m2, grid)
     assert hit is not None and hit > 0
     lo, hi = float(grid[hit - 1]), float(grid[hit])
     t_fc = kinematics.refine_contact(p1, p2, dims[0], dims[1], lo, hi, tol=1e-10)
@@ -225,7 +236,7 @@ def test_refine_rejects_a_bracket_that_does_not_hold_a_contact():
 def _clearance_by_full_scan(sc, motions, t, sub=64):
     """The smallest gap by measuring every frame with contact.outline_distance_batch, then the
     sub-steps around the smallest (the procedure min_clearance documents), in numpy."""
-    from crashviz.contact import outline_distance_batch
+    from crashviz.model.contact import outline_distance_batch
 
     st = np.stack([np.stack(m.state_at(t)) for m in motions])
     o1, o2 = (sc.vehicles[i].outline(st[i, 0], st[i, 1], st[i, 2]) for i in range(2))
@@ -240,10 +251,11 @@ def _clearance_by_full_scan(sc, motions, t, sub=64):
     return (float(ds[j]), float(ts[j])) if ds[j] < d[k] else (float(d[k]), float(t[k]))
 
 
+@pytest.mark.slow
 def test_smallest_gap_equals_the_full_scan_on_avoided_library_runs(library):
-    from crashviz import systems
-    from crashviz.params import SimParams
-    from crashviz.simulate import scenario, simulate_scenario
+    from crashviz.core.params import SimParams
+    from crashviz.sim import systems
+    from crashviz.sim.simulate import scenario, simulate_scenario
 
     checked = 0
     for case in library[::3]:
@@ -258,7 +270,7 @@ def test_smallest_gap_equals_the_full_scan_on_avoided_library_runs(library):
             eq = spec.vehicle
             braked = spec.intervene(motions[eq].profile, r.trigger_time, SimParams(),
                                     sc.road_friction)  # fmt: skip
-            motions[eq] = _Motion(motions[eq].path, braked)
+            motions[eq] = PathMotion(motions[eq].path, braked)
             t = np.arange(int(r.horizon / 0.01 + 1e-9) + 1) * 0.01
             fr = kinematics.frames(
                 *(kinematics.packed_of(m) for m in motions),
@@ -277,22 +289,3 @@ def test_smallest_gap_equals_the_full_scan_on_avoided_library_runs(library):
             assert got[0] == pytest.approx(r.clearance[0], abs=1e-12)
             checked += 1
     assert checked >= 3
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.floats(0.0, 25.0), phases, st.lists(st.floats(-1.0, 15.0), min_size=1, max_size=20))
-def test_scalar_profile_lookups_are_the_array_evaluators_bit_for_bit(v0, ph, times):
-    # the brake model and the wheel settings read the case's profile one time at a time
-    spec = SpeedSpec(
-        v0,
-        [
-            Phase(k, d, 0.0 if k == "constant" else (a if k == "accelerate" else -a))
-            for k, d, a in ph
-        ],
-    )
-    p = SpeedProfile.from_spec(spec)
-    for t in times:
-        v, d = p.speed_distance(t)
-        assert v == float(p.speed_at(np.array([t]))[0])
-        assert d == float(p.distance_at(np.array([t]))[0])
-        assert p.acceleration_scalar(t) == float(p.acceleration_at(np.array([t]))[0])

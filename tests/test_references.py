@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from crashviz.cli import build_parser
+from crashviz.cli.main import build_parser
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -32,6 +32,7 @@ _SKIP_DIRS = {
     ".mypy_cache",
     ".hypothesis",
     ".venv",
+    ".numba-cache",
     "build",
     "dist",
     "results",
@@ -200,7 +201,7 @@ def all_parsers() -> dict[str, argparse.ArgumentParser]:
 
 
 def test_every_command_has_a_parser():
-    from crashviz.cli import COMMANDS
+    from crashviz.cli.main import COMMANDS
 
     assert set(all_parsers()) == {"crashviz"} | {f"crashviz {c}" for c in COMMANDS}
 

@@ -3,6 +3,7 @@ avoidance with closed-form stopping, run-out laws, determinism, settings and CLI
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -13,15 +14,17 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashviz.case import library_dir
-from crashviz.casetools import case_impact, load_case
-from crashviz.cms import CMSParams, time_to_collision
-from crashviz.motion import LineSegment, PathSpec, SpeedProfile, SpeedSpec, VehicleMotion
-from crashviz.sensor import SensorParams
-from crashviz.simulate import (
-    EVENT_KINDS,
+from crashviz.case.schema import library_dir
+from crashviz.case.tools import case_impact, load_case
+from crashviz.core.units import G
+from crashviz.model.vehicle import Vehicle
+from crashviz.sim.brake import BrakedProfile
+from crashviz.sim.cms import CMSParams, time_to_collision
+from crashviz.sim.motion import LineSegment, PathSpec, SpeedProfile, SpeedSpec, VehicleMotion
+from crashviz.sim.result import EVENT_KINDS
+from crashviz.sim.sensor import SensorParams
+from crashviz.sim.simulate import (
     SYSTEMS,
-    BrakedProfile,
     Scenario,
     SimParams,
     params_from_mapping,
@@ -29,8 +32,6 @@ from crashviz.simulate import (
     simulate_many,
     trajectory_arrays,
 )
-from crashviz.units import G
-from crashviz.vehicle import Vehicle
 
 LIBRARY = sorted(library_dir().glob("*.toml"))
 FAST = SimParams(record=False)
@@ -83,7 +84,7 @@ def test_baseline_crossing_first_contact_is_closed_form():
 def test_contact_shorter_than_a_frame_is_found():
     # vehicle 1's front-left corner clips vehicle 2's rear-right corner for about 3 ms, strictly
     # between two 10 ms frames; the swept-TTC guard must find it, at the closed-form time
-    from crashviz.cms import contact_interval
+    from crashviz.sim.cms import contact_interval
 
     y2 = -65.47475
     sc = crossing(y2=y2)
@@ -100,6 +101,20 @@ def test_contact_shorter_than_a_frame_is_found():
     # 30 ms later the corners are apart again: no overlap for the geometric rule, no impulse
     assert r.impact is None and not r.contact.contact
     assert r.to_dict()["impact"] is None
+
+
+def test_a_motion_the_compiled_kinematics_cannot_pack_is_refused():
+    # every stage runs the compiled motion (there is no numpy path): a motion object that is not
+    # a path with a speed profile is refused with a message naming its type, not simulated
+    class Drifting:
+        def state_at(self, t):
+            t = np.asarray(t, dtype=float)
+            z = np.zeros_like(t)
+            return t, z, z, z + 1.0, z, z
+
+    sc = crossing()
+    with pytest.raises(TypeError, match="Drifting"):
+        simulate(dataclasses.replace(sc, motions=(Drifting(), sc.motions[1])), "baseline", FAST)
 
 
 def test_no_conflict_means_no_collision():
@@ -445,7 +460,7 @@ def test_settings_table_overlay_and_errors():
 
 
 def test_cli_json_contract_and_trajectory(tmp_path, capsys):
-    from crashviz.cli import main
+    from crashviz.cli.main import main
 
     if not LIBRARY:
         pytest.skip("no library")
@@ -467,7 +482,7 @@ def test_cli_json_contract_and_trajectory(tmp_path, capsys):
 
 
 def test_cli_bad_input_exits_2(tmp_path, capsys):
-    from crashviz.cli import main
+    from crashviz.cli.main import main
 
     assert main(["simulate", str(tmp_path / "nope.toml")]) == 2
     assert "nope.toml" in capsys.readouterr().err
@@ -514,7 +529,7 @@ def _moved(sc: Scenario, phi: float, dx: float, dy: float) -> Scenario:
     for m in sc.motions:
         spec = m.path.spec
         path = msgspec.structs.replace(spec, start=pt(spec.start), heading=spec.heading + phi)
-        from crashviz.motion import Path
+        from crashviz.sim.motion import Path
 
         motions.append(VehicleMotion(Path(path), m.profile))
     occ = tuple(np.array([pt(p) for p in o]) for o in sc.occluders)
@@ -526,7 +541,7 @@ SAMPLE = LIBRARY[1::6]
 
 @pytest.mark.parametrize("path", SAMPLE, ids=[p.stem for p in SAMPLE])
 def test_swapping_the_vehicles_swaps_the_results(path):
-    from crashviz.simulate import scenario
+    from crashviz.sim.simulate import scenario
 
     sc = scenario(load_case(path))
     for system, mirror in (("baseline", "baseline"), ("cms-1", "cms-2"), ("cms-2", "cms-1")):

@@ -5,13 +5,13 @@ from __future__ import annotations
 import msgspec
 import pytest
 
-from crashviz import systems
-from crashviz.casetools import load_case
-from crashviz.cli import main
-from crashviz.params import SimParams, with_part
-from crashviz.resources import library_dir
-from crashviz.simulate import simulate
-from crashviz.systems.fcw import FCWParams
+from crashviz.case.tools import load_case
+from crashviz.cli.main import main
+from crashviz.core.params import SimParams, with_part
+from crashviz.core.resources import library_dir
+from crashviz.sim import systems
+from crashviz.sim.simulate import simulate
+from crashviz.sim.systems.fcw import FCWParams
 
 DEFAULT = "15_scp_farside_obstructed_slide_manual"
 
@@ -93,27 +93,28 @@ def test_study_with_an_unknown_system_is_a_usage_error(tmp_path, capsys):
 
 
 def test_app_replay_offers_and_plays_the_fcw():
-    from crashviz.app.state import SYSTEM_LABELS, AppState
+    from crashviz.app.replaymodel import SYSTEM_LABELS
+    from crashviz.app.state import AppState, replay_readouts
 
     s = AppState.from_path(None)
     assert s.ensure_replay(), s.message
-    assert SYSTEM_LABELS["fcw-1"] == "FCW in vehicle 1" and "fcw-2" in s.replay_runs
+    assert SYSTEM_LABELS["fcw-1"] == "FCW in vehicle 1" and "fcw-2" in s.replay.runs
     s.select_replay_system("fcw-1")
-    run = s.replay_runs["fcw-1"]
+    run = s.replay.runs["fcw-1"]
     assert run.trigger_time is not None and any(e.kind == "warning" for e in run.events)
     s.set_time(run.trigger_time + 0.05)
-    text = s.replay_readouts["cms"]
+    text = replay_readouts(s)["cms"]
     assert text.startswith("FCW in ") and f"warned at {run.trigger_time:.2f} s" in text
 
 
 PLUGIN = """
 from typing import Annotated, ClassVar
 from msgspec import Meta
-from crashviz.brake import BrakedProfile
-from crashviz.params import Component, register_component
-from crashviz.systems import register_per_vehicle
-from crashviz.systems.base import ray_sensor, ttc_below
-from crashviz.units import G
+from crashviz.sim.brake import BrakedProfile
+from crashviz.core.params import Component, register_component
+from crashviz.sim.systems import register_per_vehicle
+from crashviz.sim.systems.base import ray_sensor, ttc_below
+from crashviz.core.units import G
 
 class LateParams(Component, frozen=True, kw_only=True, forbid_unknown_fields=True):
     component: ClassVar[str] = "late"
@@ -129,7 +130,7 @@ register_per_vehicle("late", "Late brake", trigger_event="triggered", sense=ray_
                      decide=ttc_below(lambda p: p.cms.ttc_threshold), intervene=brake)
 
 import sys
-from crashviz.cli import main
+from crashviz.cli.main import main
 sys.exit(main(["simulate", "%s", "--system", "late-1", "--late-delay", "0.7", "--json"]))
 """
 

@@ -24,15 +24,23 @@ from tests.browser.conftest import REPO, ViewServer, _open_app
 DEFAULT_CASE_ID = "15_scp_farside_obstructed_slide_manual"
 OTHER_CASE_ID = "01_tap_slide_geometric"
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+# One xdist worker runs the whole module (--dist loadgroup), so the wheel and its venv are built
+# once; the other worker meanwhile runs the rest of the suite.
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.timeout(900),
+    pytest.mark.xdist_group("installed-wheel"),
+]
 
 
 def _clean_env() -> dict[str, str]:
-    """Our environment without anything that could point Python at the source tree."""
+    """Our environment without anything that could point Python at the source tree (scripts/test
+    sets NUMBA_CACHE_DIR to the checkout's .numba-cache/: the installed package caches its
+    kernels beside itself, as a user's does)."""
     return {
         k: v
         for k, v in os.environ.items()
-        if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP", "VIRTUAL_ENV")
+        if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP", "VIRTUAL_ENV", "NUMBA_CACHE_DIR")
     }
 
 
@@ -78,7 +86,7 @@ def _run(installed: dict, *args: str) -> subprocess.CompletedProcess:
 def test_installed_package_is_the_wheel_not_the_checkout(installed):
     out = subprocess.run(
         [installed["python"], "-c",
-         "import crashviz, crashviz.resources as r; print(crashviz.__file__); print(r.library_dir())"],
+         "import crashviz, crashviz.core.resources as r; print(crashviz.__file__); print(r.library_dir())"],
         capture_output=True, text=True, cwd=installed["work"], env=installed["env"], check=True,
     ).stdout.split()  # fmt: skip
     venv_dir = str(Path(installed["python"]).parent.parent)
@@ -137,7 +145,7 @@ def test_installed_view_serves_the_default_case(installed, browser_context):
 
 def test_installed_generator_says_it_needs_the_source_tree(installed):
     r = subprocess.run(
-        [installed["python"], "-m", "crashviz.casegen"],
+        [installed["python"], "-m", "crashviz.case.generate"],
         capture_output=True, text=True, cwd=installed["work"], env=installed["env"], timeout=300,
     )  # fmt: skip
     assert r.returncode != 0 and "Traceback" not in r.stderr
