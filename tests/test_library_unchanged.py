@@ -18,21 +18,12 @@ from pathlib import Path
 import pytest
 
 from crashviz.case.tools import load_case
+from crashviz.cli.commands.simulate import finite_json
 from crashviz.core.resources import library_dir
 from crashviz.sim import systems
 from crashviz.sim.simulate import params_from_mapping, scenario, simulate_scenario
 
 BEFORE = Path(__file__).parent / "data" / "library_simulate_before.json"
-
-
-def _finite(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 def _differences(a, b, path: str) -> list[str]:
@@ -79,6 +70,6 @@ def test_every_system_on_the_case_gives_the_result_from_before_the_restructuring
     sc = scenario(case)
     problems = []
     for system in sorted(systems.names()):
-        now = _finite(simulate_scenario(sc, system, params).to_dict())
+        now = finite_json(simulate_scenario(sc, system, params).to_dict())
         problems += _differences(now, BEFORE_RESULTS[f"{case_id}/{system}"], f"{case_id}/{system}")
     assert problems == []

@@ -92,6 +92,22 @@ def loaded_reconstruction(case: Any, vehicles: Vehicles) -> tuple[reconstruct.Re
     return rec, note
 
 
+def check_pose(
+    i: int, x: float, y: float, heading_deg: float, poi: tuple[float, float], *, rest: bool
+) -> None:
+    """Refuse (:class:`Refused`, naming the field) a pose of vehicle ``i`` that is not finite,
+    whose heading is beyond the angle limits or whose CoG is out of reach of ``poi``: the
+    configuration's pose, or with ``rest`` the rest pose recorded at the scene."""
+    k = i + 1
+    p = "Rest " if rest else ""
+    name_x, name_y = f"{p}x of vehicle {k}", f"{p}y of vehicle {k}"
+    name_h = f"Rest heading of vehicle {k}" if rest else f"Heading of vehicle {k}"
+    check_vehicle(i)
+    check_finite((name_x, x), (name_y, y), (name_h, heading_deg))
+    check_range(f"{name_h} [deg]", heading_deg, *LIMITS["angle"])
+    check_near((name_x, name_y), (x, y), poi, "the POI")
+
+
 @dataclass
 class Editor:
     """The configuration in force, the recorded rest poses, the fit, the save and the post-crash
@@ -180,12 +196,7 @@ class Editor:
         """Vehicle ``i``'s CoG position [m] and heading [deg] at the configuration (the velocity
         keeps its direction of travel); the CoG must lie within
         :data:`crashviz.app.checks.POI_REACH` of ``poi``. Returns whether the outline moved."""
-        k = i + 1
-        check_vehicle(i)
-        check_finite((f"x of vehicle {k}", x), (f"y of vehicle {k}", y),
-                     (f"Heading of vehicle {k}", heading_deg))  # fmt: skip
-        check_range(f"Heading of vehicle {k} [deg]", heading_deg, *LIMITS["angle"])
-        check_near((f"x of vehicle {k}", f"y of vehicle {k}"), (x, y), poi, "the POI")
+        check_pose(i, x, y, heading_deg, poi, rest=False)
         before = self.vehicles[i].state
         self._edit(
             lambda r: r.with_pose(i, float(x), float(y), float(wrap_angle(rad(heading_deg))))
@@ -236,12 +247,7 @@ class Editor:
         """The rest pose recorded at the scene for vehicle ``i``: CoG ``x``, ``y`` [m] and
         heading [deg], used exactly; refused unless finite, the CoG within
         :data:`crashviz.app.checks.POI_REACH` of ``poi`` and the heading within +-3600 deg."""
-        k = i + 1
-        check_vehicle(i)
-        check_finite((f"Rest x of vehicle {k}", x), (f"Rest y of vehicle {k}", y),
-                     (f"Rest heading of vehicle {k}", heading_deg))  # fmt: skip
-        check_range(f"Rest heading of vehicle {k} [deg]", heading_deg, *LIMITS["angle"])
-        check_near((f"Rest x of vehicle {k}", f"Rest y of vehicle {k}"), (x, y), poi, "the POI")
+        check_pose(i, x, y, heading_deg, poi, rest=True)
         rec = np.full((2, 3), np.nan) if self.recorded is None else self.recorded.copy()
         rec[i] = (float(x), float(y), float(rad(float(heading_deg))))
         self._set_recorded(rec)

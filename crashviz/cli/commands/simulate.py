@@ -121,20 +121,20 @@ def run(args: argparse.Namespace) -> int:
     if args.openscenario:
         _write_openscenario(args.openscenario, case, result)
     if args.json:
-        print(json.dumps(_finite(result.to_dict()), indent=2))
+        print(json.dumps(finite_json(result.to_dict()), indent=2))
     else:
         _print_summary(result)
     return 0
 
 
-def _finite(obj):
+def finite_json(obj):
     """JSON has no inf/NaN: write them as null."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
+        return {k: finite_json(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
+        return [finite_json(v) for v in obj]
     return obj
 
 
@@ -156,7 +156,7 @@ def _write_trajectory(path: str, result) -> None:
                 "events": [e.to_dict() for e in result.events],
                 # 0.1 mm / 0.1 ms / 1e-4 rad resolution keeps the file small enough to replay
                 **{
-                    k: _finite((np.round(v, 4) if v.dtype.kind == "f" else v).tolist())
+                    k: finite_json((np.round(v, 4) if v.dtype.kind == "f" else v).tolist())
                     for k, v in arrays.items()
                 },
             }
